@@ -1,0 +1,59 @@
+"""The ``twoscale`` command line.
+
+Sub-commands live in modules of :mod:`coupler.cli` named ``cmd_*.py``; each
+defines ``register(groups)`` which adds its parsers (see ``cmd_rve_eval``).
+``groups`` maps a group name ("rve", ...) to its sub-parser collection;
+``groups[None]`` is the top level.  Errors a user can cause are one line on
+stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from coupler.errors import InputError, TwoscaleError
+
+GROUPS = {"rve": "work with single RVEs (evaluate, cross-check, generate, study)"}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        sys.stderr.write(f"twoscale: error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full parser, with every ``cmd_*`` module's commands registered."""
+    parser = _Parser(prog="twoscale", description="Two-scale FE x DEM for granular media.")
+    top = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    groups = {None: top}
+    for name, help_text in GROUPS.items():
+        g = top.add_parser(name, help=help_text)
+        groups[name] = g.add_subparsers(dest="subcommand", required=True, parser_class=_Parser)
+    import coupler.cli as pkg
+
+    for mod in sorted(m.name for m in pkgutil.iter_modules(pkg.__path__)):
+        if mod.startswith("cmd_"):
+            importlib.import_module(f"coupler.cli.{mod}").register(groups)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``twoscale`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except InputError as exc:
+        sys.stderr.write(f"twoscale: error: {exc}\n")
+        return 2
+    except TwoscaleError as exc:
+        sys.stderr.write(f"twoscale: failed: {exc}\n")
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

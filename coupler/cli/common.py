@@ -1,0 +1,46 @@
+"""Argument helpers shared by the ``twoscale`` sub-commands."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from coupler.errors import InputError
+from coupler.micro import ENGINES
+from coupler.rve import RVE, load_rve
+
+
+def parse_deformation(text: str, dimension: int) -> np.ndarray:
+    """``"f11,f12,f21,f22"`` (3D: nine values, row-major) -> validated (d, d) F."""
+    parts = [p for p in text.replace(" ", "").split(",")]
+    if len(parts) != dimension * dimension:
+        raise InputError(
+            f"--F needs {dimension * dimension} comma-separated values for a {dimension}D RVE, "
+            f"got {len(parts)}"
+        )
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise InputError(f"--F values must be numbers, got {text!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise InputError("--F values must be finite (no NaN or inf)")
+    F = np.array(values).reshape(dimension, dimension)
+    det = float(np.linalg.det(F))
+    if not det > 0.0:
+        raise InputError(f"--F must have det F > 0, got det F = {det:.6g}")
+    return F
+
+
+def add_engine_argument(p, default: str = "native") -> None:
+    p.add_argument("--engine", choices=ENGINES, default=default,
+                   help=f"micro engine (default: {default})")
+
+
+def read_rve_argument(path: str) -> RVE:
+    return load_rve(path)
+
+
+def print_json(obj) -> None:
+    print(json.dumps(obj))

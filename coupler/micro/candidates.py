@@ -1,0 +1,162 @@
+"""Contact candidates over all periodic images (THEORY (2)-(4)).
+
+Under F, ``|F L| >= sigma_min(F) |L|``, so a pair/image can touch only if
+its *reach* ``t = |L| / (r_i + r_j)`` satisfies ``t <= 1 / sigma_min(F)``.
+A candidate list built for a stretch limit ``s`` holds every pair/image with
+``t <= 1/s`` and is therefore complete for any F with ``sigma_min(F) >= s``.
+
+The list is sorted by ``(t, i, j, image)``: a total order that does not
+depend on ``s``.  For one F only the prefix ``t <= 1/sigma_min(F)`` matters,
+and every candidate past it has negative overlap.  Summing contacts in list
+order therefore gives bitwise the same result whatever ``s`` the list was
+built for (THEORY §1 "pure function of F").
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from coupler.errors import InputError
+from coupler.rve import RVE
+
+#: relative slack on the reach cut-off, far above the round-off of sigma_min
+REACH_SLACK = 1e-9
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Pair/image candidates sorted by reach.
+
+    Attributes
+    ----------
+    i, j : ndarray (K,) int
+        Particle indices; each unordered pair/image appears once.
+    image : ndarray (K, d) int
+        Image n of particle j.
+    branch : ndarray (K, d)
+        Reference branch vectors ``L = X_j - X_i + H n`` [m] (THEORY (2)).
+    radius_sum : ndarray (K,)
+        ``r_i + r_j`` [m].
+    reach : ndarray (K,)
+        ``|L| / (r_i + r_j)``, ascending.
+    stretch_limit : float
+        The list is complete for every F with ``sigma_min(F) >= stretch_limit``.
+    """
+
+    i: np.ndarray
+    j: np.ndarray
+    image: np.ndarray
+    branch: np.ndarray
+    radius_sum: np.ndarray
+    reach: np.ndarray
+    stretch_limit: float
+
+    def __len__(self) -> int:
+        return len(self.i)
+
+    def count_for(self, sigma_min: np.ndarray) -> np.ndarray:
+        """Length of the prefix that can touch under F with the given sigma_min."""
+        sigma_min = np.asarray(sigma_min, dtype=float)
+        if np.any(sigma_min < self.stretch_limit):
+            raise ValueError("candidate list is not complete for this sigma_min")
+        limit = (1.0 + REACH_SLACK) / sigma_min
+        return np.searchsorted(self.reach, limit, side="right")
+
+
+def _half_space_images(bounds: np.ndarray) -> list[tuple[int, ...]]:
+    """Integer images n with |n_k| <= bounds[k], n = 0 or lexicographically > 0."""
+    ranges = [range(-b, b + 1) for b in bounds]
+    out = []
+    for n in itertools.product(*ranges):
+        nz = [v for v in n if v != 0]
+        if not nz or nz[0] > 0:
+            out.append(n)
+    return out
+
+
+def build_candidates(rve: RVE, stretch_limit: float) -> Candidates:
+    """All pair/image candidates with reach ``t <= 1/stretch_limit``.
+
+    Parameters
+    ----------
+    rve : RVE
+    stretch_limit : float
+        Lower bound s of sigma_min(F) the list must serve (0 < s).
+
+    Raises
+    ------
+    InputError
+        Two particles share a centre (the contact normal is undefined).
+    """
+    if not stretch_limit > 0.0:
+        raise ValueError("stretch_limit must be > 0")
+    X, r, H = rve.positions, rve.radii, rve.cell
+    d = rve.dimension
+    t_max = (1.0 + REACH_SLACK) / stretch_limit
+    radius_cut = 2.0 * r.max() * t_max
+    # |(H^-1 L)_k| <= |row k of H^-1| |L|; fractional differences lie in (-1, 1)
+    row_norms = np.linalg.norm(np.linalg.inv(H), axis=1)
+    bounds = np.ceil(row_norms * radius_cut + 1.0).astype(int)
+    tree = cKDTree(X)
+    chunks_i, chunks_j, chunks_n = [], [], []
+    for n in _half_space_images(bounds):
+        n_arr = np.array(n, dtype=float)
+        if not any(n):
+            pairs = tree.query_pairs(radius_cut, output_type="ndarray")
+            ii, jj = pairs[:, 0], pairs[:, 1]
+        else:
+            shifted = cKDTree(X + H @ n_arr)
+            sp = tree.sparse_distance_matrix(shifted, radius_cut, output_type="ndarray")
+            ii, jj = sp["i"], sp["j"]
+        if len(ii):
+            chunks_i.append(ii.astype(np.int64))
+            chunks_j.append(jj.astype(np.int64))
+            chunks_n.append(np.tile(np.array(n, dtype=np.int64), (len(ii), 1)))
+    if chunks_i:
+        i = np.concatenate(chunks_i)
+        j = np.concatenate(chunks_j)
+        image = np.concatenate(chunks_n)
+    else:
+        i = j = np.zeros(0, dtype=np.int64)
+        image = np.zeros((0, d), dtype=np.int64)
+    branch = (X[j] - X[i]) + image.astype(float) @ H.T
+    radius_sum = r[i] + r[j]
+    length = np.linalg.norm(branch, axis=1)
+    if np.any(length == 0.0):
+        k = int(np.argmax(length == 0.0))
+        raise InputError(f"particles {i[k]} and {j[k]} share a centre; contact normal undefined")
+    reach = length / radius_sum
+    keep = reach <= t_max
+    i, j, image, branch, radius_sum, reach = (
+        a[keep] for a in (i, j, image, branch, radius_sum, reach)
+    )
+    keys = [image[:, k] for k in range(d - 1, -1, -1)] + [j, i, reach]
+    order = np.lexsort(keys)
+    return Candidates(
+        i=np.ascontiguousarray(i[order]),
+        j=np.ascontiguousarray(j[order]),
+        image=np.ascontiguousarray(image[order]),
+        branch=np.ascontiguousarray(branch[order]),
+        radius_sum=np.ascontiguousarray(radius_sum[order]),
+        reach=np.ascontiguousarray(reach[order]),
+        stretch_limit=float(stretch_limit),
+    )
+
+
+def stretch_level(sigma_min: float, ratio: float = 0.9) -> float:
+    """The stretch limit a candidate list is built for: the largest ``ratio**k <= sigma_min``.
+
+    Quantising the limit lets successive batches reuse one list.
+    """
+    if sigma_min >= 1.0:
+        return 1.0
+    k = int(np.ceil(np.log(sigma_min) / np.log(ratio)))
+    s = ratio**k
+    while s > sigma_min:
+        k += 1
+        s = ratio**k
+    return s

@@ -1,0 +1,140 @@
+"""The micro engine interface shared by the native kernel and LAMMPS.
+
+An engine wraps one RVE.  ``evaluate`` takes a batch of deformation
+gradients and returns the homogenised response (THEORY (8)-(10));
+``contacts`` returns per-contact data for one F, for plots.  Nothing else
+is required of an engine, so the macro solver and the workflows work with
+any of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from coupler.rve import RVE
+
+
+@dataclass(frozen=True)
+class MicroResponse:
+    """Homogenised response for a batch of M deformation gradients.
+
+    Attributes
+    ----------
+    energy : ndarray (M,)
+        Energy density W (THEORY (8)) [J/m^d; 2D: J/m^2 per unit thickness].
+    first_piola : ndarray (M, d, d)
+        First Piola stress ``P[m, i, J]`` (THEORY (9)) [Pa; 2D: N/m].
+    tangent : ndarray (M, d, d, d, d) or None
+        ``A[m, i, J, k, L] = dP_iJ/dF_kL`` (THEORY (10)); None unless asked for.
+    contacts : ndarray (M,) int
+        Number of contacts (overlap >= 0, THEORY (4)).
+    """
+
+    energy: np.ndarray
+    first_piola: np.ndarray
+    tangent: np.ndarray | None
+    contacts: np.ndarray
+
+
+@dataclass(frozen=True)
+class ContactSet:
+    """Per-contact data of one RVE under one F (each pair/image once).
+
+    Attributes
+    ----------
+    i, j : ndarray (C,) int
+        Particle indices (0-based, RVE order); ``i == j`` is a self-image contact.
+    image : ndarray (C, d) int
+        Cell image n of j (THEORY (2)).
+    branch : ndarray (C, d)
+        Reference branch vector ``L = X_j - X_i + H n`` [m].
+    current_branch : ndarray (C, d)
+        ``l = F L`` [m] (THEORY (3)).
+    overlap : ndarray (C,)
+        ``eps = r_i + r_j - |l|`` >= 0 [m] (THEORY (4)).
+    force : ndarray (C, d)
+        ``f_ij = -kn eps n``, force on i from j [N per unit thickness in 2D] (THEORY (7)).
+    """
+
+    i: np.ndarray
+    j: np.ndarray
+    image: np.ndarray
+    branch: np.ndarray
+    current_branch: np.ndarray
+    overlap: np.ndarray
+    force: np.ndarray
+
+    @property
+    def normal(self) -> np.ndarray:
+        """Unit normals n_ij from i to j (THEORY (5))."""
+        return self.current_branch / np.linalg.norm(self.current_branch, axis=1)[:, None]
+
+    def __len__(self) -> int:
+        return len(self.i)
+
+
+@runtime_checkable
+class MicroEngine(Protocol):
+    """What every micro engine provides."""
+
+    name: str
+    rve: RVE
+
+    def evaluate(self, F, *, tangent: bool = True) -> MicroResponse:
+        """Response for F of shape (d, d) or (M, d, d); tangent only when asked."""
+        ...
+
+    def contacts(self, F) -> ContactSet:
+        """Per-contact data for one F of shape (d, d)."""
+        ...
+
+    def close(self) -> None:
+        """Release resources (LAMMPS instance, ...); idempotent."""
+        ...
+
+
+def contact_set_from_candidates(rve: RVE, F: np.ndarray, cand) -> ContactSet:
+    """Select the touching pairs of a candidate list under one F (THEORY (2)-(7)).
+
+    ``cand`` is a :class:`coupler.micro.candidates.Candidates`.  Used by the
+    native engine and as the independent reference in cross-checks.
+    """
+    l = cand.branch @ F.T
+    dist = np.linalg.norm(l, axis=1)
+    eps = cand.radius_sum - dist
+    keep = eps >= 0.0
+    n = l[keep] / dist[keep, None]
+    return ContactSet(
+        i=cand.i[keep],
+        j=cand.j[keep],
+        image=cand.image[keep],
+        branch=cand.branch[keep],
+        current_branch=l[keep],
+        overlap=eps[keep],
+        force=-rve.kn * eps[keep, None] * n,
+    )
+
+
+def response_from_contacts(rve: RVE, cs: ContactSet, *, tangent: bool) -> tuple:
+    """W, P, A of one F from its contact set, straight from THEORY (8)-(10).
+
+    A plain numpy reference used by tests and the LAMMPS engine.
+    """
+    V = rve.volume
+    d = rve.dimension
+    kn = rve.kn
+    W = 0.5 * kn * float(np.sum(cs.overlap**2)) / V
+    P = np.einsum("ci,cJ->iJ", cs.force, cs.branch) / V
+    A = None
+    if tangent:
+        dist = np.linalg.norm(cs.current_branch, axis=1)
+        n = cs.normal
+        rsum = cs.overlap + dist
+        LL = np.einsum("cJ,cL->cJL", cs.branch, cs.branch)
+        geo = -(kn / V) * np.einsum("c,cJL->JL", cs.overlap / dist, LL)
+        A = np.einsum("ik,JL->iJkL", np.eye(d), geo)
+        A += (kn / V) * np.einsum("c,ci,ck,cJL->iJkL", rsum / dist, n, n, LL)
+    return W, P, A

@@ -1,0 +1,262 @@
+"""The native micro kernel: THEORY (1)-(10) without LAMMPS, batched over Gauss points.
+
+Layout of the computation
+-------------------------
+* One candidate list (``candidates.py``), sorted by reach, serves the batch;
+  it is rebuilt only when a batch needs a smaller ``sigma_min(F)`` than the
+  list was built for.
+* The batch is sorted by ``sigma_min(F)`` and cut into chunks of
+  ``CHUNK`` Gauss points; a chunk visits only the candidate prefix its
+  smallest ``sigma_min`` can reach.
+* Inside a chunk the loop over Gauss points is innermost, so the compiler
+  vectorises across the batch (SIMD); chunks run on all cores (numba prange).
+* No fast-math: every Gauss point sees the same IEEE operations in the same
+  candidate order, and candidates outside its reach add exact zeros.  Hence
+  an evaluation is a pure function of F, bitwise, whatever batch it is in and
+  whatever was evaluated before.
+
+Accumulated per Gauss point (``kn/V`` applied at the end), each sum over
+contacts c with ``eps_c >= 0``:
+
+    W      : eps^2 / 2                                   THEORY (8)
+    P_iJ   : -eps n_i L_J                                THEORY (9)
+    G_JL   : -(eps / l) L_J L_L        (A_geo = delta_ik G_JL)  THEORY (10)
+    M_ikJL : ((r_i + r_j) / l) n_i n_k L_J L_L  (A_mat)        THEORY (10)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from coupler.micro.candidates import Candidates, build_candidates, stretch_level
+from coupler.micro.engine import ContactSet, MicroResponse, contact_set_from_candidates
+from coupler.rve import RVE
+from coupler.tensors import as_deformation_batch, smallest_singular_value
+
+CHUNK = 32
+
+# accumulator rows of the 2D kernel
+_W, _NC, _P11, _P12, _P21, _P22 = range(6)
+_G11, _G12, _G22 = 6, 7, 8
+# M rows: (ik) in {11, 12, 22} x (JL) in {11, 12, 22}
+_M0 = 9
+_N_ACC2_STRESS = 6
+_N_ACC2 = 18
+
+
+@njit(parallel=True, cache=True)
+def _kernel_2d(f, starts, counts, Lx, Ly, rsum, tangent, out):
+    """2D sums for chunks of sorted Gauss points; ``f`` is (4, M): f11, f12, f21, f22."""
+    n_chunks = len(starts)
+    M = f.shape[1]
+    n_acc = out.shape[0]
+    for c in prange(n_chunks):
+        m0 = starts[c]
+        w = min(CHUNK, M - m0)
+        acc = np.zeros((n_acc, CHUNK))
+        a11 = f[0, m0:m0 + w]
+        a12 = f[1, m0:m0 + w]
+        a21 = f[2, m0:m0 + w]
+        a22 = f[3, m0:m0 + w]
+        for k in range(counts[c]):
+            X = Lx[k]
+            Y = Ly[k]
+            rs = rsum[k]
+            XX = X * X
+            XY = X * Y
+            YY = Y * Y
+            for q in range(w):
+                lx = a11[q] * X + a12[q] * Y
+                ly = a21[q] * X + a22[q] * Y
+                dist = np.sqrt(lx * lx + ly * ly)
+                eps = rs - dist
+                h = 1.0 if eps >= 0.0 else 0.0
+                he = h * eps
+                inv = 1.0 / dist
+                nx = lx * inv
+                ny = ly * inv
+                acc[_W, q] += 0.5 * he * eps
+                acc[_NC, q] += h
+                acc[_P11, q] -= he * nx * X
+                acc[_P12, q] -= he * nx * Y
+                acc[_P21, q] -= he * ny * X
+                acc[_P22, q] -= he * ny * Y
+                if tangent:
+                    g = he * inv
+                    acc[_G11, q] -= g * XX
+                    acc[_G12, q] -= g * XY
+                    acc[_G22, q] -= g * YY
+                    b = h * rs * inv
+                    bxx = b * nx * nx
+                    bxy = b * nx * ny
+                    byy = b * ny * ny
+                    acc[_M0 + 0, q] += bxx * XX
+                    acc[_M0 + 1, q] += bxx * XY
+                    acc[_M0 + 2, q] += bxx * YY
+                    acc[_M0 + 3, q] += bxy * XX
+                    acc[_M0 + 4, q] += bxy * XY
+                    acc[_M0 + 5, q] += bxy * YY
+                    acc[_M0 + 6, q] += byy * XX
+                    acc[_M0 + 7, q] += byy * XY
+                    acc[_M0 + 8, q] += byy * YY
+        for a in range(n_acc):
+            for q in range(w):
+                out[a, m0 + q] = acc[a, q]
+
+
+@njit(parallel=True, cache=True)
+def _kernel_generic(F, starts, counts, L, rsum, tangent, W, NC, P, G, Mt):
+    """Any dimension d: full (unsymmetrised) sums; used for 3D and as a 2D cross-check."""
+    n_chunks = len(starts)
+    M, d = F.shape[0], F.shape[1]
+    for c in prange(n_chunks):
+        m0 = starts[c]
+        m1 = min(M, m0 + CHUNK)
+        l = np.zeros(d)
+        nrm = np.zeros(d)
+        for m in range(m0, m1):
+            for k in range(counts[c]):
+                s = 0.0
+                for i in range(d):
+                    li = 0.0
+                    for J in range(d):
+                        li += F[m, i, J] * L[k, J]
+                    l[i] = li
+                    s += li * li
+                dist = np.sqrt(s)
+                eps = rsum[k] - dist
+                if eps < 0.0:
+                    continue
+                for i in range(d):
+                    nrm[i] = l[i] / dist
+                W[m] += 0.5 * eps * eps
+                NC[m] += 1.0
+                for i in range(d):
+                    for J in range(d):
+                        P[m, i, J] -= eps * nrm[i] * L[k, J]
+                if tangent:
+                    g = eps / dist
+                    b = rsum[k] / dist
+                    for J in range(d):
+                        for Lc in range(d):
+                            LL = L[k, J] * L[k, Lc]
+                            G[m, J, Lc] -= g * LL
+                            for i in range(d):
+                                for kk in range(d):
+                                    Mt[m, i, kk, J, Lc] += b * nrm[i] * nrm[kk] * LL
+
+
+def _chunks(counts_per_gp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Chunk starts and the candidate count each chunk needs (its max)."""
+    M = len(counts_per_gp)
+    starts = np.arange(0, M, CHUNK, dtype=np.int64)
+    counts = np.maximum.reduceat(counts_per_gp, starts) if M else np.zeros(0, np.int64)
+    return starts, counts.astype(np.int64)
+
+
+class NativeEngine:
+    """The native engine (see module docstring); implements ``MicroEngine``.
+
+    Parameters
+    ----------
+    rve : RVE
+    kernel : {"auto", "generic"}
+        ``auto`` uses the SIMD 2D kernel in 2D and the generic one in 3D;
+        ``generic`` forces the generic kernel (for cross-checks).
+    """
+
+    name = "native"
+
+    def __init__(self, rve: RVE, *, kernel: str = "auto"):
+        if kernel not in ("auto", "generic"):
+            raise ValueError(f"unknown kernel {kernel!r}")
+        self.rve = rve
+        self.kernel = kernel
+        self._candidates: Candidates | None = None
+
+    # -- candidates -----------------------------------------------------
+    def candidates_for(self, sigma_min: float) -> Candidates:
+        """A candidate list complete down to ``sigma_min``; reused while valid."""
+        cand = self._candidates
+        if cand is None or sigma_min < cand.stretch_limit:
+            cand = build_candidates(self.rve, stretch_level(sigma_min))
+            self._candidates = cand
+        return cand
+
+    # -- interface --------------------------------------------------------
+    def evaluate(self, F, *, tangent: bool = True) -> MicroResponse:
+        """W, P, optional A and contact count for a batch of F (THEORY (8)-(10))."""
+        rve = self.rve
+        d = rve.dimension
+        F = as_deformation_batch(F, d)
+        M = F.shape[0]
+        smin = smallest_singular_value(F)
+        cand = self.candidates_for(float(smin.min()))
+        order = np.argsort(-smin, kind="stable")  # widest reach last
+        per_gp = cand.count_for(smin[order]).astype(np.int64)
+        starts, counts = _chunks(per_gp)
+        Fs = np.ascontiguousarray(F[order])
+        if d == 2 and self.kernel == "auto":
+            W, NC, P, G, Mt = self._run_2d(Fs, starts, counts, cand, tangent)
+        else:
+            W, NC, P, G, Mt = self._run_generic(Fs, starts, counts, cand, tangent)
+        scale = rve.kn / rve.volume
+        inverse = np.empty_like(order)
+        inverse[order] = np.arange(M)
+        W = (scale * W)[inverse]
+        P = (scale * P)[inverse]
+        A = None
+        if tangent:
+            eye = np.eye(d)
+            A = np.einsum("ik,mJL->miJkL", eye, G) + np.einsum("mikJL->miJkL", Mt)
+            A = (scale * A)[inverse]
+        return MicroResponse(W, P, A, NC[inverse].astype(np.int64))
+
+    def contacts(self, F) -> ContactSet:
+        """Per-contact data (THEORY (2)-(7)) for one F."""
+        F = as_deformation_batch(F, self.rve.dimension)
+        if F.shape[0] != 1:
+            raise ValueError("contacts() takes a single F")
+        cand = self.candidates_for(float(smallest_singular_value(F)[0]))
+        return contact_set_from_candidates(self.rve, F[0], cand)
+
+    def close(self) -> None:
+        self._candidates = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- kernels ----------------------------------------------------------
+    @staticmethod
+    def _run_2d(Fs, starts, counts, cand, tangent):
+        M = Fs.shape[0]
+        f = np.ascontiguousarray(Fs.reshape(M, 4).T)
+        out = np.zeros((_N_ACC2 if tangent else _N_ACC2_STRESS, M))
+        Lx = np.ascontiguousarray(cand.branch[:, 0])
+        Ly = np.ascontiguousarray(cand.branch[:, 1])
+        _kernel_2d(f, starts, counts, Lx, Ly, cand.radius_sum, tangent, out)
+        P = out[_P11:_P22 + 1].T.reshape(M, 2, 2)
+        G = Mt = None
+        if tangent:
+            g = out[_G11:_G22 + 1].T  # 11 12 22
+            G = np.stack([g[:, [0, 1]], g[:, [1, 2]]], axis=1)
+            m = out[_M0:_M0 + 9].T.reshape(M, 3, 3)  # (ik) x (JL), sym pairs 11,12,22
+            sym = np.array([[0, 1], [1, 2]])
+            Mt = m[:, sym[:, :, None, None], sym[None, None, :, :]]
+        return out[_W], out[_NC], P, G, Mt
+
+    @staticmethod
+    def _run_generic(Fs, starts, counts, cand, tangent):
+        M, d = Fs.shape[0], Fs.shape[1]
+        W = np.zeros(M)
+        NC = np.zeros(M)
+        P = np.zeros((M, d, d))
+        G = np.zeros((M, d, d) if tangent else (1, 1, 1))
+        Mt = np.zeros((M, d, d, d, d) if tangent else (1, 1, 1, 1, 1))
+        _kernel_generic(Fs, starts, counts, cand.branch, cand.radius_sum, tangent,
+                        W, NC, P, G, Mt)
+        return W, NC, P, (G if tangent else None), (Mt if tangent else None)

@@ -1,0 +1,226 @@
+"""The RVE data model: a periodic cell of discs (2D) or spheres (3D).
+
+HDF5 layout (fixed; other tools read it)::
+
+    /positions   (N, d) float   reference centres X_i            [m]
+    /radii       (N,)   float   radii r_i                         [m]
+    /cell        (d, d) float   periodic cell H, COLUMNS = vectors [m]
+    attrs: kn (float, contact stiffness, 2D: N/m^2, 3D: N/m), dimension (int)
+
+Further attributes (seed, distribution, p0, ...) are kept in ``RVE.metadata``.
+
+Positions must lie inside the cell: fractional coordinates ``s = H^{-1} X``
+in ``[0, 1)`` up to a tolerance of 1e-9.  Points outside are **rejected**
+(not wrapped): a point far outside usually means wrong units or a wrong
+cell, and silently wrapping would hide that.  Points inside the tolerance
+band are kept as they are (the physics is periodic either way).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from coupler.errors import InputError
+
+FRACTION_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class RVE:
+    """A periodic representative volume element.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N, d)
+        Reference particle centres X_i [m].
+    radii : ndarray, shape (N,)
+        Particle radii r_i [m].
+    cell : ndarray, shape (d, d)
+        Periodic cell H; its columns are the cell vectors [m].
+    kn : float
+        Normal contact stiffness (THEORY (6)); 2D: N/m^2 (per unit thickness).
+    metadata : dict
+        Free-form provenance (seed, distribution, p0, ...).
+    """
+
+    positions: np.ndarray
+    radii: np.ndarray
+    cell: np.ndarray
+    kn: float
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        _validate(self.positions, self.radii, self.cell, self.kn, source="RVE")
+        for name in ("positions", "radii", "cell"):
+            a = np.array(getattr(self, name), dtype=float, order="C")
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "kn", float(self.kn))
+
+    @property
+    def dimension(self) -> int:
+        """Spatial dimension d (2 or 3)."""
+        return self.positions.shape[1]
+
+    @property
+    def n_particles(self) -> int:
+        """Number of particles N."""
+        return self.positions.shape[0]
+
+    @property
+    def volume(self) -> float:
+        """Reference volume V = |det H| (2D: area per unit thickness) [m^d]."""
+        return abs(float(np.linalg.det(self.cell)))
+
+    @property
+    def packing_fraction(self) -> float:
+        """Solid fraction of the cell (overlaps counted twice)."""
+        d = self.dimension
+        vol = np.pi * self.radii**2 if d == 2 else 4.0 / 3.0 * np.pi * self.radii**3
+        return float(vol.sum() / self.volume)
+
+
+def _fail(source: str, what: str) -> None:
+    raise InputError(f"{source}: {what}")
+
+
+def _validate(positions, radii, cell, kn, *, source: str) -> None:
+    """Check shapes, finiteness and geometry; raise a one-line InputError."""
+    try:
+        positions = np.asarray(positions, dtype=float)
+        radii = np.asarray(radii, dtype=float)
+        cell = np.asarray(cell, dtype=float)
+        kn = float(kn)
+    except (TypeError, ValueError) as exc:
+        _fail(source, f"non-numeric data ({exc})")
+    if cell.ndim != 2 or cell.shape[0] != cell.shape[1] or cell.shape[0] not in (2, 3):
+        _fail(source, f"cell must be 2x2 or 3x3, got shape {cell.shape}")
+    d = cell.shape[0]
+    if positions.ndim != 2 or positions.shape[1] != d:
+        _fail(source, f"positions must have shape (N, {d}), got {positions.shape}")
+    n = positions.shape[0]
+    if n == 0:
+        _fail(source, "positions is empty (no particles)")
+    if radii.shape != (n,):
+        _fail(source, f"radii must have shape ({n},), got {radii.shape}")
+    for name, a in (("positions", positions), ("radii", radii), ("cell", cell)):
+        if not np.all(np.isfinite(a)):
+            _fail(source, f"{name} contains NaN or inf")
+    if not np.isfinite(kn) or kn <= 0.0:
+        _fail(source, f"kn must be a positive finite number, got {kn}")
+    if np.any(radii <= 0.0):
+        _fail(source, f"radii must be > 0 (radius {int(np.argmin(radii))} is {radii.min():.6g})")
+    det = np.linalg.det(cell)
+    scale = np.prod(np.linalg.norm(cell, axis=0))
+    if not abs(det) > 1e-12 * scale:
+        _fail(source, f"cell is singular (det = {det:.6g})")
+    frac = np.linalg.solve(cell, positions.T).T
+    outside = np.any((frac < -FRACTION_TOLERANCE) | (frac >= 1.0 + FRACTION_TOLERANCE), axis=1)
+    if np.any(outside):
+        k = int(np.argmax(outside))
+        _fail(
+            source,
+            f"positions: particle {k} lies outside the cell (fractional coordinates "
+            f"{np.array2string(frac[k], precision=6)}); positions are not wrapped",
+        )
+
+
+# ----------------------------------------------------------------- HDF5
+
+
+def load_rve(path: str | os.PathLike) -> RVE:
+    """Read an RVE from HDF5 (layout above) or a LAMMPS data file (``.data``/``.lmp``).
+
+    Raises
+    ------
+    InputError
+        Unreadable file, missing or malformed field; the message names both.
+    """
+    path = Path(path)
+    if path.suffix in (".data", ".lmp", ".dat"):
+        from coupler.lammps_data import read_lammps_data
+
+        return read_lammps_data(path)
+    import h5py
+
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise InputError(f"{path}: not a readable HDF5 file ({exc.__class__.__name__})") from None
+    with f:
+        data = {}
+        for name in ("positions", "radii", "cell"):
+            if name not in f:
+                _fail(str(path), f"missing dataset /{name}")
+            if not isinstance(f[name], h5py.Dataset):
+                _fail(str(path), f"/{name} is not a dataset")
+            try:
+                data[name] = np.asarray(f[name][()], dtype=float)
+            except (TypeError, ValueError):
+                _fail(str(path), f"/{name} is not numeric")
+        for name in ("kn", "dimension"):
+            if name not in f.attrs:
+                _fail(str(path), f"missing attribute {name}")
+        try:
+            kn = float(f.attrs["kn"])
+            dimension = int(f.attrs["dimension"])
+        except (TypeError, ValueError):
+            _fail(str(path), "attributes kn and dimension must be numbers")
+        meta = {k: _plain(v) for k, v in f.attrs.items() if k not in ("kn", "dimension")}
+    if dimension not in (2, 3):
+        _fail(str(path), f"attribute dimension must be 2 or 3, got {dimension}")
+    if data["cell"].shape != (dimension, dimension):
+        _fail(str(path), f"/cell must have shape ({dimension},{dimension}) for dimension "
+              f"{dimension}, got {data['cell'].shape}")
+    _validate(data["positions"], data["radii"], data["cell"], kn, source=str(path))
+    return RVE(data["positions"], data["radii"], data["cell"], kn, meta)
+
+
+def _plain(v):
+    if isinstance(v, bytes):
+        return v.decode()
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v
+
+
+def save_rve(rve: RVE, path: str | os.PathLike) -> Path:
+    """Write an RVE to HDF5 atomically (temporary file, then rename).
+
+    Metadata values must be numbers, strings or numeric arrays.
+    """
+    import h5py
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        # track_order and fixed timestamps off: identical inputs give identical bytes
+        with h5py.File(tmp, "w", track_order=True) as f:
+            for name in ("positions", "radii", "cell"):
+                f.create_dataset(name, data=getattr(rve, name), track_times=False)
+            f.attrs["kn"] = rve.kn
+            f.attrs["dimension"] = rve.dimension
+            for k, v in rve.metadata.items():
+                f.attrs[k] = v
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def example_rve_path() -> Path:
+    """Path of the small example RVE shipped with the package."""
+    return Path(__file__).parent / "data" / "example_rve.h5"

@@ -1,0 +1,122 @@
+"""Tensor conventions, in one place (THEORY §3-4).
+
+* ``F[i, J]``: deformation gradient, lower case = current, upper = reference.
+* ``P[i, J]``: first Piola stress, ``P = dW/dF``.
+* ``A[i, J, k, L] = dP_iJ / dF_kL``: first elasticity (tangent) tensor.
+* Cauchy ``sigma = P F^T / J`` (THEORY (11) inverted); LAMMPS pressure
+  ``p = -sigma`` ordered ``[xx, yy, zz, xy, xz, yz]``.
+* Cells ``H`` hold the periodic cell vectors as **columns**.
+
+All functions accept a single tensor or a leading batch axis.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coupler.errors import InputError
+
+
+def as_deformation_batch(F, dimension: int, *, what: str = "F") -> np.ndarray:
+    """Validate deformation gradients and return them as a float (M, d, d) batch.
+
+    Parameters
+    ----------
+    F : array_like, shape (d, d) or (M, d, d)
+        Deformation gradients (dimensionless).
+    dimension : int
+        Spatial dimension d of the RVE (2 or 3).
+
+    Raises
+    ------
+    InputError
+        Wrong shape, non-finite entries, or ``det F <= 0``.
+    """
+    F = np.asarray(F, dtype=float)
+    d = dimension
+    if F.shape == (d, d):
+        F = F[None]
+    if F.ndim != 3 or F.shape[1:] != (d, d):
+        raise InputError(f"{what} must have shape ({d},{d}) or (M,{d},{d}), got {F.shape}")
+    if not np.all(np.isfinite(F)):
+        bad = int(np.argwhere(~np.isfinite(F).all(axis=(1, 2)))[0, 0])
+        raise InputError(f"{what}[{bad}] has a non-finite entry (NaN or inf)")
+    J = np.linalg.det(F)
+    if np.any(J <= 0.0):
+        bad = int(np.argwhere(J <= 0.0)[0, 0])
+        raise InputError(f"{what}[{bad}] has det F = {J[bad]:.6g} <= 0")
+    return np.ascontiguousarray(F)
+
+
+def smallest_singular_value(F: np.ndarray) -> np.ndarray:
+    """sigma_min(F) per deformation gradient, shape (M,).
+
+    ``|F L| >= sigma_min |L|`` bounds how far contacts can reach (THEORY (3)).
+    """
+    return np.linalg.svd(np.asarray(F, dtype=float), compute_uv=False)[..., -1]
+
+
+def cauchy_from_first_piola(F: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Cauchy stress ``sigma = P F^T / det F`` (THEORY (11))."""
+    J = np.linalg.det(F)
+    return np.einsum("...iJ,...kJ->...ik", P, F) / J[..., None, None]
+
+
+def first_piola_from_cauchy(F: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """First Piola stress ``P = J sigma F^{-T}`` (THEORY (11))."""
+    J = np.linalg.det(F)
+    Finv = np.linalg.inv(F)
+    return J[..., None, None] * np.einsum("...ik,...Jk->...iJ", sigma, Finv)
+
+
+def cauchy_from_pressure(p6: np.ndarray, dimension: int) -> np.ndarray:
+    """Cauchy stress from a LAMMPS pressure vector ``[xx, yy, zz, xy, xz, yz]``.
+
+    LAMMPS reports pressure positive in compression, so ``sigma = -p``.
+    """
+    p6 = np.asarray(p6, dtype=float)
+    xx, yy, zz, xy, xz, yz = (p6[..., k] for k in range(6))
+    if dimension == 2:
+        rows = [[xx, xy], [xy, yy]]
+    else:
+        rows = [[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]
+    return -np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def rotate_first_piola(Q: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """``P(QF) = Q P(F)`` (objectivity, THEORY §3)."""
+    return np.einsum("...ia,...aJ->...iJ", Q, P)
+
+
+def rotate_tangent(Q: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """``A(QF)[i,J,k,L] = Q_ia Q_kb A(F)[a,J,b,L]`` (THEORY §3)."""
+    return np.einsum("...ia,...kb,...aJbL->...iJkL", Q, Q, A)
+
+
+def von_mises(sigma: np.ndarray) -> np.ndarray:
+    """von Mises equivalent stress of a 2D (plane) or 3D Cauchy stress.
+
+    In 2D the out-of-plane stress of the disc RVE is zero (no contact carries
+    it), so the 2x2 tensor is embedded with ``sigma_33 = 0``.
+    """
+    sigma = np.asarray(sigma, dtype=float)
+    if sigma.shape[-1] == 2:
+        full = np.zeros(sigma.shape[:-2] + (3, 3))
+        full[..., :2, :2] = sigma
+        sigma = full
+    dev = sigma - np.trace(sigma, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) / 3.0
+    return np.sqrt(1.5 * np.einsum("...ij,...ij->...", dev, dev))
+
+
+def qr_positive(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split ``M = Q h`` with Q orthogonal and h upper triangular, diag(h) > 0.
+
+    Used for the LAMMPS restricted-triclinic box ``F H = Q h`` (THEORY §4).
+    For ``det M > 0`` the factor Q is a proper rotation.
+    """
+    Q, h = np.linalg.qr(np.asarray(M, dtype=float))
+    s = np.sign(np.diagonal(h, axis1=-2, axis2=-1)).copy()
+    s[s == 0] = 1.0
+    Q = Q * s[..., None, :]
+    h = h * s[..., :, None]
+    return Q, h

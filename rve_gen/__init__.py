@@ -1,0 +1,1 @@
+"""RVE generation: grain size distributions, periodic packings, fabric."""
