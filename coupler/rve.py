@@ -222,5 +222,27 @@ def save_rve(rve: RVE, path: str | os.PathLike) -> Path:
 
 
 def example_rve_path() -> Path:
-    """Path of the small example RVE shipped with the package."""
+    """Path of the small example RVE shipped with the package (70 discs)."""
     return Path(__file__).parent / "data" / "example_rve.h5"
+
+
+def default_rve_path() -> Path:
+    """Path of the default RVE of the macro runs (the most uniform 700-disc RVE).
+
+    Built by ``twoscale rve sets`` and shipped with the package so that the
+    main job does not regenerate it; its metadata records how it was made.
+    """
+    return Path(__file__).parent / "data" / "default_rve.h5"
+
+
+def resolve_rve(name: str | os.PathLike) -> Path:
+    """Scene-file RVE names: ``"default"``, ``"example"`` or a file path."""
+    if str(name) == "default":
+        path = default_rve_path()
+    elif str(name) == "example":
+        path = example_rve_path()
+    else:
+        path = Path(name)
+    if not path.is_file():
+        raise InputError(f"RVE {str(name)!r}: no such file {path}")
+    return path
