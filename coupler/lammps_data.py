@@ -30,30 +30,29 @@ def write_lammps_data(rve: RVE, path: str | os.PathLike) -> Path:
     path = Path(path)
     d = rve.dimension
     Q, h = qr_positive(rve.cell)
-    X = rve.positions @ Q  # rows: Q^T x
+    X = (rve.positions @ Q).tolist()  # rows: Q^T x
     h3 = np.eye(3)
     h3[:d, :d] = h
-    if d == 2:
-        h3[2, 2] = 1.0
-    lo = np.array([0.0, 0.0, -0.5 if d == 2 else 0.0])
+    h3 = h3.tolist()  # plain floats: repr() round-trips them exactly
+    lo = [0.0, 0.0, -0.5 if d == 2 else 0.0]
+    diam = (2.0 * rve.radii).tolist()
     lines = [
         f"granular-twoscale RVE kn={rve.kn!r} dimension={d}",
         "",
         f"{rve.n_particles} atoms",
         "1 atom types",
         "",
-        f"{lo[0]!r} {lo[0] + h3[0, 0]!r} xlo xhi",
-        f"{lo[1]!r} {lo[1] + h3[1, 1]!r} ylo yhi",
-        f"{lo[2]!r} {lo[2] + h3[2, 2]!r} zlo zhi",
-        f"{h3[0, 1]!r} {h3[0, 2]!r} {h3[1, 2]!r} xy xz yz",
+        f"{lo[0]!r} {lo[0] + h3[0][0]!r} xlo xhi",
+        f"{lo[1]!r} {lo[1] + h3[1][1]!r} ylo yhi",
+        f"{lo[2]!r} {lo[2] + h3[2][2]!r} zlo zhi",
+        f"{h3[0][1]!r} {h3[0][2]!r} {h3[1][2]!r} xy xz yz",
         "",
         "Atoms # sphere",
         "",
     ]
     for k in range(rve.n_particles):
-        x = np.zeros(3)
-        x[:d] = X[k]
-        lines.append(f"{k + 1} 1 {2.0 * rve.radii[k]!r} 1.0 {x[0]!r} {x[1]!r} {x[2]!r}")
+        x = X[k] + [0.0] * (3 - d)
+        lines.append(f"{k + 1} 1 {diam[k]!r} 1.0 {x[0]!r} {x[1]!r} {x[2]!r}")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
     with os.fdopen(fd, "w") as f:
         f.write("\n".join(lines) + "\n")

@@ -20,9 +20,8 @@ def open_lammps(comm=None, *, screen: bool = False, log: str | None = None):
     ``mpi4py.MPI`` is imported first: it loads the ``libmpi.so.12`` that the
     LAMMPS wheel links against (LAMMPS-NOTES "Install and import").
     """
-    from mpi4py import MPI
-
     import lammps
+    from mpi4py import MPI
 
     args = ["-nocite"]
     args += [] if screen else ["-screen", "none"]
@@ -44,9 +43,7 @@ def render_template(name: str, **params) -> str:
     missing = needed - params.keys()
     unused = params.keys() - needed
     if missing or unused:
-        raise InputError(
-            f"template {name}.lmp: missing {sorted(missing)}, unused {sorted(unused)}"
-        )
+        raise InputError(f"template {name}.lmp: missing {sorted(missing)}, unused {sorted(unused)}")
 
     def sub(m):
         v = params[m.group(1)]

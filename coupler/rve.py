@@ -177,8 +177,11 @@ def load_rve(path: str | os.PathLike) -> RVE:
     if dimension not in (2, 3):
         _fail(str(path), f"attribute dimension must be 2 or 3, got {dimension}")
     if data["cell"].shape != (dimension, dimension):
-        _fail(str(path), f"/cell must have shape ({dimension},{dimension}) for dimension "
-              f"{dimension}, got {data['cell'].shape}")
+        _fail(
+            str(path),
+            f"/cell must have shape ({dimension},{dimension}) for dimension "
+            f"{dimension}, got {data['cell'].shape}",
+        )
     _validate(data["positions"], data["radii"], data["cell"], kn, source=str(path))
     return RVE(data["positions"], data["radii"], data["cell"], kn, meta)
 

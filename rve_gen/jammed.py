@@ -67,9 +67,19 @@ def jammed_packing(
         np.add.at(grad, pr[:, 1], -g)
         return 0.5 * float(np.sum(eps * eps)), grad.ravel()
 
-    res = minimize(energy, X0.ravel(), jac=True, method="L-BFGS-B",
-                   options={"maxiter": 20000, "ftol": 1e-16, "gtol": 1e-14, "maxcor": 20})
+    res = minimize(
+        energy,
+        X0.ravel(),
+        jac=True,
+        method="L-BFGS-B",
+        options={"maxiter": 20000, "ftol": 1e-16, "gtol": 1e-14, "maxcor": 20},
+    )
     X = np.mod(res.x.reshape(-1, 2), side)
     X[X >= side] -= side
-    return RVE(X, r, H, kn, {"generator": "rve_gen.jammed", "seed": seed,
-                             "target_packing_fraction": packing_fraction})
+    return RVE(
+        X,
+        r,
+        H,
+        kn,
+        {"generator": "rve_gen.jammed", "seed": seed, "target_packing_fraction": packing_fraction},
+    )

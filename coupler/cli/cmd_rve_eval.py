@@ -10,8 +10,12 @@ from coupler.rve import load_rve
 def register(groups) -> None:
     p = groups["rve"].add_parser("eval", help="evaluate W, P, A of an RVE under F (JSON)")
     p.add_argument("rve", help="RVE file (HDF5, or LAMMPS data with kn= in its title)")
-    p.add_argument("--F", required=True, metavar="F11,F12,F21,F22",
-                   help="deformation gradient, row-major (3D: nine values)")
+    p.add_argument(
+        "--F",
+        required=True,
+        metavar="F11,F12,F21,F22",
+        help="deformation gradient, row-major (3D: nine values)",
+    )
     add_engine_argument(p)
     p.add_argument("--no-tangent", action="store_true", help="skip the tangent A")
     p.set_defaults(run=run)

@@ -34,8 +34,9 @@ def parse_deformation(text: str, dimension: int) -> np.ndarray:
 
 
 def add_engine_argument(p, default: str = "native") -> None:
-    p.add_argument("--engine", choices=ENGINES, default=default,
-                   help=f"micro engine (default: {default})")
+    p.add_argument(
+        "--engine", choices=ENGINES, default=default, help=f"micro engine (default: {default})"
+    )
 
 
 def read_rve_argument(path: str) -> RVE:

@@ -55,10 +55,10 @@ def _kernel_2d(f, starts, counts, Lx, Ly, rsum, tangent, out):
         m0 = starts[c]
         w = min(CHUNK, M - m0)
         acc = np.zeros((n_acc, CHUNK))
-        a11 = f[0, m0:m0 + w]
-        a12 = f[1, m0:m0 + w]
-        a21 = f[2, m0:m0 + w]
-        a22 = f[3, m0:m0 + w]
+        a11 = f[0, m0 : m0 + w]
+        a12 = f[1, m0 : m0 + w]
+        a21 = f[2, m0 : m0 + w]
+        a22 = f[3, m0 : m0 + w]
         for k in range(counts[c]):
             X = Lx[k]
             Y = Ly[k]
@@ -239,12 +239,12 @@ class NativeEngine:
         Lx = np.ascontiguousarray(cand.branch[:, 0])
         Ly = np.ascontiguousarray(cand.branch[:, 1])
         _kernel_2d(f, starts, counts, Lx, Ly, cand.radius_sum, tangent, out)
-        P = out[_P11:_P22 + 1].T.reshape(M, 2, 2)
+        P = out[_P11 : _P22 + 1].T.reshape(M, 2, 2)
         G = Mt = None
         if tangent:
-            g = out[_G11:_G22 + 1].T  # 11 12 22
+            g = out[_G11 : _G22 + 1].T  # 11 12 22
             G = np.stack([g[:, [0, 1]], g[:, [1, 2]]], axis=1)
-            m = out[_M0:_M0 + 9].T.reshape(M, 3, 3)  # (ik) x (JL), sym pairs 11,12,22
+            m = out[_M0 : _M0 + 9].T.reshape(M, 3, 3)  # (ik) x (JL), sym pairs 11,12,22
             sym = np.array([[0, 1], [1, 2]])
             Mt = m[:, sym[:, :, None, None], sym[None, None, :, :]]
         return out[_W], out[_NC], P, G, Mt
@@ -257,6 +257,5 @@ class NativeEngine:
         P = np.zeros((M, d, d))
         G = np.zeros((M, d, d) if tangent else (1, 1, 1))
         Mt = np.zeros((M, d, d, d, d) if tangent else (1, 1, 1, 1, 1))
-        _kernel_generic(Fs, starts, counts, cand.branch, cand.radius_sum, tangent,
-                        W, NC, P, G, Mt)
+        _kernel_generic(Fs, starts, counts, cand.branch, cand.radius_sum, tangent, W, NC, P, G, Mt)
         return W, NC, P, (G if tangent else None), (Mt if tangent else None)

@@ -1,0 +1,198 @@
+"""The native kernel against THEORY (1)-(10): derivatives, symmetry, objectivity, closed forms."""
+
+import numpy as np
+import pytest
+from brute_force import brute_force_response
+
+from coupler.micro.native import NativeEngine
+from coupler.rve import RVE, example_rve_path, load_rve
+from coupler.tensors import rotate_first_piola, rotate_tangent
+
+
+def rotation(theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+@pytest.fixture(scope="module")
+def rve():
+    return load_rve(example_rve_path())
+
+
+@pytest.fixture(scope="module")
+def engine(rve):
+    return NativeEngine(rve)
+
+
+def random_F(rng, m, J_min=0.6):
+    """Random F: rotation x stretch, with det F down to J_min."""
+    out = []
+    while len(out) < m:
+        F = rotation(rng.uniform(-np.pi, np.pi)) @ (np.eye(2) + 0.15 * rng.standard_normal((2, 2)))
+        if J_min <= np.linalg.det(F) <= 1.05:
+            out.append(F)
+    return np.array(out)
+
+
+def rel(a, b):
+    return np.max(np.abs(a - b)) / np.max(np.abs(b))
+
+
+def test_matches_brute_force_on_random_F_to_round_off(rve, engine):
+    rng = np.random.default_rng(1)
+    F = random_F(rng, 6)
+    F = np.concatenate([F, [np.diag([1.0, 0.6]), rotation(np.pi / 2) @ np.diag([0.8, 0.75])]])
+    res = engine.evaluate(F)
+    for m in range(len(F)):
+        W, P, A, n = brute_force_response(rve.positions, rve.radii, rve.cell, rve.kn, F[m], 1)
+        assert res.contacts[m] == n
+        assert abs(res.energy[m] - W) <= 1e-12 * W
+        assert rel(res.first_piola[m], P) <= 1e-12
+        assert rel(res.tangent[m], A) <= 1e-12
+
+
+def test_first_piola_is_derivative_of_energy(engine):
+    F0 = np.array([[0.97, 0.03], [-0.02, 0.98]])
+    h = 1e-7
+    P = engine.evaluate(F0, tangent=False).first_piola[0]
+    fd = np.zeros((2, 2))
+    for k in range(2):
+        for L in range(2):
+            dF = np.zeros((2, 2))
+            dF[k, L] = h
+            Wp, Wm = engine.evaluate(np.stack([F0 + dF, F0 - dF]), tangent=False).energy
+            fd[k, L] = (Wp - Wm) / (2 * h)
+    assert rel(fd, P) < 1e-6
+
+
+def test_tangent_is_derivative_of_first_piola(engine):
+    F0 = np.array([[0.96, 0.05], [0.01, 0.99]])
+    h = 1e-7
+    res0 = engine.evaluate(F0)
+    assert res0.contacts[0] > 0
+    fd = np.zeros((2, 2, 2, 2))
+    for k in range(2):
+        for L in range(2):
+            dF = np.zeros((2, 2))
+            dF[k, L] = h
+            Pp, Pm = engine.evaluate(np.stack([F0 + dF, F0 - dF]), tangent=False).first_piola
+            fd[:, :, k, L] = (Pp - Pm) / (2 * h)
+    assert rel(fd, res0.tangent[0]) < 1e-6
+
+
+def test_tangent_has_major_symmetry(engine):
+    A = engine.evaluate(random_F(np.random.default_rng(2), 5)).tangent
+    assert np.max(np.abs(A - A.transpose(0, 3, 4, 1, 2))) <= 1e-13 * np.max(np.abs(A))
+
+
+def test_objectivity_under_random_rotations(engine):
+    rng = np.random.default_rng(3)
+    F = random_F(rng, 4)
+    Q = np.array([rotation(t) for t in rng.uniform(-np.pi, np.pi, 4)])
+    base = engine.evaluate(F)
+    rot = engine.evaluate(np.einsum("mij,mjk->mik", Q, F))
+    assert np.array_equal(rot.contacts, base.contacts)
+    np.testing.assert_allclose(rot.energy, base.energy, rtol=1e-12)
+    assert rel(rot.first_piola, rotate_first_piola(Q, base.first_piola)) < 1e-12
+    assert rel(rot.tangent, rotate_tangent(Q, base.tangent)) < 1e-12
+
+
+def triangular_lattice(nx, ny, a, R, kn):
+    X = [((i + 0.5 * (j % 2)) * a, j * a * np.sqrt(3) / 2) for j in range(ny) for i in range(nx)]
+    H = np.diag([nx * a, ny * a * np.sqrt(3) / 2])
+    return RVE(np.array(X), np.full(nx * ny, R), H, kn)
+
+
+@pytest.mark.parametrize("lam", [0.99, 0.995])
+def test_triangular_lattice_closed_form(lam):
+    a, R, kn = 1.0, 0.5, 3.0
+    rve = triangular_lattice(4, 4, a, R, kn)
+    res = NativeEngine(rve).evaluate(lam * np.eye(2))
+    eps = 2 * R - lam * a
+    d = np.eye(2)
+    P_exact = -(np.sqrt(3) * kn * eps / a) * d
+    A_exact = (kn / np.sqrt(3)) * (
+        (3 * R / (2 * lam * a))
+        * (
+            np.einsum("ik,JL->iJkL", d, d)
+            + np.einsum("iJ,kL->iJkL", d, d)
+            + np.einsum("iL,kJ->iJkL", d, d)
+        )
+        - (3 * eps / (lam * a)) * np.einsum("ik,JL->iJkL", d, d)
+    )
+    assert res.contacts[0] == 3 * 16
+    assert rel(res.first_piola[0], P_exact) < 1e-13
+    assert rel(res.tangent[0], A_exact) < 1e-13
+
+
+def test_self_image_contacts_in_a_tiny_cell():
+    # two particles in a cell smaller than their diameters: each touches its own images
+    H = np.array([[1.0, 0.3], [0.0, 0.9]])
+    X = np.array([[0.1, 0.2], [0.6, 0.5]])
+    r = np.array([0.55, 0.48])
+    rve = RVE(X, r, H, 2.0)
+    F = np.array([[0.9, 0.1], [-0.05, 0.95]])
+    res = NativeEngine(rve).evaluate(F)
+    W, P, A, n = brute_force_response(X, r, H, 2.0, F, images=4)
+    cs = NativeEngine(rve).contacts(F)
+    assert np.any(cs.i == cs.j)  # self-image contacts are present
+    assert res.contacts[0] == n == len(cs)
+    assert abs(res.energy[0] - W) <= 1e-12 * W
+    assert rel(res.first_piola[0], P) < 1e-12
+    assert rel(res.tangent[0], A) < 1e-12
+
+
+def test_tension_that_opens_every_contact_gives_exact_zeros(engine):
+    res = engine.evaluate(np.array([[1.2, 0.0], [0.0, 1.2]]))
+    assert res.contacts[0] == 0
+    assert res.energy[0] == 0.0
+    assert not np.any(res.first_piola) and not np.any(res.tangent)
+
+
+def test_3d_random_spheres_match_brute_force():
+    rng = np.random.default_rng(4)
+    H = np.array([[2.0, 0.2, 0.1], [0.0, 1.8, -0.1], [0.0, 0.0, 1.9]])
+    X = rng.random((12, 3)) @ H.T
+    r = rng.uniform(0.35, 0.5, 12)
+    rve = RVE(X, r, H, 5.0)
+    F = np.array([[0.95, 0.05, 0.0], [0.0, 0.97, 0.02], [0.03, 0.0, 0.93]])
+    res = NativeEngine(rve).evaluate(F)
+    W, P, A, n = brute_force_response(X, r, H, 5.0, F, images=1)
+    assert n > 10 and res.contacts[0] == n
+    assert abs(res.energy[0] - W) <= 1e-12 * W
+    assert rel(res.first_piola[0], P) < 1e-12
+    assert rel(res.tangent[0], A) < 1e-12
+    assert np.max(np.abs(res.tangent - res.tangent.transpose(0, 3, 4, 1, 2))) < 1e-12 * np.max(
+        np.abs(res.tangent)
+    )
+
+
+def test_simd_and_generic_kernels_agree(rve):
+    F = random_F(np.random.default_rng(5), 70)
+    a = NativeEngine(rve).evaluate(F)
+    b = NativeEngine(rve, kernel="generic").evaluate(F)
+    assert np.array_equal(a.contacts, b.contacts)
+    assert rel(a.first_piola, b.first_piola) < 1e-14
+    assert rel(a.tangent, b.tangent) < 1e-14
+
+
+def test_evaluation_is_a_pure_function_of_F(rve):
+    rng = np.random.default_rng(6)
+    F = random_F(rng, 100, J_min=0.8)
+    fresh = NativeEngine(rve).evaluate(F[:1])
+    engine = NativeEngine(rve)
+    engine.evaluate(F[1:])  # another batch first, with its own candidate list
+    engine.evaluate(np.diag([0.6, 1.0]))  # forces a larger candidate list
+    again = engine.evaluate(F)  # F[0] now inside a batch of 100
+    assert again.energy[0] == fresh.energy[0]
+    assert np.array_equal(again.first_piola[0], fresh.first_piola[0])
+    assert np.array_equal(again.tangent[0], fresh.tangent[0])
+
+
+def test_stress_only_call_skips_tangent_and_matches(engine):
+    F = random_F(np.random.default_rng(7), 3)
+    s = engine.evaluate(F, tangent=False)
+    t = engine.evaluate(F, tangent=True)
+    assert s.tangent is None
+    assert np.array_equal(s.first_piola, t.first_piola)
+    assert np.array_equal(s.energy, t.energy)

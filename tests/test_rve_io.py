@@ -1,0 +1,123 @@
+"""The RVE data model: HDF5 layout, LAMMPS data files, validation of bad files."""
+
+import h5py
+import numpy as np
+import pytest
+
+from coupler.errors import InputError
+from coupler.lammps_data import read_lammps_data, write_lammps_data
+from coupler.rve import RVE, example_rve_path, load_rve, save_rve
+
+
+@pytest.fixture()
+def rve():
+    return load_rve(example_rve_path())
+
+
+def write_h5(path, positions, radii, cell, kn=1.0, dimension=2, drop=()):
+    with h5py.File(path, "w") as f:
+        for name, v in (("positions", positions), ("radii", radii), ("cell", cell)):
+            if name not in drop:
+                f[name] = v
+        if "kn" not in drop:
+            f.attrs["kn"] = kn
+        if "dimension" not in drop:
+            f.attrs["dimension"] = dimension
+
+
+GOOD = dict(positions=[[0.1, 0.1], [0.5, 0.5]], radii=[0.2, 0.2], cell=np.eye(2))
+
+
+def test_hdf5_round_trip_is_exact_and_keeps_metadata(rve, tmp_path):
+    out = save_rve(RVE(rve.positions, rve.radii, rve.cell, rve.kn, {"seed": 7}), tmp_path / "a.h5")
+    back = load_rve(out)
+    assert np.array_equal(back.positions, rve.positions)
+    assert np.array_equal(back.radii, rve.radii)
+    assert np.array_equal(back.cell, rve.cell)
+    assert back.kn == rve.kn and back.dimension == 2 and back.metadata["seed"] == 7
+    with h5py.File(out) as f:
+        assert f["cell"].shape == (2, 2) and f.attrs["dimension"] == 2
+
+
+def test_saving_twice_gives_identical_bytes(rve, tmp_path):
+    a = save_rve(rve, tmp_path / "a.h5").read_bytes()
+    b = save_rve(rve, tmp_path / "b.h5").read_bytes()
+    assert a == b
+
+
+def test_lammps_data_round_trip(rve, tmp_path):
+    path = write_lammps_data(rve, tmp_path / "rve.data")
+    back = read_lammps_data(path)
+    np.testing.assert_allclose(back.positions, rve.positions, rtol=0, atol=1e-15)
+    assert np.array_equal(back.radii, rve.radii) and back.kn == rve.kn
+    assert np.array_equal(back.cell, rve.cell)
+    assert load_rve(path).n_particles == rve.n_particles
+
+
+def test_lammps_data_of_a_general_cell_is_rotated_to_upper_triangular(tmp_path):
+    H = np.array([[1.0, 0.2], [0.3, 1.1]])
+    X = np.array([[0.2, 0.3], [0.7, 0.9]]) @ H.T
+    rve = RVE(X, [0.1, 0.2], H, 3.0)
+    back = read_lammps_data(write_lammps_data(rve, tmp_path / "g.data"))
+    assert back.cell[1, 0] == 0.0
+    assert np.isclose(abs(np.linalg.det(back.cell)), rve.volume)
+    dist = lambda Y: np.linalg.norm(Y[1] - Y[0])  # noqa: E731
+    assert np.isclose(dist(back.positions), dist(rve.positions))
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (dict(drop=("positions",)), "missing dataset /positions"),
+        (dict(drop=("radii",)), "missing dataset /radii"),
+        (dict(drop=("kn",)), "missing attribute kn"),
+        (dict(drop=("dimension",)), "missing attribute dimension"),
+        (dict(radii=[0.2, -0.1]), "radii must be > 0"),
+        (dict(radii=[0.2, 0.2, 0.2]), "radii must have shape"),
+        (dict(positions=[[0.1, np.nan], [0.5, 0.5]]), "positions contains NaN"),
+        (dict(positions=[[0.1, 0.1, 0.1], [0.5, 0.5, 0.5]]), "positions must have shape"),
+        (dict(cell=[[1.0, 2.0], [0.5, 1.0]]), "cell is singular"),
+        (dict(cell=np.eye(3)), "/cell must have shape"),
+        (dict(positions=[[0.1, 0.1], [1.5, 0.5]]), "lies outside the cell"),
+        (dict(kn=-1.0), "kn must be a positive"),
+        (dict(dimension=4), "dimension must be 2 or 3"),
+    ],
+)
+def test_bad_hdf5_files_give_one_line_errors_naming_the_field(tmp_path, change, message):
+    args = {**GOOD, **change}
+    path = tmp_path / "bad.h5"
+    write_h5(
+        path,
+        args["positions"],
+        args["radii"],
+        args["cell"],
+        args.get("kn", 1.0),
+        args.get("dimension", 2),
+        args.get("drop", ()),
+    )
+    with pytest.raises(InputError) as err:
+        load_rve(path)
+    text = str(err.value)
+    assert message in text and str(path) in text and "\n" not in text
+
+
+def test_unreadable_and_missing_files(tmp_path):
+    junk = tmp_path / "junk.h5"
+    junk.write_text("not hdf5")
+    with pytest.raises(InputError, match="not a readable HDF5 file"):
+        load_rve(junk)
+    with pytest.raises(InputError, match="no such file"):
+        load_rve(tmp_path / "absent.h5")
+
+
+def test_bad_lammps_data_files(tmp_path):
+    p = tmp_path / "bad.data"
+    p.write_text("title without stiffness\n\n2 atoms\n0 1 xlo xhi\n0 1 ylo yhi\n")
+    with pytest.raises(InputError, match="kn not given"):
+        read_lammps_data(p)
+    p.write_text(
+        "t kn=1 dimension=2\n\n2 atoms\n0 1 xlo xhi\n0 1 ylo yhi\n\nAtoms # sphere\n\n"
+        "1 1 0.2 1.0 0.1 0.1 0.0\n"
+    )
+    with pytest.raises(InputError, match="header says 2 atoms"):
+        read_lammps_data(p)
