@@ -1,0 +1,17 @@
+"""The macro scale: a total-Lagrangian Q1 finite-strain solver (THEORY §5).
+
+The solver knows meshes, Gauss-point gradients, loads, a rigid footing and
+Newton's method; the material law is any object with
+``evaluate(F, tangent=True)`` (a :class:`coupler.micro.MicroEngine`).  It
+never imports LAMMPS.
+
+Modules
+-------
+mesh        the slope geometry of THEORY §6 as structured Q1 blocks
+kinematics  Gauss-point gradients and F = I + grad u
+assembly    residual and consistent tangent from one batched engine call
+loads       gravity, confining traction P(I) N
+footing     the rigid strip footing (exact finite rotation)
+system      unknowns, constraints and the reduced residual / tangent
+newton      Newton with the relative energy norm, line search, load stepping
+"""

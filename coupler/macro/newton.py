@@ -1,0 +1,135 @@
+"""Newton's method with the relative energy norm, a line search and step cutting.
+
+Convergence measure (THEORY §5, the paper's Table 2): with the Newton
+correction Δz_k solved from the residual R_k,
+
+    e_k = |Δz_k · R_k| / |Δz_1 · R_1|,     e_1 = 1.
+
+A step has converged when ``e_k <= tolerance`` (default 1e-20, the paper
+iterates to about 1e-26), or when ``e_k <= floor`` (default 1e-14) and no
+longer decreases: round-off has been reached.  After convergence the
+correction is applied and the state re-evaluated once (its response
+starts the next load step, so each iteration costs one engine call).
+
+Line search: a full step is taken unless it makes det F <= 0 somewhere or
+the directional derivative ``|Δz · R(z + α Δz)|`` exceeds ``|Δz · R(z)|``;
+then α is halved (at most ``halvings`` times).  If Newton still fails, the
+load increment is cut in half (at most ``max_cuts`` times per step) and the
+remainder retried from the last converged state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from coupler.errors import ConvergenceError
+from coupler.macro.system import InadmissibleState, LoadState, MacroSystem, State
+
+
+@dataclass(frozen=True)
+class NewtonSettings:
+    """Tolerances and limits of :func:`newton_solve` and :func:`solve_increment`."""
+
+    tolerance: float = 1e-20
+    floor: float = 1e-14
+    max_iterations: int = 20
+    halvings: int = 5
+    max_cuts: int = 8
+    divergence: float = 1e8
+
+
+@dataclass
+class IncrementResult:
+    """A converged load increment.
+
+    ``energy_norm`` is the e_k history of the last (sub-)increment, the one
+    that ended at the target load; ``attempts`` holds every attempt's
+    history (failed ones included) and ``alphas`` the line-search factors.
+    """
+
+    state: State
+    energy_norm: list
+    cuts: int = 0
+    attempts: list = field(default_factory=list)
+    alphas: list = field(default_factory=list)
+
+
+def _solve(system: MacroSystem, state: State) -> np.ndarray:
+    import time
+
+    t0 = time.perf_counter()
+    with np.errstate(all="ignore"):
+        dz = spla.spsolve(state.K.tocsc(), -state.R)
+    system.timings["solve"] += time.perf_counter() - t0
+    if not np.all(np.isfinite(dz)):
+        raise ConvergenceError("singular tangent")
+    return dz
+
+
+def _line_search(system, state, dz, g0, settings, alphas) -> State:
+    alpha = 1.0
+    for _ in range(settings.halvings + 1):
+        try:
+            trial = system.evaluate(state.z + alpha * dz, state.load)
+        except InadmissibleState:
+            alpha *= 0.5
+            continue
+        if abs(dz @ trial.R) <= abs(g0):
+            alphas.append(alpha)
+            return trial
+        alpha *= 0.5
+    raise ConvergenceError("line search failed")
+
+
+def newton_solve(
+    system: MacroSystem, state: State, settings: NewtonSettings, history: list, alphas: list
+) -> State:
+    """Iterate from ``state`` (already assembled at the target load) to equilibrium.
+
+    ``history`` receives e_k of every iteration.  Raises ConvergenceError.
+    """
+    e1 = None
+    for k in range(settings.max_iterations):
+        dz = _solve(system, state)
+        g0 = float(dz @ state.R)
+        if e1 is None:
+            e1 = abs(g0)
+            if e1 == 0.0:
+                history.append(0.0)
+                return state
+        e = abs(g0) / e1
+        history.append(e)
+        if not e < settings.divergence:
+            raise ConvergenceError(f"diverged (e = {e:.3g})")
+        stalled = k > 0 and e <= settings.floor and e >= history[-2]
+        if e <= settings.tolerance or stalled:
+            return system.evaluate(state.z + dz, state.load)
+        state = _line_search(system, state, dz, g0, settings, alphas)
+    raise ConvergenceError(f"no convergence in {settings.max_iterations} iterations")
+
+
+def solve_increment(
+    system: MacroSystem, state: State, target: LoadState, settings: NewtonSettings
+) -> IncrementResult:
+    """Go from the converged ``state`` to ``target``, cutting the increment on failure."""
+    start, goal = state.load, target
+    attempts, alphas, cuts = [], [], 0
+    while True:
+        history = []
+        try:
+            trial = system.assemble(state.response, goal)
+            new = newton_solve(system, trial, settings, history, alphas)
+        except ConvergenceError as exc:
+            attempts.append(history)
+            cuts += 1
+            if cuts > settings.max_cuts:
+                raise ConvergenceError(f"load {target}: {exc} after {cuts - 1} cuts") from exc
+            goal = start.towards(goal, 0.5)
+            continue
+        attempts.append(history)
+        if goal == target:
+            return IncrementResult(new, history, cuts, attempts, alphas)
+        state, start, goal = new, goal, target
