@@ -36,7 +36,7 @@ from coupler.tensors import as_deformation_batch, smallest_singular_value
 
 CHUNK = 32
 
-# accumulator rows of the 2D kernel
+# accumulator rows of the 2D kernels
 _W, _NC, _P11, _P12, _P21, _P22 = range(6)
 _G11, _G12, _G22 = 6, 7, 8
 # M rows: (ik) in {11, 12, 22} x (JL) in {11, 12, 22}
@@ -44,68 +44,90 @@ _M0 = 9
 _N_ACC2_STRESS = 6
 _N_ACC2 = 18
 
+# error_model="numpy": no Python zero-division checks, which would block SIMD
+_JIT = dict(parallel=True, cache=True, error_model="numpy")
 
-@njit(parallel=True, cache=True)
-def _kernel_2d(f, starts, counts, Lx, Ly, rsum, tangent, out):
-    """2D sums for chunks of sorted Gauss points; ``f`` is (4, M): f11, f12, f21, f22."""
-    n_chunks = len(starts)
+
+@njit(inline="always", error_model="numpy")
+def _contact_2d(a11, a12, a21, a22, X, Y, rs):
+    """Overlap (masked), normal and 1/|l| of one candidate under one F (THEORY (3)-(5))."""
+    lx = a11 * X + a12 * Y
+    ly = a21 * X + a22 * Y
+    dist = np.sqrt(lx * lx + ly * ly)
+    eps = rs - dist
+    h = 1.0 if eps >= 0.0 else 0.0
+    inv = 1.0 / dist
+    return h, h * eps, lx * inv, ly * inv, inv
+
+
+@njit(**_JIT)
+def _stress_2d(f, starts, counts, Lx, Ly, rsum, out):
+    """W, contact count and P for chunks of sorted Gauss points; ``f`` is (4, M)."""
     M = f.shape[1]
-    n_acc = out.shape[0]
-    for c in prange(n_chunks):
+    for c in prange(len(starts)):
         m0 = starts[c]
         w = min(CHUNK, M - m0)
-        acc = np.zeros((n_acc, CHUNK))
-        a11 = f[0, m0 : m0 + w]
-        a12 = f[1, m0 : m0 + w]
-        a21 = f[2, m0 : m0 + w]
-        a22 = f[3, m0 : m0 + w]
+        acc = np.zeros((_N_ACC2_STRESS, CHUNK))
+        aW, aN, p11, p12, p21, p22 = acc[0], acc[1], acc[2], acc[3], acc[4], acc[5]
+        a11, a12 = f[0, m0 : m0 + w], f[1, m0 : m0 + w]
+        a21, a22 = f[2, m0 : m0 + w], f[3, m0 : m0 + w]
         for k in range(counts[c]):
-            X = Lx[k]
-            Y = Ly[k]
-            rs = rsum[k]
-            XX = X * X
-            XY = X * Y
-            YY = Y * Y
+            X, Y, rs = Lx[k], Ly[k], rsum[k]
             for q in range(w):
-                lx = a11[q] * X + a12[q] * Y
-                ly = a21[q] * X + a22[q] * Y
-                dist = np.sqrt(lx * lx + ly * ly)
-                eps = rs - dist
-                h = 1.0 if eps >= 0.0 else 0.0
-                he = h * eps
-                inv = 1.0 / dist
-                nx = lx * inv
-                ny = ly * inv
-                acc[_W, q] += 0.5 * he * eps
-                acc[_NC, q] += h
-                acc[_P11, q] -= he * nx * X
-                acc[_P12, q] -= he * nx * Y
-                acc[_P21, q] -= he * ny * X
-                acc[_P22, q] -= he * ny * Y
-                if tangent:
-                    g = he * inv
-                    acc[_G11, q] -= g * XX
-                    acc[_G12, q] -= g * XY
-                    acc[_G22, q] -= g * YY
-                    b = h * rs * inv
-                    bxx = b * nx * nx
-                    bxy = b * nx * ny
-                    byy = b * ny * ny
-                    acc[_M0 + 0, q] += bxx * XX
-                    acc[_M0 + 1, q] += bxx * XY
-                    acc[_M0 + 2, q] += bxx * YY
-                    acc[_M0 + 3, q] += bxy * XX
-                    acc[_M0 + 4, q] += bxy * XY
-                    acc[_M0 + 5, q] += bxy * YY
-                    acc[_M0 + 6, q] += byy * XX
-                    acc[_M0 + 7, q] += byy * XY
-                    acc[_M0 + 8, q] += byy * YY
-        for a in range(n_acc):
-            for q in range(w):
-                out[a, m0 + q] = acc[a, q]
+                h, he, nx, ny, inv = _contact_2d(a11[q], a12[q], a21[q], a22[q], X, Y, rs)
+                aW[q] += 0.5 * he * he
+                aN[q] += h
+                p11[q] -= he * nx * X
+                p12[q] -= he * nx * Y
+                p21[q] -= he * ny * X
+                p22[q] -= he * ny * Y
+        out[:, m0 : m0 + w] = acc[:, :w]
 
 
-@njit(parallel=True, cache=True)
+@njit(**_JIT)
+def _tangent_2d(f, starts, counts, Lx, Ly, rsum, out):
+    """As ``_stress_2d`` plus the tangent sums G (3 rows) and M (9 rows)."""
+    M = f.shape[1]
+    for c in prange(len(starts)):
+        m0 = starts[c]
+        w = min(CHUNK, M - m0)
+        acc = np.zeros((_N_ACC2, CHUNK))
+        aW, aN, p11, p12, p21, p22 = acc[0], acc[1], acc[2], acc[3], acc[4], acc[5]
+        g11, g12, g22 = acc[6], acc[7], acc[8]
+        m11, m12, m13, m21, m22, m23 = acc[9], acc[10], acc[11], acc[12], acc[13], acc[14]
+        m31, m32, m33 = acc[15], acc[16], acc[17]
+        a11, a12 = f[0, m0 : m0 + w], f[1, m0 : m0 + w]
+        a21, a22 = f[2, m0 : m0 + w], f[3, m0 : m0 + w]
+        for k in range(counts[c]):
+            X, Y, rs = Lx[k], Ly[k], rsum[k]
+            XX, XY, YY = X * X, X * Y, Y * Y
+            for q in range(w):
+                h, he, nx, ny, inv = _contact_2d(a11[q], a12[q], a21[q], a22[q], X, Y, rs)
+                aW[q] += 0.5 * he * he
+                aN[q] += h
+                p11[q] -= he * nx * X
+                p12[q] -= he * nx * Y
+                p21[q] -= he * ny * X
+                p22[q] -= he * ny * Y
+                g = he * inv
+                g11[q] -= g * XX
+                g12[q] -= g * XY
+                g22[q] -= g * YY
+                b = h * rs * inv
+                bxx, bxy, byy = b * nx * nx, b * nx * ny, b * ny * ny
+                m11[q] += bxx * XX
+                m12[q] += bxx * XY
+                m13[q] += bxx * YY
+                m21[q] += bxy * XX
+                m22[q] += bxy * XY
+                m23[q] += bxy * YY
+                m31[q] += byy * XX
+                m32[q] += byy * XY
+                m33[q] += byy * YY
+        out[:, m0 : m0 + w] = acc[:, :w]
+
+
+@njit(**_JIT)
 def _kernel_generic(F, starts, counts, L, rsum, tangent, W, NC, P, G, Mt):
     """Any dimension d: full (unsymmetrised) sums; used for 3D and as a 2D cross-check."""
     n_chunks = len(starts)
@@ -238,7 +260,8 @@ class NativeEngine:
         out = np.zeros((_N_ACC2 if tangent else _N_ACC2_STRESS, M))
         Lx = np.ascontiguousarray(cand.branch[:, 0])
         Ly = np.ascontiguousarray(cand.branch[:, 1])
-        _kernel_2d(f, starts, counts, Lx, Ly, cand.radius_sum, tangent, out)
+        kernel = _tangent_2d if tangent else _stress_2d
+        kernel(f, starts, counts, Lx, Ly, cand.radius_sum, out)
         P = out[_P11 : _P22 + 1].T.reshape(M, 2, 2)
         G = Mt = None
         if tangent:

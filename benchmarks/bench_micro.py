@@ -1,0 +1,101 @@
+"""Micro-engine cost per Gauss point: one JSON object per line.
+
+    python benchmarks/bench_micro.py [--engines native,lammps] [--sizes 70,350,700,2800]
+                                     [--batches 1,1520] [--repeats 5]
+
+Keys: engine, dimension, particles, batch, us_per_gp_stress, us_per_gp_tangent
+(microseconds per Gauss point, best of ``--repeats``), plus candidates (the
+native engine's candidate-list length) and contacts_per_particle.
+
+RVEs: the LAMMPS generator (``rve_gen.packing.generate_rve``) when it is
+available, else the jammed packings of ``rve_gen.jammed``; both give dense
+packings with about two contacts per particle.  The batch imitates the slope:
+F = R (I + G) with G ~ N(0, 0.02^2) per entry, rotations up to 5 degrees,
+and one Gauss point in twenty compressed to sigma_min(F) = 0.8.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from coupler.micro import make_engine
+from coupler.tensors import smallest_singular_value
+
+
+def make_rve(n: int, seed: int = 1):
+    try:
+        from rve_gen.packing import generate_rve
+    except ImportError:
+        from rve_gen.jammed import jammed_packing
+
+        return jammed_packing(n, seed=seed, kn=2.8e7, side=np.sqrt(n) * 1e-3)
+    return generate_rve(n, seed=seed)
+
+
+def slope_like_batch(m: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    G = 0.02 * rng.standard_normal((m, 2, 2))
+    F = np.eye(2) + G
+    th = np.radians(rng.uniform(-5, 5, m))
+    R = np.stack(
+        [np.stack([np.cos(th), -np.sin(th)], -1), np.stack([np.sin(th), np.cos(th)], -1)], -2
+    )
+    F = np.einsum("mij,mjk->mik", R, F)
+    squeeze = np.arange(m) % 20 == 19
+    F[squeeze] = np.einsum("mij,jk->mik", R[squeeze], np.diag([1.0, 0.8]))
+    return F
+
+
+def best_time(fn, repeats: int) -> float:
+    fn()  # warm-up (JIT, candidate list)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def bench(engine_name, rve, batch, repeats):
+    F = slope_like_batch(batch)
+    with make_engine(engine_name, rve) as engine:
+        t_s = best_time(lambda: engine.evaluate(F, tangent=False), repeats)
+        t_a = best_time(lambda: engine.evaluate(F, tangent=True), repeats)
+        res = engine.evaluate(F[:1], tangent=False)
+        row = {
+            "engine": engine_name,
+            "dimension": rve.dimension,
+            "particles": rve.n_particles,
+            "batch": batch,
+            "us_per_gp_stress": 1e6 * t_s / batch,
+            "us_per_gp_tangent": 1e6 * t_a / batch,
+            "contacts_per_particle": float(res.contacts[0]) / rve.n_particles,
+            "sigma_min": float(smallest_singular_value(F).min()),
+        }
+        cand = getattr(engine, "_candidates", None)
+        if cand is not None:
+            row["candidates"] = len(cand)
+    return row
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--engines", default="native")
+    p.add_argument("--sizes", default="70,350,700,2800")
+    p.add_argument("--batches", default="1,1520")
+    p.add_argument("--repeats", type=int, default=5)
+    a = p.parse_args(argv)
+    for n in (int(s) for s in a.sizes.split(",")):
+        rve = make_rve(n)
+        for engine in a.engines.split(","):
+            for batch in (int(b) for b in a.batches.split(",")):
+                reps = a.repeats if engine == "native" or batch == 1 else max(1, a.repeats // 5)
+                print(json.dumps(bench(engine, rve, batch, reps)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
