@@ -52,8 +52,17 @@ def smallest_singular_value(F: np.ndarray) -> np.ndarray:
     """sigma_min(F) per deformation gradient, shape (M,).
 
     ``|F L| >= sigma_min |L|`` bounds how far contacts can reach (THEORY (3)).
+    In 2D the closed form ``sigma_max = sqrt((|F|^2 + sqrt(|F|^4 - 4 J^2)) / 2)``,
+    ``sigma_min = |J| / sigma_max`` (no cancellation) replaces a batched SVD.
     """
-    return np.linalg.svd(np.asarray(F, dtype=float), compute_uv=False)[..., -1]
+    F = np.asarray(F, dtype=float)
+    if F.shape[-2:] != (2, 2):
+        return np.linalg.svd(F, compute_uv=False)[..., -1]
+    J = np.abs(F[..., 0, 0] * F[..., 1, 1] - F[..., 0, 1] * F[..., 1, 0])
+    f2 = np.sum(F * F, axis=(-2, -1))
+    smax = np.sqrt(0.5 * (f2 + np.sqrt(np.maximum(f2 * f2 - 4.0 * J * J, 0.0))))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(smax > 0.0, J / smax, 0.0)
 
 
 def cauchy_from_first_piola(F: np.ndarray, P: np.ndarray) -> np.ndarray:
