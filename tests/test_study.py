@@ -1,0 +1,228 @@
+"""The RVE study workflow, the job-array task runner and the merge (small sets, fast)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from coupler.cli import main
+from coupler.errors import InputError
+from coupler.micro import make_engine
+from coupler.rve import load_rve, save_rve
+from rve_gen.jammed import jammed_packing
+from workflows import study, tasks
+from workflows.tasks import Task, TaskResult
+
+SIZES = (24, 32)
+PER_SET = 2
+INCREMENTS = 6
+
+
+@pytest.fixture(scope="module")
+def sets_dir(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("sets")
+    for n in SIZES:
+        for k in range(PER_SET):
+            save_rve(jammed_packing(n, seed=k, kn=2.8e7), d / f"n{n}_{k}.h5")
+    return d
+
+
+def _prepared(tmp_path, sets_dir, engine="native") -> tuple[Path, list[Task]]:
+    out = tmp_path / "study"
+    return out, study.prepare(out, sets_dir, engine=engine, increments=INCREMENTS)
+
+
+def _count_calls(task: Task, calls: list) -> TaskResult:
+    calls.append(task.key)
+    return TaskResult({"x": np.arange(3.0)}, {"note": "test"})
+
+
+# ------------------------------------------------------------ load paths
+
+
+def test_load_paths_span_the_documented_range():
+    for name, end in (("compression_11", 0.9), ("compression_22", 0.9)):
+        x, F = study.LOAD_CASES[name].path(10)
+        i = study.LOAD_CASES[name].component[0]
+        assert x[0] == 1.0 and x[-1] == pytest.approx(end) and len(x) == 11
+        expected = np.eye(2)
+        expected[i, i] = end
+        np.testing.assert_allclose(F[-1], expected)
+    for name, (i, J) in (("shear_12", (0, 1)), ("shear_21", (1, 0))):
+        x, F = study.LOAD_CASES[name].path(10)
+        expected = np.eye(2)
+        expected[i, J] = 0.1
+        np.testing.assert_allclose(F[-1], expected)
+        np.testing.assert_allclose(np.linalg.det(F), 1.0)  # simple shear is isochoric
+
+
+def test_stress_curves_reproduce_engine_values_at_the_same_F(tmp_path, sets_dir):
+    out, task_list = _prepared(tmp_path, sets_dir)
+    assert len(task_list) == len(SIZES) * PER_SET * len(study.LOAD_CASES)
+    picks = [k for k, t in enumerate(task_list) if t.params["index"] == 1]
+    study.run_tasks(out, picks)
+    for k in picks:
+        t = task_list[k]
+        a = tasks.read_result_h5(tasks.result_path(out, t)).arrays
+        rve = load_rve(t.params["rve"])
+        with make_engine("native", rve) as eng:
+            for F, P, sig in zip(a["F"], a["first_piola"], a["cauchy"], strict=True):
+                P_ref = eng.evaluate(F, tangent=False).first_piola[0]  # one F at a time
+                np.testing.assert_allclose(P, P_ref, rtol=1e-12, atol=1e-9)
+                sig_ref = P_ref @ F.T / np.linalg.det(F)  # THEORY (11)
+                np.testing.assert_allclose(sig, sig_ref, rtol=1e-12, atol=1e-9)
+        assert np.all(a["cauchy"][-1][[0, 1], [0, 1]] < 0.0)  # compressed or sheared: sigma < 0
+
+
+@pytest.mark.lammps
+def test_stress_curves_with_lammps_match_native(tmp_path, sets_dir):
+    pytest.importorskip("coupler.micro.lammps")
+    out, task_list = _prepared(tmp_path, sets_dir, engine="lammps")
+    picks = [0, 3]
+    study.run_tasks(out, picks)
+    for k in picks:
+        t = task_list[k]
+        a = tasks.read_result_h5(tasks.result_path(out, t)).arrays
+        with make_engine("native", load_rve(t.params["rve"])) as eng:
+            P_ref = eng.evaluate(a["F"], tangent=False).first_piola
+        np.testing.assert_allclose(a["first_piola"], P_ref, rtol=1e-9, atol=1e-6)
+
+
+# ------------------------------------------------------------ the runner
+
+
+def test_rerun_of_finished_task_does_nothing_and_leaves_file_untouched(tmp_path):
+    task = Task("t0", {"a": 1})
+    calls: list = []
+    first = tasks.run_task(tmp_path, task, lambda t: _count_calls(t, calls))
+    path = tasks.result_path(tmp_path, task)
+    before = (path.read_bytes(), path.stat().st_mtime_ns)
+    second = tasks.run_task(tmp_path, task, lambda t: _count_calls(t, calls))
+    assert (first.status, second.status) == ("done", "skipped")
+    assert calls == ["t0"]
+    assert (path.read_bytes(), path.stat().st_mtime_ns) == before
+    assert path.with_suffix(".run.json").is_file()
+
+
+def test_failed_write_leaves_no_file(tmp_path, monkeypatch):
+    task = Task("t1")
+
+    def half_write(tmp, result):
+        with h5py.File(tmp, "w") as f:
+            f.create_dataset("x", data=np.arange(3.0))
+        raise KeyboardInterrupt  # interrupted half-way
+
+    monkeypatch.setattr(tasks, "write_result_h5", half_write)
+    with pytest.raises(KeyboardInterrupt):
+        tasks.run_task(tmp_path, task, lambda t: _count_calls(t, []))
+    folder = tasks.result_path(tmp_path, task).parent
+    assert list(folder.iterdir()) == []  # no result, no temporary left
+
+
+def test_killed_process_leaves_no_result_and_the_task_reruns(tmp_path):
+    """SIGKILL in the middle of writing the result file: no result appears."""
+    script = textwrap.dedent(f"""
+        import os, signal, h5py, numpy as np
+        from workflows import tasks
+        def dying_write(tmp, result):
+            with h5py.File(tmp, "w") as f:
+                f.create_dataset("x", data=np.arange(3.0))
+                f.flush()
+                os.kill(os.getpid(), signal.SIGKILL)
+        tasks.write_result_h5 = dying_write
+        tasks.run_task({str(tmp_path)!r}, tasks.Task("t2"),
+                       lambda t: tasks.TaskResult({{"x": np.arange(3.0)}}))
+    """)
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True)
+    assert r.returncode == -9
+    task = Task("t2")
+    assert not tasks.result_path(tmp_path, task).exists()
+    assert tasks.split_finished(tmp_path, [task]) == ([], [task])
+    assert tasks.run_task(tmp_path, task, lambda t: _count_calls(t, [])).status == "done"
+
+
+def test_task_index_from_option_or_slurm_environment():
+    assert tasks.task_index(3, 10, env={}) == 3
+    assert tasks.task_index(None, 10, env={"SLURM_ARRAY_TASK_ID": "7"}) == 7
+    assert tasks.task_index(2, 10, env={"SLURM_ARRAY_TASK_ID": "7"}) == 2  # --task wins
+    assert tasks.task_index(None, 10, env={}) is None
+    with pytest.raises(InputError, match="out of range"):
+        tasks.task_index(None, 10, env={"SLURM_ARRAY_TASK_ID": "10"})
+    with pytest.raises(InputError, match="not an integer"):
+        tasks.task_index(None, 10, env={"SLURM_ARRAY_TASK_ID": "x"})
+
+
+def test_prepared_study_refuses_other_parameters(tmp_path, sets_dir):
+    out, _ = _prepared(tmp_path, sets_dir)
+    with pytest.raises(InputError, match="increments"):
+        study.prepare(out, sets_dir, increments=INCREMENTS + 1)
+
+
+# ------------------------------------------------------------ the merge
+
+
+def test_merge_names_missing_task_and_plots_the_rest(tmp_path, sets_dir, capsys):
+    out, task_list = _prepared(tmp_path, sets_dir)
+    gone = next(
+        k
+        for k, t in enumerate(task_list)
+        if t.params["size"] == SIZES[0] and t.params["case"] == "shear_12"
+    )
+    study.run_tasks(out, [k for k in range(len(task_list)) if k != gone])
+    report = study.merge(out)
+    assert [t.key for t in report.missing] == [task_list[gone].key]
+    assert task_list[gone].key in capsys.readouterr().err
+    assert (out / "missing_tasks.txt").read_text().split() == [str(gone), task_list[gone].key]
+    for name in ("fig4_compression.png", "fig5_shear.png", "study.h5", "study.csv", "run.json"):
+        assert (out / name).stat().st_size > 0
+    curves = {(c.case, c.size): c for c in report.curves}
+    assert len(curves) == len(SIZES) * len(study.LOAD_CASES)
+    assert len(curves["shear_12", SIZES[0]].members) == PER_SET - 1
+    c = curves["compression_11", SIZES[1]]
+    sig = [
+        tasks.read_result_h5(tasks.result_path(out, Task(k))).arrays["cauchy"] for k in c.members
+    ]
+    np.testing.assert_allclose(c.mean, np.mean(sig, axis=0))
+    np.testing.assert_allclose(c.std, np.std(sig, axis=0, ddof=1))
+    with h5py.File(out / "study.h5") as f:
+        np.testing.assert_allclose(f[f"compression_11/n{SIZES[1]}/mean"][()], c.mean)
+        assert task_list[gone].key in list(f.attrs["missing_tasks"].astype(str))
+
+
+# ------------------------------------------------------------ the CLI
+
+
+def test_cli_serial_run_then_task_rerun_and_listing(tmp_path, sets_dir, capsys):
+    out = tmp_path / "cli"
+    args = ["rve", "study", "--out", str(out), "--sets", str(sets_dir), "--increments", "3"]
+    assert main(args) == 0
+    n = len(SIZES) * PER_SET * len(study.LOAD_CASES)
+    assert len(list((out / "tasks").glob("*.h5"))) == n
+    assert not (out / "missing_tasks.txt").exists()
+    capsys.readouterr()
+    assert main(["rve", "study", "--out", str(out), "--list-tasks"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == n and lines[0] == f"0 n{SIZES[0]}_0__compression_11"
+    assert main(["rve", "study", "--out", str(out), "--task", "1"]) == 0
+    assert "finished already" in capsys.readouterr().err
+    assert main(["rve", "study", "--out", str(out), "--task", str(n)]) == 2
+    assert "out of range" in capsys.readouterr().err
+
+
+def test_cli_array_task_without_prepared_study_is_a_one_line_error(tmp_path, capsys):
+    env = {**os.environ, "SLURM_ARRAY_TASK_ID": "0"}
+    r = subprocess.run(
+        [sys.executable, "-m", "coupler.cli", "rve", "study", "--out", str(tmp_path / "none")],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "--prepare" in r.stderr

@@ -1,0 +1,395 @@
+"""The RVE study of the paper's Figs. 4-5: compression and simple shear of the RVE sets.
+
+Every (RVE file, load case) pair is one independent task of the job-array
+runner (:mod:`workflows.tasks`).  A task drives its RVE along the load
+path ``F(t)`` of the case (Taylor assumption, THEORY (1)) with one engine,
+and stores ``P`` (THEORY (9)) and the Cauchy stress ``sigma = P F^T / J``
+(THEORY (11)) at every increment.  :func:`merge` groups the finished tasks
+by (load case, set size) and writes mean +- standard deviation over the
+RVEs of a set, the data (HDF5, CSV) and the figures.
+
+Load cases and their range
+--------------------------
+The paper's text gives no range.  Adopted here, each in ``n`` equal
+increments (default 50):
+
+* ``compression_11`` / ``compression_22``: ``F11`` (``F22``) from 1 down
+  to 0.90, the other components those of I: uniaxial (laterally confined)
+  compression to 10 % nominal strain;
+* ``shear_12`` / ``shear_21``: ``F12`` (``F21``) = gamma from 0 to 0.10:
+  simple shear to gamma = 0.1 (principal stretches 1 +- 0.05).
+
+Why 10 %: the Gauss points of the slope benchmark stay within a few
+per cent strain, so the range covers them with margin; and under the
+affine (Taylor) map the overlaps grow linearly with the strain, so at 10 %
+the largest overlaps are already about 5-10 % of a radius, the end of
+the small-overlap regime in which a linear (harmonic) contact spring is a
+fair model of a grain contact.  Compression and shear reach the same
+largest principal strain magnitude (0.10 vs 0.05 +- second order), so the
+two figures compare like with like.
+
+Signs: the Cauchy stress is tension-positive; compression gives sigma < 0.
+Units: 2D, per unit thickness: sigma in Pa (= N/m^2).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import re
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coupler.errors import InputError
+from coupler.rve import load_rve
+from coupler.tensors import cauchy_from_first_piola
+from workflows.tasks import (
+    Task,
+    TaskResult,
+    atomic_write,
+    read_result_h5,
+    read_task_list,
+    result_path,
+    run_task,
+    split_finished,
+    versions,
+    write_json,
+    write_task_list,
+)
+
+DEFAULT_INCREMENTS = 50
+RVE_FILE = re.compile(r"^n(\d+)_(\d+)\.h5$")
+
+
+@dataclass(frozen=True)
+class LoadCase:
+    """A one-parameter load path: ``F = I`` with ``F[i, J]`` running from ``start`` to ``end``.
+
+    Attributes
+    ----------
+    name : str
+    title : str
+        Panel title.
+    component : (int, int)
+        The driven component (i, J), 0-based.
+    start, end : float
+        Values of ``F[i, J]`` at increment 0 and at the last increment [-].
+    """
+
+    name: str
+    title: str
+    component: tuple[int, int]
+    start: float
+    end: float
+
+    @property
+    def symbol(self) -> str:
+        """``F11``, ``F12``, ... (1-based, as in the paper)."""
+        i, J = self.component
+        return f"F{i + 1}{J + 1}"
+
+    def path(self, n_increments: int) -> tuple[np.ndarray, np.ndarray]:
+        """Load parameter values (n+1,) and deformation gradients (n+1, 2, 2)."""
+        if n_increments < 1:
+            raise InputError(f"increments must be >= 1, got {n_increments}")
+        values = np.linspace(self.start, self.end, n_increments + 1)
+        F = np.repeat(np.eye(2)[None], n_increments + 1, axis=0)
+        F[:, self.component[0], self.component[1]] = values
+        return values, F
+
+
+LOAD_CASES = {
+    c.name: c
+    for c in (
+        LoadCase("compression_11", "uniaxial compression in 11", (0, 0), 1.0, 0.90),
+        LoadCase("compression_22", "uniaxial compression in 22", (1, 1), 1.0, 0.90),
+        LoadCase("shear_12", "simple shear in 12", (0, 1), 0.0, 0.10),
+        LoadCase("shear_21", "simple shear in 21", (1, 0), 0.0, 0.10),
+    )
+}
+FIGURES = {
+    "fig4_compression": ("compression_11", "compression_22"),
+    "fig5_shear": ("shear_12", "shear_21"),
+}
+
+
+# ------------------------------------------------------------ the tasks
+
+
+def find_rve_sets(sets_dir: str | os.PathLike) -> list[tuple[int, int, Path]]:
+    """(set size N, index k, path) of every ``n{N}_{k}.h5`` in ``sets_dir``, sorted."""
+    sets_dir = Path(sets_dir)
+    if not sets_dir.is_dir():
+        raise InputError(f"{sets_dir}: no such folder of RVE sets")
+    found = []
+    for p in sets_dir.iterdir():
+        m = RVE_FILE.match(p.name)
+        if m:
+            found.append((int(m.group(1)), int(m.group(2)), p.resolve()))
+    return sorted(found)
+
+
+def study_tasks(sets_dir, cases=tuple(LOAD_CASES)) -> list[Task]:
+    """One task per (RVE file, load case), ordered by set size, RVE index, case."""
+    rves = find_rve_sets(sets_dir)
+    if not rves:
+        raise InputError(f"{sets_dir}: no RVE files named n<N>_<k>.h5")
+    for c in cases:
+        if c not in LOAD_CASES:
+            raise InputError(f"unknown load case {c!r}; choose from {', '.join(LOAD_CASES)}")
+    return [
+        Task(f"n{n}_{k}__{c}", {"rve": str(path), "size": n, "index": k, "case": c})
+        for n, k, path in rves
+        for c in cases
+    ]
+
+
+def prepare(
+    out_dir, sets_dir, *, engine: str = "native", increments: int = DEFAULT_INCREMENTS
+) -> list[Task]:
+    """Write (or check) ``out_dir/tasks.json``; return the frozen task list.
+
+    A study folder keeps the parameters it was prepared with; asking for
+    other ones there is an error (use another ``out_dir``).
+    """
+    study = {
+        "kind": "rve_study",
+        "engine": engine,
+        "increments": int(increments),
+        "sets": str(Path(sets_dir).resolve()),
+    }
+    try:
+        tasks, old = read_task_list(out_dir)
+    except InputError:
+        tasks = None
+    if tasks is not None:
+        for k in ("engine", "increments", "sets"):
+            if old.get(k) != study[k]:
+                raise InputError(
+                    f"{out_dir} was prepared with {k}={old.get(k)!r}, not {study[k]!r}; "
+                    f"use another --out"
+                )
+        return tasks
+    if increments < 1:
+        raise InputError(f"--increments must be >= 1, got {increments}")
+    tasks = study_tasks(sets_dir)
+    write_task_list(out_dir, tasks, study)
+    return tasks
+
+
+def load_path_response(engine, case: LoadCase, n_increments: int) -> dict:
+    """Drive one engine along a load path; P (THEORY (9)) and sigma (THEORY (11)).
+
+    Returns arrays ``x`` (n+1,), ``F``, ``first_piola``, ``cauchy`` (n+1, 2, 2)
+    [Pa] and ``contacts`` (n+1,).
+    """
+    x, F = case.path(n_increments)
+    res = engine.evaluate(F, tangent=False)
+    return {
+        "x": x,
+        "F": F,
+        "first_piola": res.first_piola,
+        "cauchy": cauchy_from_first_piola(F, res.first_piola),
+        "contacts": res.contacts,
+    }
+
+
+def compute_task(task: Task, study: dict) -> TaskResult:
+    """Evaluate one (RVE, load case) task with the study's engine."""
+    from coupler.micro import make_engine
+
+    p = task.params
+    rve = load_rve(p["rve"])
+    t0 = time.perf_counter()
+    with make_engine(study["engine"], rve) as engine:
+        arrays = load_path_response(engine, LOAD_CASES[p["case"]], int(study["increments"]))
+    attrs = {
+        "rve": p["rve"],
+        "size": p["size"],
+        "index": p["index"],
+        "case": p["case"],
+        "engine": study["engine"],
+        "n_particles": rve.n_particles,
+        "evaluate_s": time.perf_counter() - t0,
+    }
+    return TaskResult(arrays, attrs)
+
+
+def run_tasks(out_dir, indices=None, *, log=None) -> list:
+    """Run the tasks ``indices`` (default: all) of a prepared study; finished ones are skipped."""
+    tasks, study = read_task_list(out_dir)
+    indices = range(len(tasks)) if indices is None else indices
+    info = {"study": study}
+    return [
+        run_task(
+            out_dir,
+            tasks[k],
+            lambda t: compute_task(t, study),
+            label=f"task {k}/{len(tasks)} ",
+            run_info=info,
+            log=log,
+        )
+        for k in indices
+    ]
+
+
+# ------------------------------------------------------------ the merge
+
+
+@dataclass(frozen=True)
+class SetCurve:
+    """Mean and sample standard deviation (ddof=1) of sigma over the finished RVEs of one set.
+
+    ``mean``, ``std`` are (n+1, 2, 2) [Pa]; ``std`` is NaN with one RVE.
+    """
+
+    case: str
+    size: int
+    x: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    members: tuple[str, ...]
+    cauchy: np.ndarray  # (R, n+1, 2, 2), the members' curves
+
+
+@dataclass(frozen=True)
+class MergeReport:
+    finished: list
+    missing: list
+    curves: list
+    files: list
+
+
+def aggregate(out_dir, finished: list[Task]) -> list[SetCurve]:
+    """Group finished tasks by (case, size) and reduce over the RVEs of each set."""
+    groups: dict = {}
+    for t in finished:
+        r = read_result_h5(result_path(out_dir, t))
+        groups.setdefault((t.params["case"], t.params["size"]), []).append((t.key, r.arrays))
+    curves = []
+    for (case, size), members in sorted(groups.items(), key=lambda g: (g[0][1], g[0][0])):
+        x = members[0][1]["x"]
+        for key, a in members:
+            if a["x"].shape != x.shape or not np.allclose(a["x"], x):
+                raise InputError(f"task {key}: load path differs from the rest of its set")
+        sig = np.stack([a["cauchy"] for _, a in members])
+        std = sig.std(axis=0, ddof=1) if len(members) > 1 else np.full_like(sig[0], np.nan)
+        curves.append(
+            SetCurve(case, int(size), x, sig.mean(axis=0), std, tuple(k for k, _ in members), sig)
+        )
+    return curves
+
+
+COMPONENTS = (("s11", 0, 0), ("s22", 1, 1), ("s12", 0, 1))
+
+
+def write_merged_h5(path, curves: list[SetCurve], missing: list[Task]) -> Path:
+    """``/<case>/n<size>/{x, mean, std, cauchy}`` (+ member names); missing keys as an attribute."""
+    import h5py
+
+    def write(tmp):
+        with h5py.File(tmp, "w") as f:
+            f.attrs["units"] = "sigma: Pa (Cauchy, tension positive); x: F component [-]"
+            f.attrs["std"] = "sample standard deviation over the RVEs of a set (ddof=1)"
+            f.attrs["missing_tasks"] = [t.key for t in missing] or [""]
+            for c in curves:
+                g = f.create_group(f"{c.case}/n{c.size}")
+                for name in ("x", "mean", "std", "cauchy"):
+                    g.create_dataset(name, data=getattr(c, name))
+                g.attrs["members"] = list(c.members)
+                g.attrs["component"] = LOAD_CASES[c.case].symbol
+
+    return atomic_write(path, write)
+
+
+def write_merged_csv(path, curves: list[SetCurve]) -> Path:
+    """Long table: case, size, n_rves, increment, F component, mean/std of s11, s22, s12 [Pa]."""
+    head = ["case", "size", "n_rves", "increment", "component", "x"]
+    for name, _, _ in COMPONENTS:
+        head += [f"mean_{name}_Pa", f"std_{name}_Pa"]
+
+    def write(tmp):
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(head)
+            for c in curves:
+                for n, x in enumerate(c.x):
+                    row = [
+                        c.case,
+                        c.size,
+                        len(c.members),
+                        n,
+                        LOAD_CASES[c.case].symbol,
+                        repr(float(x)),
+                    ]
+                    for _, i, j in COMPONENTS:
+                        row += [repr(float(c.mean[n, i, j])), repr(float(c.std[n, i, j]))]
+                    w.writerow(row)
+
+    return atomic_write(path, write)
+
+
+def merge(out_dir, *, log=None) -> MergeReport:
+    """Figures, HDF5 and CSV from whichever tasks are finished; lists the missing ones.
+
+    Missing tasks are named on ``log`` (default stderr) and in
+    ``out_dir/missing_tasks.txt`` (absent when none is missing); the sets
+    they belong to are plotted from the RVEs that are finished.
+    """
+    from workflows.study_plots import plot_figure
+
+    log = sys.stderr if log is None else log
+    out_dir = Path(out_dir)
+    t0 = time.perf_counter()
+    tasks, study = read_task_list(out_dir)
+    finished, missing = split_finished(out_dir, tasks)
+    index = {t.key: k for k, t in enumerate(tasks)}
+    missing_file = out_dir / "missing_tasks.txt"
+    if missing:
+        lines = [f"{index[t.key]} {t.key}" for t in missing]
+        print(
+            f"merge: {len(missing)} of {len(tasks)} tasks missing: "
+            + ", ".join(t.key for t in missing),
+            file=log,
+            flush=True,
+        )
+        atomic_write(missing_file, lambda tmp: tmp.write_text("\n".join(lines) + "\n"))
+    else:
+        missing_file.unlink(missing_ok=True)
+    curves = aggregate(out_dir, finished)
+    files = [
+        write_merged_h5(out_dir / "study.h5", curves, missing),
+        write_merged_csv(out_dir / "study.csv", curves),
+    ]
+    for name, cases in FIGURES.items():
+        files.append(
+            plot_figure(out_dir / f"{name}.png", curves, cases, study=study, missing=missing)
+        )
+    write_json(
+        out_dir / "run.json",
+        {
+            "kind": "rve_study merge",
+            "study": study,
+            "n_tasks": len(tasks),
+            "finished": [t.key for t in finished],
+            "missing": [t.key for t in missing],
+            "load_cases": {k: vars(c) for k, c in LOAD_CASES.items()},
+            "task_seconds": _task_seconds(out_dir, finished),
+            "timings": {"merge_s": time.perf_counter() - t0},
+            "versions": versions(),
+            "files": [str(f) for f in files],
+        },
+    )
+    print(f"merge: {len(finished)} of {len(tasks)} tasks -> {out_dir}", file=log, flush=True)
+    return MergeReport(finished, missing, curves, files)
+
+
+def _task_seconds(out_dir, finished: list[Task]) -> dict:
+    return {
+        t.key: float(read_result_h5(result_path(out_dir, t)).attrs.get("seconds", np.nan))
+        for t in finished
+    }
