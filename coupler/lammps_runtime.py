@@ -6,6 +6,7 @@ LAMMPS; the macro solver never does.
 
 from __future__ import annotations
 
+import functools
 import re
 from importlib import resources
 
@@ -54,11 +55,55 @@ def render_template(name: str, **params) -> str:
 
 def run_commands(lmp, text: str) -> None:
     """Run LAMMPS input text line by line; a failure names the failing command."""
-    for line in text.splitlines():
-        cmd = line.split("#", 1)[0].strip()
-        if not cmd:
-            continue
+    for cmd in command_lines(text):
         try:
             lmp.command(cmd)
         except Exception as exc:
             raise LammpsError(f"LAMMPS command failed: {cmd!r}: {exc}") from exc
+
+
+def command_lines(text: str) -> list[str]:
+    """The commands of LAMMPS input text: comments stripped, ``&`` continuations joined."""
+    out, pending = [], ""
+    for line in text.splitlines():
+        part = line.split("#", 1)[0].strip()
+        if part.endswith("&"):
+            pending += part[:-1].strip() + " "
+            continue
+        cmd = (pending + part).strip()
+        pending = ""
+        if cmd:
+            out.append(cmd)
+    if pending.strip():
+        out.append(pending.strip())
+    return out
+
+
+@functools.cache
+def load_template(name: str) -> Template:
+    """The parsed template ``lammps_inputs/<name>.lmp`` (read once per process)."""
+    text = resources.files("lammps_inputs").joinpath(f"{name}.lmp").read_text()
+    return Template(name, text)
+
+
+class Template:
+    """A LAMMPS input template whose :meth:`render` is cheap enough for every evaluation.
+
+    Same rules as :func:`render_template`: every ``{{key}}`` must be given and
+    every given key used; floats are written with ``repr`` (round-trip exact).
+    """
+
+    def __init__(self, name: str, text: str):
+        self.name = name
+        self.text = text
+        self.placeholders = frozenset(_PLACEHOLDER.findall(text))
+
+    def render(self, **params) -> str:
+        """The text with every ``{{key}}`` replaced by ``params[key]``."""
+        keys = params.keys()
+        if keys != self.placeholders:
+            missing = sorted(self.placeholders - keys)
+            unused = sorted(keys - self.placeholders)
+            raise InputError(f"template {self.name}.lmp: missing {missing}, unused {unused}")
+        values = {k: repr(float(v)) if isinstance(v, float) else str(v) for k, v in params.items()}
+        return _PLACEHOLDER.sub(lambda m: values[m.group(1)], self.text)
