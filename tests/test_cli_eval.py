@@ -9,7 +9,7 @@ import pytest
 from brute_force import brute_force_response
 
 from coupler.cli import main
-from coupler.rve import example_rve_path, load_rve
+from coupler.rve import RVE, example_rve_path, load_rve, save_rve
 
 EXAMPLE = str(example_rve_path())
 
@@ -20,17 +20,40 @@ def run_cli(*args):
     )
 
 
-def test_eval_prints_json_matching_brute_force(capsys):
-    assert main(["rve", "eval", EXAMPLE, "--F", "0.7,0.3,-0.4,0.9"]) == 0
+@pytest.mark.parametrize(
+    "F",
+    [
+        [[0.7, 0.3], [-0.4, 0.9]],  # rotation and shear
+        [[1.0, 0.0], [0.0, 0.6]],  # uniaxial compression to J = 0.6
+        [[0.0, -0.8], [0.75, 0.0]],  # 90 degree rotation with compression to J = 0.6
+        [[-0.77, -0.05], [0.02, -0.78]],  # 179 degree rotation with compression
+    ],
+)
+def test_eval_prints_json_matching_brute_force(capsys, F):
+    F = np.array(F)
+    assert main(["rve", "eval", EXAMPLE, "--F", ",".join(repr(v) for v in F.ravel().tolist())]) == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out) == {"engine", "energy", "P", "A", "contacts"} and out["engine"] == "native"
     rve = load_rve(EXAMPLE)
-    F = np.array([[0.7, 0.3], [-0.4, 0.9]])
     W, P, A, n = brute_force_response(rve.positions, rve.radii, rve.cell, rve.kn, F, 1)
     assert out["contacts"] == n
     assert abs(out["energy"] - W) <= 1e-10 * W
     assert np.max(np.abs(np.array(out["P"]) - P)) <= 1e-10 * np.max(np.abs(P))
     assert np.max(np.abs(np.array(out["A"]) - A)) <= 1e-10 * np.max(np.abs(A))
+
+
+def test_eval_of_a_3d_rve_takes_nine_values(capsys, tmp_path):
+    rng = np.random.default_rng(4)
+    H = np.diag([2.0, 1.8, 1.9])
+    X, r = rng.random((10, 3)) @ H.T, rng.uniform(0.4, 0.5, 10)
+    path = save_rve(RVE(X, r, H, 5.0), tmp_path / "rve3.h5")
+    F = np.array([[0.95, 0.05, 0.0], [0.0, 0.97, 0.02], [0.03, 0.0, 0.93]])
+    assert main(["rve", "eval", str(path), "--F", ",".join(repr(v) for v in F.ravel().tolist())]) == 0
+    out = json.loads(capsys.readouterr().out)
+    W, P, A, n = brute_force_response(X, r, H, 5.0, F, 1)
+    assert out["contacts"] == n > 0
+    assert np.max(np.abs(np.array(out["A"]) - A)) <= 1e-10 * np.max(np.abs(A))
+    assert run_cli("rve", "eval", str(path), "--F", "1,0,0,1").returncode == 2
 
 
 def test_no_tangent_gives_null_A(capsys):
