@@ -31,7 +31,10 @@ def run_cli(*args):
 )
 def test_eval_prints_json_matching_brute_force(capsys, F):
     F = np.array(F)
-    assert main(["rve", "eval", EXAMPLE, "--F", ",".join(repr(v) for v in F.ravel().tolist())]) == 0
+    # --F=... : a leading minus sign would otherwise read as an option
+    assert (
+        main(["rve", "eval", EXAMPLE, "--F=" + ",".join(repr(v) for v in F.ravel().tolist())]) == 0
+    )
     out = json.loads(capsys.readouterr().out)
     assert set(out) == {"engine", "energy", "P", "A", "contacts"} and out["engine"] == "native"
     rve = load_rve(EXAMPLE)
@@ -48,7 +51,9 @@ def test_eval_of_a_3d_rve_takes_nine_values(capsys, tmp_path):
     X, r = rng.random((10, 3)) @ H.T, rng.uniform(0.4, 0.5, 10)
     path = save_rve(RVE(X, r, H, 5.0), tmp_path / "rve3.h5")
     F = np.array([[0.95, 0.05, 0.0], [0.0, 0.97, 0.02], [0.03, 0.0, 0.93]])
-    assert main(["rve", "eval", str(path), "--F", ",".join(repr(v) for v in F.ravel().tolist())]) == 0
+    assert (
+        main(["rve", "eval", str(path), "--F", ",".join(repr(v) for v in F.ravel().tolist())]) == 0
+    )
     out = json.loads(capsys.readouterr().out)
     W, P, A, n = brute_force_response(X, r, H, 5.0, F, 1)
     assert out["contacts"] == n > 0
