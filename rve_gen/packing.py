@@ -1,0 +1,419 @@
+"""Periodic jammed disc packings at a prescribed confining pressure, made with LAMMPS.
+
+Protocol (``docs/generation.md`` has the reasoning and the timings):
+
+1. Radii from a sieve curve (:mod:`rve_gen.psd`, mass/area distribution).
+2. Random non-overlapping insertion, largest grain first, into a square
+   periodic cell of side ``L0 = sqrt(Σ π r² / φ_insert)`` (φ_insert = 0.4):
+   the cell is scaled to hold the N primary particles.
+3. Compression in LAMMPS: the cell is shrunk affinely (``change_box ...
+   remap``) and the discs are relaxed at fixed cell by damped dynamics
+   (FIRE, forces only) after every step, until the pressure is within
+   ``PRESSURE_TOL`` of p0.  Below jamming the packing fraction grows by a
+   fixed ratio per step; once jammed, p(φ) is close to linear and the next φ
+   is the secant estimate, kept inside the bracket of the last φ below and
+   above p0 (bisection if it falls outside).
+4. The final relaxation runs until the force-balance residual is below
+   ``RESIDUAL_TOL``; rattlers (fewer than d+1 load-bearing contacts, found
+   iteratively) are identified and counted.
+
+The pressure is checked twice: LAMMPS's virial pressure of the final state
+and ``-tr P(I) / d`` from THEORY (9) evaluated on the written RVE by the
+native engine; they must agree to round-off.
+
+Default confining pressure.  In 2D, ``p = (1/2V) Σ_c kn ε_c |L_c|``; with
+``N_c = N z / 2`` contacts, ``|L_c| ≈ 2 r`` and ``V = N π r² / φ`` this gives
+``p ≈ kn (ε/r) z φ / (2π)``: the mean relative overlap is
+``ε/r ≈ 2π p / (z φ kn) ≈ 1.9 p/kn`` (z ≈ 4, φ ≈ 0.84).  The default
+``p0 = 1e-3 kn`` (28 kN/m for kn = 2.8e7 N/m²) therefore gives overlaps of
+about 0.2 % of the radius: small enough for the "rigid grain, soft contact"
+regime the paper's contact law describes, large enough that the packing is
+clearly jammed (z well above 3, contacts not lost to round-off), and well
+below the stresses of the slope scene (10²-10³ kN/m), so P(I) does not
+dominate the macro response.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from coupler.errors import ConvergenceError, InputError, LammpsError
+from coupler.rve import RVE
+from rve_gen.psd import QUARTZ_SAND, SieveCurve, sample_radii
+
+DEFAULT_KN = 2.8e7  #: contact stiffness of the paper [N/m²]
+P0_OVER_KN = 1e-3  #: default confining pressure p0 = P0_OVER_KN * kn (module docstring)
+INSERT_PACKING_FRACTION = 0.4  #: solid fraction of the random insertion
+PRESSURE_TOL = 1e-3  #: relative tolerance |p - p0| / p0 of the final state
+RESIDUAL_TOL = 1e-8  #: force-balance residual max_i |Σ f| / mean |f_c| (analyse_packing)
+PRESSURE_MATCH_TOL = 1e-9  #: relative agreement of LAMMPS and THEORY (9) pressures
+UNJAMMED_GROWTH = 1.04  #: packing-fraction ratio per compression step below jamming
+MAX_STEPS = 200  #: compression steps before giving up
+INSERT_BATCH = 64  #: candidate centres drawn per particle and attempt
+
+
+def default_p0(kn: float) -> float:
+    """Default confining pressure ``P0_OVER_KN * kn`` [N/m] (module docstring)."""
+    return P0_OVER_KN * kn
+
+
+def generate_rve(
+    n_particles: int,
+    *,
+    seed: int,
+    p0: float | None = None,
+    psd: SieveCurve | None = None,
+    kn: float = DEFAULT_KN,
+    dimension: int = 2,
+    progress: Callable[[str], None] | None = None,
+) -> RVE:
+    """A jammed periodic RVE of ``n_particles`` discs at confining pressure ``p0``.
+
+    Parameters
+    ----------
+    n_particles : int
+        Number of primary particles N (>= 2).
+    seed : int
+        Seed of the radii and the insertion; the same seed gives the same RVE, bitwise.
+    p0 : float, optional
+        Confining pressure [N/m in 2D]; default :func:`default_p0`.
+    psd : SieveCurve, optional
+        Grain size distribution; default :data:`rve_gen.psd.QUARTZ_SAND`.
+    kn : float
+        Normal contact stiffness [N/m²] (THEORY (6)).
+    dimension : int
+        Only 2 (discs) is implemented.
+    progress : callable, optional
+        Called with one-line progress messages.
+
+    Returns
+    -------
+    RVE
+        With metadata: generator, seed, distribution (name, points, source), p0,
+        pressure from LAMMPS and from THEORY (9), packing fraction, contacts,
+        coordination number of the non-rattlers, residual, rattlers,
+        compression steps, LAMMPS version and ``time_taken_s``.  The last is
+        the only key that varies between runs; :func:`save_generated` leaves it
+        out of the file so that the same seed gives the same bytes.
+    """
+    _check_arguments(n_particles, seed, p0, kn, dimension)
+    p0 = default_p0(kn) if p0 is None else float(p0)
+    psd = QUARTZ_SAND if psd is None else psd
+    say = progress or (lambda msg: None)
+    start = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    radii = sample_radii(psd, n_particles, rng, dimension)
+    side, positions = insert_random(radii, rng)
+    say(f"inserted {n_particles} discs in a {side * 1e3:.4g} mm cell")
+    with _Packer(radii, positions, side, kn) as packer:
+        steps = compress_to_pressure(packer, p0, say)
+        rve_positions, cell = packer.wrapped_state()
+        p_lammps = packer.pressure()
+        version = packer.version
+    rve = RVE(rve_positions, radii, cell, kn)
+    info = analyse_packing(rve)
+    _check_result(info, p_lammps, p0)
+    meta = {
+        "generator": "rve_gen.packing",
+        "seed": int(seed),
+        **psd.as_metadata(),
+        "p0": p0,
+        "pressure_lammps": p_lammps,
+        "pressure_theory": info["pressure"],
+        "packing_fraction": rve.packing_fraction,
+        "contacts": info["contacts"],
+        "coordination_number": info["coordination_number"],
+        "residual": info["residual"],
+        "rattlers": info["rattlers"],
+        "compression_steps": steps,
+        "lammps_version": version,
+        "time_taken_s": time.perf_counter() - start,
+    }
+    say(
+        f"done: p = {p_lammps:.6g} N/m, z = {info['coordination_number']:.3f}, "
+        f"{info['rattlers']} rattlers, {meta['time_taken_s']:.2f} s"
+    )
+    return RVE(rve.positions, radii, cell, kn, meta)
+
+
+#: metadata keys that differ between runs with the same seed (kept out of files)
+RUN_DEPENDENT_KEYS = ("time_taken_s",)
+
+
+def save_generated(rve: RVE, path):
+    """Write a generated RVE without its run-dependent metadata (bitwise reproducible)."""
+    from coupler.rve import save_rve
+
+    meta = {k: v for k, v in rve.metadata.items() if k not in RUN_DEPENDENT_KEYS}
+    return save_rve(RVE(rve.positions, rve.radii, rve.cell, rve.kn, meta), path)
+
+
+def _check_arguments(n, seed, p0, kn, dimension) -> None:
+    if dimension != 2:
+        raise InputError(f"only 2D packings (discs) are implemented, got dimension {dimension}")
+    if not isinstance(n, int | np.integer) or n < 2:
+        raise InputError(f"number of particles must be an integer >= 2, got {n!r}")
+    if not isinstance(seed, int | np.integer) or seed < 0:
+        raise InputError(f"seed must be a non-negative integer, got {seed!r}")
+    if not (np.isfinite(kn) and kn > 0):
+        raise InputError(f"kn must be a positive finite number, got {kn!r}")
+    if p0 is not None and not (np.isfinite(p0) and 0 < p0 < 0.1 * kn):
+        raise InputError(
+            f"p0 must be positive and below 0.1 kn = {0.1 * kn:.4g} N/m "
+            f"(overlaps of ~20 % of the radius), got {p0!r}"
+        )
+
+
+def _check_result(info: dict, p_lammps: float, p0: float) -> None:
+    if abs(info["pressure"] - p_lammps) > PRESSURE_MATCH_TOL * p0:
+        raise LammpsError(
+            f"pressure from LAMMPS ({p_lammps!r}) and THEORY (9) ({info['pressure']!r}) disagree"
+        )
+    if abs(p_lammps - p0) > PRESSURE_TOL * p0:
+        raise ConvergenceError(f"packing ended at p = {p_lammps:.6g}, not p0 = {p0:.6g} N/m")
+    if info["residual"] > RESIDUAL_TOL:
+        raise ConvergenceError(
+            f"force-balance residual {info['residual']:.3g} above {RESIDUAL_TOL:g}"
+        )
+
+
+def insert_random(
+    radii: np.ndarray, rng: np.random.Generator, packing_fraction: float = INSERT_PACKING_FRACTION
+):
+    """Random non-overlapping centres in a periodic square cell, largest disc first.
+
+    Returns
+    -------
+    side : float
+        Cell side ``sqrt(Σ π r² / packing_fraction)`` [m].
+    positions : ndarray (N, 2)
+        Centres in ``[0, side)²`` [m], in the order of ``radii``.
+    """
+    side = float(np.sqrt(np.pi * np.sum(radii**2) / packing_fraction))
+    if 2.0 * radii.max() > 0.5 * side:
+        raise InputError(
+            f"{len(radii)} particles are too few for this grain size "
+            f"distribution: the largest grain spans over half the cell"
+        )
+    positions = np.zeros((len(radii), 2))
+    order = np.argsort(-radii, kind="stable")
+    for count, k in enumerate(order):
+        positions[k] = _place_one(
+            positions[order[:count]], radii[order[:count]], radii[k], side, rng
+        )
+    return side, positions
+
+
+def _place_one(placed, placed_r, r, side, rng, max_batches=1000):
+    for _ in range(max_batches):
+        trial = rng.random((INSERT_BATCH, 2)) * side
+        if len(placed) == 0:
+            return trial[0]
+        d = trial[:, None, :] - placed[None, :, :]
+        d -= side * np.round(d / side)
+        ok = np.all(np.einsum("tkd,tkd->tk", d, d) > (placed_r + r) ** 2, axis=1)
+        if ok.any():
+            return trial[int(np.argmax(ok))]
+    raise ConvergenceError("random insertion found no free place (cell too dense)")
+
+
+# ------------------------------------------------------------------ compression
+
+
+def compress_to_pressure(packer: _Packer, p0: float, say: Callable[[str], None]) -> int:
+    """Shrink the cell step by step until the relaxed pressure is within tolerance of p0.
+
+    Loose relaxations (``ftol`` 1e-4 of the tight one) while searching, then
+    tight ones (force-balance residual below ``RESIDUAL_TOL``) once the
+    pressure is within tolerance.  Returns the number of relaxations.
+    """
+    below = above = None  # largest phi with p < p0, smallest with p > p0
+    jammed: list[tuple[float, float]] = []
+    tight = False
+    for step in range(1, MAX_STEPS + 1):
+        p = packer.relax(tight=tight)
+        phi = packer.packing_fraction()
+        say(f"step {step}: packing fraction {phi:.5f}, pressure {p:.6g} N/m (p0 {p0:.6g})")
+        if abs(p - p0) <= PRESSURE_TOL * p0:
+            if tight:
+                return step
+            tight = True
+            continue
+        if p < p0:
+            below = phi if below is None else max(below, phi)
+        else:
+            above = phi if above is None else min(above, phi)
+        if p > 1e-2 * p0:
+            jammed.append((phi, p))
+        packer.resize(_next_fraction(phi, p, p0, packer.kn, jammed, below, above))
+    raise ConvergenceError(f"no packing at p0 = {p0:.6g} N/m after {MAX_STEPS} compression steps")
+
+
+def _next_fraction(phi, p, p0, kn, jammed, below, above) -> float:
+    """Next packing fraction: growth below jamming, secant (or linear model) above.
+
+    Linear model of a jammed harmonic packing (module docstring):
+    ``dp/dφ ≈ z φ kn / (4 π φ) ≈ 0.53 kn / φ``, used until two jammed points exist.
+    """
+    if len(jammed) >= 2 and jammed[-1][0] != jammed[-2][0]:
+        (f1, q1), (f2, q2) = jammed[-2], jammed[-1]
+        new = f2 + (p0 - q2) * (f2 - f1) / (q2 - q1) if q2 != q1 else f2
+    elif jammed:
+        new = phi + (p0 - p) * phi / (0.53 * kn)
+    else:
+        new = phi * UNJAMMED_GROWTH
+    if above is not None and not ((below or 0.0) < new < above):
+        new = 0.5 * ((below if below is not None else phi / UNJAMMED_GROWTH) + above)
+    elif above is None and below is not None and new <= below:
+        new = below * UNJAMMED_GROWTH
+    return float(new)
+
+
+class _Packer:
+    """One LAMMPS instance holding the packing (templates ``lammps_inputs/pack_*.lmp``)."""
+
+    MASS_DENSITY = 2650.0  #: quartz [kg/m³]; inertia is fictitious in a quasi-static packing
+
+    def __init__(self, radii: np.ndarray, positions: np.ndarray, side: float, kn: float):
+        from coupler.lammps_runtime import open_lammps, render_template, run_commands
+
+        self._render, self._run = render_template, run_commands
+        self.kn, self.radii, self.side = float(kn), radii, float(side)
+        self.lmp = open_lammps()
+        self.version = int(self.lmp.version())
+        r_mean = float(radii.mean())
+        self._run(
+            self.lmp, self._render("pack_setup", side=self.side, kn=self.kn, skin=0.25 * r_mean)
+        )
+        n = len(radii)
+        x3 = np.zeros((n, 3))
+        x3[:, :2] = positions
+        self.lmp.create_atoms(n, list(range(1, n + 1)), [1] * n, x3.ravel().tolist())
+        self.lmp.numpy.extract_atom("radius")[:n] = radii
+        # equal masses: one contact time scale for all discs, so small grains do not
+        # limit the time step of the (fictitious) relaxation dynamics
+        mass = self.MASS_DENSITY * np.pi * r_mean**2
+        self.lmp.numpy.extract_atom("rmass")[:n] = mass
+        t_contact = float(np.sqrt(mass / self.kn))
+        self._run(
+            self.lmp,
+            self._render(
+                "pack_integrate", timestep=0.05 * t_contact, dmax=0.01 * float(radii.min())
+            ),
+        )
+        self._force_scale = float(radii.mean())  # times p: a typical contact force [N]
+
+    def relax(self, *, tight: bool) -> float:
+        """Relax at fixed cell (FIRE); return the virial pressure [N/m]."""
+        p_ref = max(self.pressure(), 1e-6 * self.kn)
+        tol = RESIDUAL_TOL * (0.1 if tight else 1e3)
+        self._run(
+            self.lmp,
+            self._render("pack_relax", ftol=tol * p_ref * self._force_scale, max_iterations=200000),
+        )
+        return self.pressure()
+
+    def pressure(self) -> float:
+        """Virial pressure (p_xx + p_yy) / 2 of the current positions [N/m]."""
+        from lammps import LMP_STYLE_GLOBAL, LMP_TYPE_VECTOR
+
+        self._run(self.lmp, self._render("pack_evaluate"))
+        p = self.lmp.numpy.extract_compute("p", LMP_STYLE_GLOBAL, LMP_TYPE_VECTOR)
+        return float(0.5 * (p[0] + p[1]))
+
+    def packing_fraction(self) -> float:
+        return float(np.pi * np.sum(self.radii**2) / self.side**2)
+
+    def resize(self, packing_fraction: float) -> None:
+        """Affine isotropic resize to the given packing fraction."""
+        self.side = float(np.sqrt(np.pi * np.sum(self.radii**2) / packing_fraction))
+        self._run(self.lmp, self._render("pack_resize", side=self.side))
+
+    def wrapped_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres wrapped into the cell (written back to LAMMPS) and the cell H [m]."""
+        boxlo, boxhi = self.lmp.extract_box()[:2]
+        L = np.array(boxhi[:2]) - np.array(boxlo[:2])
+        n = len(self.radii)
+        x = self.lmp.numpy.extract_atom("x")[:n]
+        ids = self.lmp.numpy.extract_atom("id")[:n]
+        order = np.argsort(ids)
+        X = np.mod(x[order, :2] - np.array(boxlo[:2]), L)
+        X[X >= L] = 0.0
+        x[order, :2] = X + np.array(boxlo[:2])
+        return X, np.diag(L)
+
+    def close(self) -> None:
+        if self.lmp is not None:
+            self.lmp.close()
+            self.lmp = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# ------------------------------------------------------------------ analysis
+
+
+def analyse_packing(rve: RVE, *, load_bearing: float = 1e-6) -> dict:
+    """Pressure, contacts, rattlers, coordination and residual of an RVE at F = I.
+
+    Parameters
+    ----------
+    load_bearing : float
+        A contact bears load if ``|f_c| > load_bearing * mean |f_c|``.
+
+    Returns
+    -------
+    dict
+        ``pressure`` = -tr P(I) / d with P from THEORY (9) (native engine) [N/m];
+        ``contacts`` (THEORY (4), ε >= 0); ``residual`` = max_i |Σ_c f| / mean_c |f_c|
+        (force balance of every particle, self-image contacts cancel);
+        ``rattler_mask`` (N,) bool: particles left with fewer than d + 1
+        load-bearing contacts after removing rattlers iteratively; ``rattlers``
+        their number; ``coordination_number`` = 2 C' / N' over the load-bearing
+        contacts C' among the N' non-rattlers.
+    """
+    from coupler.micro import make_engine
+
+    d, n = rve.dimension, rve.n_particles
+    with make_engine("native", rve) as engine:
+        cs = engine.contacts(np.eye(d))
+        P = engine.evaluate(np.eye(d), tangent=False).first_piola[0]
+    fmag = np.linalg.norm(cs.force, axis=1)
+    mean_f = float(fmag.mean()) if len(fmag) else 0.0
+    net = np.zeros((n, d))
+    np.add.at(net, cs.i, cs.force)
+    np.add.at(net, cs.j, -cs.force)
+    bears = fmag > load_bearing * mean_f
+    rattler = rattler_mask(n, cs.i[bears], cs.j[bears], d + 1)
+    keep = bears & ~rattler[cs.i] & ~rattler[cs.j]
+    n_active = int(n - rattler.sum())
+    return {
+        "pressure": float(-np.trace(P) / d),
+        "contacts": len(cs),
+        "residual": float(np.abs(net).max() / mean_f) if mean_f > 0 else float("inf"),
+        "rattler_mask": rattler,
+        "rattlers": int(rattler.sum()),
+        "coordination_number": 2.0 * int(keep.sum()) / n_active if n_active else 0.0,
+    }
+
+
+def rattler_mask(n: int, i: np.ndarray, j: np.ndarray, min_contacts: int) -> np.ndarray:
+    """Particles with fewer than ``min_contacts`` contacts, removed iteratively.
+
+    A self-image contact (i == j) counts twice for its particle.
+    """
+    rattler = np.zeros(n, dtype=bool)
+    while True:
+        live = ~rattler[i] & ~rattler[j]
+        degree = np.bincount(i[live], minlength=n) + np.bincount(j[live], minlength=n)
+        new = ~rattler & (degree < min_contacts)
+        if not new.any():
+            return rattler
+        rattler |= new
