@@ -1,0 +1,289 @@
+"""Tests of the slope outputs (workflows/slope_output.py and its pieces) on a
+small slope-shaped mesh with real native-engine micro responses."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import xml.etree.ElementTree as ET
+
+import h5py
+import numpy as np
+import pytest
+from slope_output_fixture import GAUSS, engine_factory, small_run
+
+from coupler.errors import InputError
+from workflows import slope_tables
+from workflows.outfiles import atomic_path, write_text
+from workflows.rve_plot import force_segments
+from workflows.slope_data import StepData
+from workflows.slope_fields import (
+    gauss_displacement,
+    local_coordinates,
+    points_of_interest,
+    shape_functions,
+    von_mises_gauss,
+)
+from workflows.slope_output import write_all
+from workflows.xdmf import tensor9
+
+EXPECTED = [
+    "mesh_bc.png", "von_mises.png", "newton.png", "newton.csv", "newton.md", "table2.md",
+    "slope.xdmf", "slope.h5", "results.h5", "report.md", "run.json",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def run():
+    return small_run()
+
+
+@pytest.fixture(scope="module")
+def written(run, tmp_path_factory):
+    out = tmp_path_factory.mktemp("slope_out")
+    messages = []
+    result = write_all(out, run, engine_factory=engine_factory, progress=messages.append)
+    return out, result, messages
+
+
+def test_write_all_writes_every_output_and_no_temporary_files(written):
+    out, result, messages = written
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(EXPECTED)
+    assert len(messages) == len(result["files"]) == len(EXPECTED) - 1  # slope.h5 with the xdmf
+    for name in ("mesh_bc.png", "von_mises.png", "newton.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_write_all_rejects_a_run_without_steps(run, tmp_path):
+    empty = type(run)(**{**run.__dict__, "steps": []})
+    with pytest.raises(InputError, match="no load steps"):
+        write_all(tmp_path, empty)
+
+
+def test_results_h5_holds_the_contract_layout_and_values(written, run):
+    out, _, _ = written
+    with h5py.File(out / "results.h5", "r") as f:
+        n, ne = len(run.nodes), len(run.cells)
+        np.testing.assert_array_equal(f["/mesh/nodes"][()], run.nodes)
+        np.testing.assert_array_equal(f["/mesh/cells"][()], run.cells)
+        assert f["/mesh/gauss_points"].shape == (ne, 4, 2)
+        np.testing.assert_array_equal(f["/mesh/boundary/footing"][()], run.boundary["footing"])
+        assert list(f["steps"]) == [str(s.index) for s in run.steps]
+        for st in run.steps:
+            g = f[f"/steps/{st.index}"]
+            for name, shape in (("displacement", (n, 2)), ("reactions", (n, 2)),
+                                ("external", (n, 2)), ("P", (ne, 4, 2, 2)), ("F", (ne, 4, 2, 2)),
+                                ("contacts", (ne, 4))):  # fmt: skip
+                assert g[name].shape == shape
+                np.testing.assert_array_equal(g[name][()], getattr(st, name))
+            assert g["load_factor"][()] == st.load_factor
+            np.testing.assert_array_equal(g["energy_norm"][()], st.energy_norm)
+            np.testing.assert_array_equal(g["footing"][()], st.footing_motion)
+            dev = g["crosscheck_deviation"][()]
+            assert (
+                np.isnan(dev) if st.crosscheck_deviation is None else dev == st.crosscheck_deviation
+            )
+        assert f.attrs["kn"] == run.kn and f.attrs["engine"] == run.engine
+        assert json.loads(f.attrs["versions"]) == run.versions
+        assert f.attrs["footing_force"] == run.footing["force"]
+
+
+def _plane_von_mises(s):
+    """sqrt(sxx^2 + syy^2 - sxx syy + 3 sxy^2): plane stress (s33 = 0), written out."""
+    sxx, syy, sxy = s[..., 0, 0], s[..., 1, 1], 0.5 * (s[..., 0, 1] + s[..., 1, 0])
+    return np.sqrt(sxx**2 + syy**2 - sxx * syy + 3 * sxy**2)
+
+
+def test_von_mises_of_the_cauchy_stress_matches_the_written_out_formula(run):
+    st = run.steps[-1]
+    F, P = st.F, st.P
+    sigma = np.einsum("egiJ,egkJ->egik", P, F) / np.linalg.det(F)[..., None, None]
+    assert np.max(np.abs(sigma[..., 0, 1] - sigma[..., 1, 0])) < 1e-9 * np.abs(sigma).max()
+    np.testing.assert_allclose(von_mises_gauss(st), _plane_von_mises(sigma), rtol=1e-12)
+
+
+def _data_items(path):
+    root = ET.parse(path).getroot()
+    assert root.tag == "Xdmf" and root.get("Version") == "3.0"
+    return root, root.findall(".//DataItem")
+
+
+def test_xdmf_references_existing_datasets_with_their_shapes(written, run):
+    out, _, _ = written
+    root, items = _data_items(out / "slope.xdmf")
+    assert items
+    with h5py.File(out / "slope.h5", "r") as f:
+        for item in items:
+            assert item.get("Format") == "HDF"
+            file, key = item.text.strip().split(":")
+            assert file == "slope.h5"
+            dims = tuple(int(v) for v in item.get("Dimensions").split())
+            assert f[key].shape == dims, key
+            assert (item.get("NumberType") == "Int") == (f[key].dtype.kind == "i")
+
+
+def test_xdmf_has_two_temporal_series_over_every_step(written, run):
+    out, _, _ = written
+    root, _ = _data_items(out / "slope.xdmf")
+    series = root.findall("./Domain/Grid")
+    assert [s.get("Name") for s in series] == ["mesh", "gauss_points"]
+    for s in series:
+        assert s.get("CollectionType") == "Temporal"
+        times = [float(g.find("Time").get("Value")) for g in s.findall("./Grid")]
+        assert times == [float(st.index) for st in run.steps]
+    topo = series[0].find("./Grid/Topology")
+    assert topo.get("TopologyType") == "Quadrilateral"
+    assert int(topo.get("NumberOfElements")) == len(run.cells)
+    names = {a.get("Name"): a.get("Center") for a in series[0].find("./Grid").findall("Attribute")}
+    assert names["displacement"] == "Node" and names["von_mises"] == "Cell"
+    assert names["P"] == "Cell" and names["contacts_min"] == "Cell"
+    gauss = {a.get("Name") for a in series[1].find("./Grid").findall("Attribute")}
+    assert {"von_mises", "P", "F", "sigma", "contacts", "displacement"} <= gauss
+
+
+def test_xdmf_heavy_data_are_the_run_fields(written, run):
+    out, _, _ = written
+    st = run.steps[-1]
+    with h5py.File(out / "slope.h5", "r") as f:
+        g = f[f"/steps/{st.index}"]
+        P9 = g["gauss/P"][()].reshape(len(run.cells), 4, 3, 3)
+        np.testing.assert_array_equal(P9[..., :2, :2], st.P)  # row-major xx xy xz yx ...
+        assert np.all(P9[..., 2, :] == 0) and np.all(P9[..., :, 2] == 0)
+        np.testing.assert_allclose(g["cell/P"][()], tensor9(st.P.mean(axis=1)))
+        np.testing.assert_array_equal(g["gauss/contacts"][()], st.contacts.reshape(-1))
+        np.testing.assert_array_equal(g["cell/contacts_min"][()], st.contacts.min(axis=1))
+        np.testing.assert_array_equal(g["point/displacement"][:, :2], st.displacement)
+        assert np.all(g["point/displacement"][:, 2] == 0)
+    assert tensor9(np.array([[1.0, 2.0], [3.0, 4.0]])).tolist() == [1, 2, 0, 3, 4, 0, 0, 0, 0]
+
+
+def test_meshio_reads_the_xdmf_series_when_available(written, run):
+    meshio = pytest.importorskip("meshio")
+    out, _, _ = written
+    with meshio.xdmf.TimeSeriesReader(out / "slope.xdmf") as reader:
+        points, cells = reader.read_points_cells()
+        assert len(points) == len(run.nodes)
+        _, point_data, _ = reader.read_data(reader.num_steps - 1)
+        np.testing.assert_array_equal(point_data["displacement"][:, :2], run.steps[-1].displacement)
+
+
+def _synthetic_steps(n=21):
+    """Steps 0..n-1 with energy norms e_{k+1} = (k_step + 1) e_k^2 (no fields needed)."""
+    steps = []
+    for k in range(n):
+        e = [1.0, 1e-2 / (k + 1)]
+        while e[-1] > 1e-25:
+            e.append((k + 1) * e[-1] ** 2)
+        z = np.zeros((1, 2))
+        steps.append(StepData(k, k / (n - 1), z, z, z, e, (0, 0, 0), None, None, None, cuts=k % 2))
+    return steps
+
+
+def test_table2_has_the_paper_layout_and_step_mapping(run):
+    synthetic = type(run)(**{**run.__dict__, "steps": _synthetic_steps()})
+    text = slope_tables.table2_markdown(synthetic)
+    lines = text.splitlines()
+    header = next(line for line in lines if line.startswith("| iter"))
+    assert header == "| iter | step 2 | step 6 | step 10 | step 15 | step 18 |"
+    rows = {line.split("|")[1].strip(): line for line in lines if line.startswith("| ")}
+    first = [c.strip() for c in rows["1"].split("|")[2:-1]]
+    assert first == ["1.000E+00"] * 5
+    second = [c.strip() for c in rows["2"].split("|")[2:-1]]
+    # paper step s is StepData.index s - 1, whose e_2 = 1e-2 / s
+    assert second == [f"{1e-2 / s:.3E}" for s in (2, 6, 10, 15, 18)]
+    assert "| footing step | 1 | 5 | 9 | 14 | 17 |" in lines
+    assert "Not in this run" not in text
+
+
+def test_newton_csv_round_trips_every_energy_norm(run):
+    synthetic = type(run)(**{**run.__dict__, "steps": _synthetic_steps()})
+    rows = list(csv.DictReader(io.StringIO(slope_tables.newton_csv(synthetic))))
+    assert len(rows) == sum(len(s.energy_norm) for s in synthetic.steps)
+    for st in synthetic.steps:
+        mine = [r for r in rows if int(r["step"]) == st.index]
+        assert [float(r["energy_norm"]) for r in mine] == st.energy_norm
+        assert [int(r["iteration"]) for r in mine] == list(range(1, len(st.energy_norm) + 1))
+    md = slope_tables.newton_markdown(synthetic)
+    assert md.count("| iter |") == 3  # 21 steps, 7 per table
+
+
+def test_convergence_order_is_two_for_quadratic_and_one_for_linear_sequences():
+    quad = [1.0, 1e-2, 3 * 1e-4, 3 * (3e-4) ** 2]
+    assert slope_tables.convergence_order(quad) == pytest.approx(2.0, rel=1e-12)
+    assert slope_tables.convergence_order([1.0, 0.1, 0.01, 0.001]) == pytest.approx(1.0)
+    assert slope_tables.convergence_order([1.0, 0.1]) is None
+
+
+def test_local_coordinates_invert_a_distorted_bilinear_element():
+    corners = np.array([[[0.0, 0.0], [3.0, 0.4], [2.6, 2.0], [-0.3, 1.5]]])
+    xi = np.array([[[0.3, -0.7], [-0.9, 0.95], [0.0, 0.0]]])
+    points = np.einsum("mka,mai->mki", shape_functions(xi), corners)
+    np.testing.assert_allclose(local_coordinates(corners, points), xi, atol=1e-13)
+
+
+def test_gauss_displacement_is_exact_for_an_affine_field(run):
+    G = np.array([[0.01, -0.02], [0.005, 0.03]])
+    u = run.nodes @ G.T + [0.1, -0.2]
+    expected = run.gauss_points @ G.T + [0.1, -0.2]
+    np.testing.assert_allclose(gauss_displacement(run, u), expected, atol=1e-13)
+    # the fixture's Gauss points are the +-1/sqrt(3) points of each element
+    xi = local_coordinates(run.nodes[run.cells], run.gauss_points)
+    np.testing.assert_allclose(xi, np.broadcast_to(GAUSS, xi.shape), atol=1e-12)
+
+
+def test_points_of_interest_follow_their_criteria(run):
+    st = run.steps[-1]
+    pois = points_of_interest(run, st)
+    assert [p.label for p in pois] == ["A", "B", "C", "D"]
+    assert len({(p.element, p.gauss) for p in pois}) == 4
+    a, _, c, d = pois
+    assert np.isin(run.cells[a.element], run.boundary["footing"]).any()
+    assert st.contacts[d.element, d.gauss] == st.contacts.min()
+    gp = run.gauss_points.reshape(-1, 2)
+    toe = np.array([24.0, 6.0])
+    assert np.linalg.norm(c.X - toe) == pytest.approx(np.linalg.norm(gp - toe, axis=1).min())
+
+
+def test_rve_panels_use_contacts_consistent_with_the_run(written, run):
+    _, result, _ = written
+    for p in result["points"]:
+        assert p["count"] == p["count_run"]
+
+
+def test_force_segments_are_the_current_branches_with_their_forces(run):
+    with engine_factory() as engine:
+        F = run.steps[-1].F[0, 0]
+        cs = engine.contacts(F)
+        segs, mag = force_segments(engine.rve, F, cs)
+    assert segs.shape == (9 * len(cs), 2, 2)
+    np.testing.assert_allclose(segs[:, 1] - segs[:, 0], np.tile(cs.current_branch, (9, 1)))
+    np.testing.assert_allclose(mag, np.tile(engine.rve.kn * cs.overlap, 9), rtol=1e-12)
+
+
+def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
+    path = write_text(tmp_path / "a.md", "old")
+    with pytest.raises(RuntimeError), atomic_path(path) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("disk full")
+    assert path.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.md"]
+
+
+def test_report_states_the_numbers_of_the_run(written, run):
+    out, _, _ = written
+    text = (out / "report.md").read_text()
+    st = run.steps[-1]
+    for name in ("mesh_bc.png", "von_mises.png", "newton.png"):
+        assert f"]({name})" in text
+    vm = _plane_von_mises(np.einsum("egiJ,egkJ->egik", st.P, st.F)
+                          / np.linalg.det(st.F)[..., None, None])  # fmt: skip
+    assert f"{vm.max() / 1e3:.4g} kPa" in text
+    assert f"tilts by {np.degrees(st.footing_motion[2]):.3g}°" in text
+    assert f"at least {st.contacts.min()} per RVE" in text
+    assert "Equilibrium: Σ external + Σ reactions = (0.000e+00, 0.000e+00)" in text
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["versions"] == run.versions
+    assert meta["timings"]["micro"] == run.timings["micro"] and "output" in meta["timings"]
+    assert len(meta["steps"]) == len(run.steps)

@@ -1,0 +1,399 @@
+"""Figures of the slope benchmark: mesh and boundary conditions (Fig. 6),
+von Mises stress with four RVE force networks (Fig. 7), Newton convergence
+(Table 2 as a plot).  Every function returns a matplotlib figure; saving is
+the caller's job (:func:`workflows.outfiles.save_figure`).
+"""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.collections import PolyCollection  # noqa: E402
+from matplotlib.patches import Circle, FancyArrowPatch, Polygon, Rectangle  # noqa: E402
+
+MESH_EDGE = "#8c8c8c"
+SUPPORT = "#1f3b73"
+
+
+def _mesh_collection(xy: np.ndarray, cells: np.ndarray, **kw) -> PolyCollection:
+    return PolyCollection(xy[cells], **kw)
+
+
+def _size(run) -> float:
+    """A drawing unit: 1.5 % of the mesh diagonal [m]."""
+    return 0.015 * float(np.linalg.norm(np.ptp(run.nodes, axis=0)))
+
+
+def _fixed(ax, p, s) -> None:
+    """A pinned support under node p: triangle below, hatched ground."""
+    ax.add_patch(Polygon([p, p + [-0.6 * s, -s], p + [0.6 * s, -s]], fc=SUPPORT, ec=SUPPORT, lw=0))
+
+
+def _roller(ax, p, outward, s) -> None:
+    """A vertical roller at node p; ``outward`` (+-1) is the side of the wall."""
+    o = np.array([outward, 0.0])
+    t = np.array([0.0, 1.0])
+    base = p + o * s
+    ax.add_patch(
+        Polygon([p, base + 0.55 * s * t, base - 0.55 * s * t], fc="white", ec=SUPPORT, lw=0.8)
+    )
+    for sign in (-1, 1):
+        ax.add_patch(
+            Circle(
+                base + o * 0.22 * s + sign * 0.3 * s * t, 0.2 * s, fc="white", ec=SUPPORT, lw=0.8
+            )
+        )
+
+
+def _ground(ax, x0, x1, y, s) -> None:
+    """A hatched ground strip below the fixed bottom."""
+    ax.add_patch(
+        Rectangle(
+            (x0 - s, y - 1.6 * s),
+            x1 - x0 + 2 * s,
+            0.6 * s,
+            fill=False,
+            hatch="////",
+            ec=SUPPORT,
+            lw=0,
+        )
+    )
+    ax.plot([x0 - s, x1 + s], [y - s, y - s], color=SUPPORT, lw=1.0)
+
+
+def _walls(ax, run, s) -> None:
+    X = run.nodes
+    for name, outward in (("left", -1), ("right", 1)):
+        idx = np.asarray(run.boundary[name], dtype=int)
+        ys = X[idx, 1]
+        xw = X[idx, 0].mean() + outward * 1.44 * s
+        ax.plot([xw, xw], [ys.min(), ys.max()], color=SUPPORT, lw=1.0)
+        for p in X[idx]:
+            _roller(ax, p, outward, s)
+
+
+def draw_footing(ax, run, xy: np.ndarray, s: float, *, arrow: bool = True) -> None:
+    """The rigid strip as a thick bar on its (possibly displaced) nodes ``xy``."""
+    idx = np.asarray(run.boundary["footing"], dtype=int)
+    pts = xy[idx][np.argsort(run.nodes[idx, 0])]
+    normal = np.array([-(pts[-1] - pts[0])[1], (pts[-1] - pts[0])[0]])
+    normal /= np.linalg.norm(normal)
+    bar = np.concatenate([pts, pts[::-1] + 0.9 * s * normal])
+    ax.add_patch(Polygon(bar, fc="#404040", ec="black", lw=0.8, hatch="xx", zorder=4))
+    if arrow:
+        f = run.footing
+        t = (f["load_x"] - f["x0"]) / (f["x1"] - f["x0"])
+        tip = pts[0] + t * (pts[-1] - pts[0]) + 0.9 * s * normal
+        tail = tip + 7 * s * normal
+        if f["force"] > 0:
+            tip, tail = tail, tip
+        ax.add_patch(
+            FancyArrowPatch(
+                tail, tip, arrowstyle="-|>", mutation_scale=14, lw=2.0, color="#c00000", zorder=5
+            )
+        )
+
+
+def _dimension(ax, x0, x1, y, text, s) -> None:
+    """A horizontal dimension line from x0 to x1 at height y, labelled."""
+    ax.add_patch(
+        FancyArrowPatch(
+            (x0, y),
+            (x1, y),
+            arrowstyle="<|-|>",
+            mutation_scale=8,
+            lw=0.8,
+            color="black",
+            shrinkA=0,
+            shrinkB=0,
+        )
+    )
+    ax.text(0.5 * (x0 + x1), y + 0.4 * s, text, ha="center", va="bottom", fontsize=8)
+
+
+def plot_mesh_bc(run):
+    """Fig. 6: undeformed mesh, fixed bottom, roller sides, footing and its eccentric force."""
+    X = run.nodes
+    s = _size(run)
+    fig, ax = plt.subplots(figsize=(11, 5.2))
+    ax.add_collection(
+        _mesh_collection(X, run.cells, facecolors="#f3efe4", edgecolors=MESH_EDGE, linewidths=0.6)
+    )
+    bottom = np.asarray(run.boundary["bottom"], dtype=int)
+    _ground(ax, X[bottom, 0].min(), X[bottom, 0].max(), X[bottom, 1].min(), s)
+    for p in X[bottom]:
+        _fixed(ax, p, s)
+    _walls(ax, run, s)
+    draw_footing(ax, run, X, s)
+    f = run.footing
+    top = X[np.asarray(run.boundary["footing"], dtype=int), 1].max() + 0.9 * s
+    _dimension(ax, f["x0"], f["x1"], top + 9 * s, f"footing width {f['x1'] - f['x0']:.2f} m", s)
+    cx = float(f["centre"][0])
+    ax.plot([cx, cx], [top, top + 7.5 * s], ls="--", lw=0.8, color="black")
+    ax.add_patch(
+        FancyArrowPatch(
+            (cx, top + 3.5 * s),
+            (f["load_x"], top + 3.5 * s),
+            arrowstyle="<|-|>",
+            mutation_scale=8,
+            lw=0.8,
+            color="black",
+            shrinkA=0,
+            shrinkB=0,
+        )
+    )
+    ax.text(
+        min(cx, f["load_x"]) - 0.5 * s,
+        top + 3.5 * s,
+        f"e = {f['load_x'] - cx:.3f} m",
+        ha="right",
+        va="center",
+        fontsize=8,
+    )
+    ax.text(
+        f["load_x"] + 0.6 * s,
+        top + 6 * s,
+        f"F = {f['force']:.2E} N/m",
+        color="#c00000",
+        fontsize=9,
+        ha="left",
+        va="center",
+    )
+    gx, gy = X[:, 0].max() - 2 * s, X[:, 1].max()
+    ax.add_patch(
+        FancyArrowPatch(
+            (gx, gy), (gx, gy - 5 * s), arrowstyle="-|>", mutation_scale=12, color="black"
+        )
+    )
+    ax.text(
+        gx - 0.6 * s,
+        gy - 2.5 * s,
+        rf"g, $\rho_0$ = {run.rho:.3g} kg/m$^3$",
+        ha="right",
+        va="center",
+        fontsize=8,
+    )
+    ax.set_xlim(X[:, 0].min() - 4 * s, X[:, 0].max() + 4 * s)
+    ax.set_ylim(X[:, 1].min() - 3 * s, top + 13 * s)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(
+        f"Undeformed mesh: {len(run.cells)} Q1 elements, 2x2 Gauss points each; "
+        "bottom fixed, sides on vertical rollers",
+        fontsize=10,
+    )
+    return fig
+
+
+def magnification(run, u: np.ndarray) -> float:
+    """Displacement scale for deformed plots: 1 (true scale) when the largest
+    displacement is at least 1 % of the mesh size, else a round factor that
+    makes it about 5 %."""
+    size = float(np.max(np.ptp(run.nodes, axis=0)))
+    umax = float(np.max(np.linalg.norm(u, axis=1)))
+    if umax == 0.0 or umax >= 0.01 * size:
+        return 1.0
+    raw = 0.05 * size / umax
+    decade = 10.0 ** np.floor(np.log10(raw))
+    return float(next(m * decade for m in (5, 2, 1) if raw >= m * decade))
+
+
+def gauss_patches(run, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split every element into four sub-quads, one per Gauss point.
+
+    Returns sub-quad corners (ne, 4, 4, 2) in the configuration ``xy`` [m]
+    and, for each, the Gauss-point index it shows (ne, 4).
+    """
+    from workflows.slope_fields import local_coordinates, shape_functions
+
+    quads = np.array(
+        [
+            [[-1, -1], [0, -1], [0, 0], [-1, 0]],
+            [[0, -1], [1, -1], [1, 0], [0, 0]],
+            [[0, 0], [1, 0], [1, 1], [0, 1]],
+            [[-1, 0], [0, 0], [0, 1], [-1, 1]],
+        ],
+        float,
+    )
+    corners = xy[run.cells]
+    patches = np.einsum("qca,eai->eqci", shape_functions(quads), corners)
+    xi = local_coordinates(run.nodes[run.cells], np.asarray(run.gauss_points, float))
+    centre = quads.mean(axis=1)  # (4 quads, 2)
+    which = np.argmin(np.linalg.norm(xi[:, None, :, :] - centre[None, :, None, :], axis=-1), axis=2)
+    return patches, which
+
+
+def _vm_axes(ax, run, step, vm, pois, mag):
+    from matplotlib.colors import Normalize
+
+    xy = run.nodes + mag * np.asarray(step.displacement)
+    patches, which = gauss_patches(run, xy)
+    values = np.take_along_axis(vm, which, axis=1)
+    norm = Normalize(0.0, float(vm.max()))
+    coll = PolyCollection(
+        patches.reshape(-1, 4, 2),
+        array=values.reshape(-1) / 1e3,
+        cmap="viridis",
+        edgecolors="face",
+        linewidths=0.2,
+    )
+    coll.set_norm(Normalize(0.0, norm.vmax / 1e3))
+    ax.add_collection(coll)
+    ax.add_collection(
+        _mesh_collection(
+            xy, run.cells, facecolors="none", edgecolors="white", linewidths=0.25, alpha=0.6
+        )
+    )
+    ax.add_collection(
+        _mesh_collection(
+            run.nodes,
+            run.cells,
+            facecolors="none",
+            edgecolors="#999999",
+            linewidths=0.4,
+            linestyles=":",
+        )
+    )
+    draw_footing(ax, run, xy, _size(run))
+    from workflows.slope_fields import gauss_displacement
+
+    ug = gauss_displacement(run, step.displacement)
+    for p in pois:
+        x = p.X + mag * ug[p.element, p.gauss]
+        ax.plot(*x, "o", ms=7, mfc="white", mec="black", mew=1.2, zorder=6)
+        ax.annotate(
+            p.label,
+            x,
+            xytext=(6, 6),
+            textcoords="offset points",
+            fontsize=11,
+            fontweight="bold",
+            color="white",
+            zorder=7,
+            bbox={"boxstyle": "round,pad=0.15", "fc": "black", "ec": "none"},
+        )
+    s = _size(run)
+    ax.set_xlim(xy[:, 0].min() - s, xy[:, 0].max() + s)
+    ax.set_ylim(xy[:, 1].min() - s, xy[:, 1].max() + 10 * s)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    return coll
+
+
+def _round_down(value: float) -> float:
+    """The largest 1, 2 or 5 times a power of ten not above ``value``."""
+    decade = 10.0 ** np.floor(np.log10(value))
+    return float(next(m * decade for m in (5, 2, 1) if value >= m * decade))
+
+
+def _panel_limits(rve, Fs) -> float:
+    """Half-width [m] that holds every deformed cell, centred on its centre."""
+    from workflows.rve_plot import cell_polygon
+
+    half = 0.0
+    for F in Fs:
+        poly = cell_polygon(np.asarray(F) @ rve.cell)
+        half = max(half, float(np.max(np.abs(poly - poly.mean(axis=0)))))
+    return 1.04 * half
+
+
+def _rve_panels(fig, axes, rve, panels, force_ref, max_width):
+    """Draw the four RVE panels with one force scale and one length scale."""
+    from matplotlib.ticker import FuncFormatter
+
+    from workflows.rve_plot import cell_polygon, draw_rve
+
+    half = _panel_limits(rve, [p["F"] for p in panels])
+    mm = FuncFormatter(lambda v, _: f"{1e3 * v:.0f}")
+    for ax, p in zip(axes, panels, strict=True):
+        draw_rve(ax, rve, p["F"], p["contacts"], force_ref=force_ref, max_width=max_width)
+        c = cell_polygon(np.asarray(p["F"]) @ rve.cell).mean(axis=0)
+        ax.set_xlim(c[0] - half, c[0] + half)
+        ax.set_ylim(c[1] - half, c[1] + half)
+        ax.xaxis.set_major_formatter(mm)
+        ax.yaxis.set_major_formatter(mm)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("x [mm]", fontsize=8)
+        ax.set_title(p["title"], fontsize=8.5)
+    axes[0].set_ylabel("y [mm]", fontsize=8)
+
+
+def plot_von_mises(run, step, vm, pois, rve, panels, *, max_width: float = 3.0):
+    """Fig. 7: deformed mesh coloured by von Mises stress with four RVE panels.
+
+    Parameters
+    ----------
+    vm : ndarray (ne, 4)
+        von Mises Cauchy stress per Gauss point [Pa].
+    pois : list of PointOfInterest
+        The four Gauss points, marked A..D on the mesh.
+    panels : list of dict
+        Per point: "F" (2, 2), "contacts" (ContactSet), "title" (str).
+    """
+    from matplotlib.lines import Line2D
+
+    mag = magnification(run, step.displacement)
+    fig = plt.figure(figsize=(12, 8.6))
+    gs = fig.add_gridspec(2, 4, height_ratios=[1.55, 1.0], hspace=0.38, wspace=0.25)
+    ax = fig.add_subplot(gs[0, :])
+    coll = _vm_axes(ax, run, step, vm, pois, mag)
+    fig.colorbar(coll, ax=ax, shrink=0.85, pad=0.01, label="von Mises Cauchy stress [kPa]")
+    scale = "true scale" if mag == 1.0 else f"displacements magnified x{mag:g}"
+    ax.set_title(
+        f"Load step {step.index} (load factor {step.load_factor:.3g}): deformed mesh "
+        f"({scale}; dotted: undeformed), von Mises stress per Gauss point",
+        fontsize=10,
+    )
+    axes = [fig.add_subplot(gs[1, k]) for k in range(4)]
+    forces = [np.linalg.norm(p["contacts"].force, axis=1) for p in panels]
+    force_ref = max([float(f.max()) for f in forces if len(f)] or [1.0])
+    _rve_panels(fig, axes, rve, panels, force_ref, max_width)
+    f_leg = _round_down(force_ref)
+    handles = [
+        Line2D([], [], color="#8b0000", lw=max_width * f_leg / force_ref * k)
+        for k in (0.2, 0.5, 1.0)
+    ]
+    labels = [f"{f_leg * k:.3g} N/m" for k in (0.2, 0.5, 1.0)]
+    fig.legend(
+        handles,
+        labels,
+        loc="upper center",
+        ncol=3,
+        fontsize=8,
+        frameon=False,
+        title="contact force |f| (line width, one scale for all four RVEs)",
+        title_fontsize=8,
+        bbox_to_anchor=(0.5, axes[0].get_position().y0 - 0.045),
+    )
+    return fig
+
+
+def plot_newton(run, highlight: dict):
+    """Relative energy norm per Newton iteration of every load step (semilog).
+
+    ``highlight`` maps a label ("step 2") to a StepData drawn in colour;
+    the other steps are thin grey lines.
+    """
+    fig, ax = plt.subplots(figsize=(7, 4.6))
+    for st in run.steps:
+        e = np.asarray(st.energy_norm, float)
+        ax.semilogy(np.arange(1, len(e) + 1), np.where(e > 0, e, np.nan), color="#c8c8c8", lw=0.8)
+    for label, st in highlight.items():
+        e = np.asarray(st.energy_norm, float)
+        ax.semilogy(
+            np.arange(1, len(e) + 1), np.where(e > 0, e, np.nan), "o-", ms=4, lw=1.4, label=label
+        )
+    ax.plot([], [], color="#c8c8c8", lw=0.8, label="all other steps")
+    ax.set_xlabel("Newton iteration k")
+    ax.set_ylabel(r"relative energy norm $e_k = |\Delta u_k \cdot R_k| / |\Delta u_1 \cdot R_1|$")
+    ax.xaxis.get_major_locator().set_params(integer=True)
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Newton convergence per load step (Table 2 steps in colour)", fontsize=10)
+    return fig

@@ -1,0 +1,129 @@
+"""Everything a slope run writes (issue 6 item 4), from a :class:`SlopeRun`.
+
+``write_all(out_dir, run)`` writes, each file atomically:
+
+* ``mesh_bc.png`` (Fig. 6), ``von_mises.png`` (Fig. 7 with four RVE panels),
+  ``newton.png`` (convergence plot);
+* ``newton.csv``, ``newton.md``, ``table2.md`` (Table 2 layout);
+* ``slope.xdmf`` + ``slope.h5`` (ParaView), ``results.h5`` (full record);
+* ``report.md`` and ``run.json`` (parameters, versions, timings, reading).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from coupler.errors import InputError
+from workflows import figures_slope, slope_tables
+from workflows.outfiles import save_figure, write_text
+from workflows.slope_fields import points_of_interest, von_mises_gauss
+from workflows.slope_report import report_markdown, run_json
+from workflows.slope_results import write_results
+from workflows.xdmf import write_xdmf
+
+
+def default_engine_factory(run):
+    """A native engine on the run's RVE (with the run's kn): pure function of F,
+    so its contact sets are those of the run whichever engine solved it."""
+    from coupler.micro import make_engine
+    from coupler.rve import RVE, load_rve
+
+    rve = load_rve(run.rve_path)
+    if not np.isclose(rve.kn, run.kn, rtol=1e-12):
+        rve = RVE(rve.positions, rve.radii, rve.cell, run.kn, rve.metadata)
+    return lambda: make_engine("native", rve)
+
+
+def _panel_title(p, count: int, vm: float, F) -> str:
+    J = float(np.linalg.det(F))
+    return (
+        f"{p.label}: {p.reason}\nX = ({p.X[0]:.2f}, {p.X[1]:.2f}) m, J = {J:.3f}\n"
+        f"{count} contacts, " + rf"$\sigma_{{vM}}$ = {vm / 1e3:.4g} kPa"
+    )
+
+
+def rve_panels(run, step, pois, engine_factory) -> tuple:
+    """Contact sets of the four Gauss points of interest (one engine, one F each).
+
+    Returns the RVE and, per point, a dict with "F", "contacts" (ContactSet),
+    "count" (contacts of the set) and "count_run" (StepData.contacts there).
+    """
+    vm = von_mises_gauss(step)
+    panels = []
+    with engine_factory() as engine:
+        rve = engine.rve
+        for p in pois:
+            F = np.asarray(step.F[p.element, p.gauss], dtype=float)
+            cs = engine.contacts(F)
+            panels.append(
+                {
+                    "F": F,
+                    "contacts": cs,
+                    "count": len(cs),
+                    "count_run": int(step.contacts[p.element, p.gauss]),
+                    "von_mises": float(vm[p.element, p.gauss]),
+                    "title": _panel_title(p, len(cs), vm[p.element, p.gauss], F),
+                }
+            )
+    return rve, panels
+
+
+def _figures(out, run, step, engine_factory, note) -> list:
+    pois = points_of_interest(run, step)
+    rve, panels = rve_panels(run, step, pois, engine_factory)
+    fig = figures_slope.plot_von_mises(run, step, von_mises_gauss(step), pois, rve, panels)
+    note(save_figure(fig, out / "von_mises.png"))
+    note(save_figure(figures_slope.plot_mesh_bc(run), out / "mesh_bc.png"))
+    fig = figures_slope.plot_newton(run, slope_tables.table2_steps(run))
+    note(save_figure(fig, out / "newton.png"))
+    keep = ("count", "count_run", "von_mises")
+    return [{**p.__dict__, **{k: q[k] for k in keep}} for p, q in zip(pois, panels, strict=True)]
+
+
+def write_all(out_dir, run, *, engine_factory=None, progress=None) -> dict:
+    """Write every output of a slope run into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+        Output folder (created if missing).
+    run : SlopeRun
+        The finished run; its last step is the one drawn in ``von_mises.png``.
+    engine_factory : callable, optional
+        ``engine_factory()`` -> a micro engine (context manager) for the
+        contact networks of the four RVE panels; default: native engine on
+        ``run.rve_path`` with ``run.kn``.
+    progress : callable, optional
+        Called with a one-line message after each file.
+
+    Returns
+    -------
+    dict
+        ``{"files": [paths], "output_time": seconds, "points": [...]}``.
+    """
+    if not run.steps:
+        raise InputError("slope run has no load steps: nothing to write")
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+
+    def note(path):
+        files.append(Path(path))
+        if progress is not None:
+            progress(f"wrote {Path(path).name}")
+
+    note(write_results(out / "results.h5", run))
+    note(write_xdmf(out, run))
+    note(write_text(out / "newton.csv", slope_tables.newton_csv(run)))
+    note(write_text(out / "newton.md", slope_tables.newton_markdown(run)))
+    note(write_text(out / "table2.md", slope_tables.table2_markdown(run)))
+    factory = engine_factory or default_engine_factory(run)
+    points = _figures(out, run, run.steps[-1], factory, note)
+    output_time = time.perf_counter() - t0
+    note(write_text(out / "report.md", report_markdown(run, points, output_time)))
+    note(write_text(out / "run.json", run_json(run, points, output_time)))
+    return {"files": files, "output_time": output_time, "points": points}

@@ -1,0 +1,267 @@
+"""``report.md`` and ``run.json`` of a slope run: the figures and tables with
+a short reading generated from the numbers, parameters, versions, timings.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from coupler.tensors import smallest_singular_value
+from workflows import slope_tables
+from workflows.slope_fields import footing_numbers, von_mises_gauss
+from workflows.slope_results import to_json
+
+
+def _step_row(run, st) -> dict:
+    vm = von_mises_gauss(st)
+    foot = footing_numbers(run, st)
+    return {
+        "index": st.index,
+        "load_factor": float(st.load_factor),
+        "iterations": len(st.energy_norm),
+        "cuts": int(st.cuts),
+        "footing_u_y": foot["u_y"],
+        "tilt_deg": foot["tilt_deg"],
+        "max_von_mises": float(vm.max()),
+        "min_contacts": int(np.min(st.contacts)),
+        "crosscheck_deviation": st.crosscheck_deviation,
+        "wall_time": float(st.wall_time),
+    }
+
+
+def _balance(st) -> dict:
+    """Global equilibrium: sum of external loads plus support reactions [N/m]."""
+    ext = np.asarray(st.external).sum(axis=0)
+    total = ext + np.asarray(st.reactions).sum(axis=0)
+    scale = float(np.abs(np.asarray(st.external)).sum(axis=0).max()) or 1.0
+    return {
+        "external_sum": ext.tolist(),
+        "imbalance": total.tolist(),
+        "relative_imbalance": float(np.abs(total).max() / scale),
+    }
+
+
+def reading(run, points) -> dict:
+    """The numbers the report's text is made of (final step unless noted)."""
+    st = run.steps[-1]
+    vm = von_mises_gauss(st)
+    k_vm = int(np.argmax(vm))
+    smin = smallest_singular_value(np.asarray(st.F).reshape(-1, 2, 2))
+    contacts = np.asarray(st.contacts).reshape(-1)
+    footing_steps = [s for s in run.steps if s.index > 0] or run.steps
+    iters = [len(s.energy_norm) for s in footing_steps]
+    devs = [s.crosscheck_deviation for s in run.steps if s.crosscheck_deviation is not None]
+    gp = np.asarray(run.gauss_points).reshape(-1, 2)
+    return {
+        "final_step": int(st.index),
+        "final_load_factor": float(st.load_factor),
+        "footing": footing_numbers(run, st),
+        "max_settlement_at": np.asarray(run.nodes)[footing_numbers(run, st)["max_settlement_node"]],
+        "max_von_mises": float(vm.max()),
+        "max_von_mises_at": gp[k_vm],
+        "min_sigma_F": float(smin.min()),
+        "min_sigma_F_at": gp[int(np.argmin(smin))],
+        "min_contacts": int(contacts.min()),
+        "zero_contact_points": int(np.sum(contacts == 0)),
+        "gauss_points": int(contacts.size),
+        "iterations_min": min(iters),
+        "iterations_max": max(iters),
+        "iterations_total": int(sum(len(s.energy_norm) for s in run.steps)),
+        "total_cuts": int(sum(s.cuts for s in run.steps)),
+        "orders": [slope_tables.convergence_order(s.energy_norm) for s in footing_steps],
+        "crosscheck_max": max(devs) if devs else None,
+        "crosscheck_steps": len(devs),
+        "balance": _balance(st),
+        "panel_counts_agree": all(p["count"] == p["count_run"] for p in points),
+    }
+
+
+def _reading_text(r) -> list[str]:
+    f = r["footing"]
+    orders = [o for o in r["orders"] if o is not None]
+    sense = "clockwise" if f["tilt_deg"] < 0 else "counter-clockwise"
+    lines = [
+        f"- Final step {r['final_step']} (load factor {r['final_load_factor']:.3g}): the footing "
+        f"settles by {-f['u_y']:.4g} m and moves {f['u_x']:.4g} m horizontally; it tilts by "
+        f"{f['tilt_deg']:.3g}° ({sense}).",
+        f"- Largest settlement in the mesh: {f['max_settlement']:.4g} m at node "
+        f"({r['max_settlement_at'][0]:.2f}, {r['max_settlement_at'][1]:.2f}) m.",
+        f"- Largest von Mises stress: {r['max_von_mises'] / 1e3:.4g} kPa at the Gauss point "
+        f"({r['max_von_mises_at'][0]:.2f}, {r['max_von_mises_at'][1]:.2f}) m; smallest singular "
+        f"value of F: {r['min_sigma_F']:.3f} at ({r['min_sigma_F_at'][0]:.2f}, "
+        f"{r['min_sigma_F_at'][1]:.2f}) m.",
+        f"- Contacts: at least {r['min_contacts']} per RVE; {r['zero_contact_points']} of "
+        f"{r['gauss_points']} Gauss points have lost every contact.",
+        f"- Newton: {r['iterations_min']}–{r['iterations_max']} iterations per footing step "
+        f"({r['iterations_total']} in all, {r['total_cuts']} step cuts).",
+    ]
+    if orders:
+        lines.append(
+            f"- Observed convergence order over the last three iterations: median "
+            f"{np.median(orders):.2f} (2 = quadratic; the last e_k may sit at round-off)."
+        )
+    if r["crosscheck_max"] is not None:
+        lines.append(
+            f"- Cross-check with the other engine: largest relative deviation of P "
+            f"{r['crosscheck_max']:.2e} over {r['crosscheck_steps']} steps."
+        )
+    b = r["balance"]
+    lines.append(
+        f"- Equilibrium: Σ external + Σ reactions = ({b['imbalance'][0]:.3e}, "
+        f"{b['imbalance'][1]:.3e}) N/m, {b['relative_imbalance']:.1e} of the loads."
+    )
+    if not r["panel_counts_agree"]:
+        lines.append(
+            "- WARNING: the contact counts of the RVE panels differ from the run's counts."
+        )
+    return lines
+
+
+def _steps_table(run) -> list[str]:
+    lines = [
+        "| step | load factor | iterations | cuts | footing u_y [m] | tilt [°] | "
+        "max σ_vM [kPa] | min contacts | cross-check dev. | wall time [s] |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for st in run.steps:
+        r = _step_row(run, st)
+        dev = "-" if r["crosscheck_deviation"] is None else f"{r['crosscheck_deviation']:.2e}"
+        lines.append(
+            f"| {r['index']} | {r['load_factor']:.3g} | {r['iterations']} | {r['cuts']} | "
+            f"{r['footing_u_y']:.4g} | {r['tilt_deg']:.3g} | "
+            f"{r['max_von_mises'] / 1e3:.4g} | {r['min_contacts']} | {dev} | "
+            f"{r['wall_time']:.2f} |"
+        )
+    return lines
+
+
+def _points_table(points) -> list[str]:
+    lines = [
+        "| panel | chosen as | element | Gauss point | X [m] | contacts | σ_vM [kPa] |",
+        "|---|---|---:|---:|---|---:|---:|",
+    ]
+    for p in points:
+        lines.append(
+            f"| {p['label']} | {p['reason']} | {p['element']} | {p['gauss']} | "
+            f"({p['X'][0]:.2f}, {p['X'][1]:.2f}) | {p['count']} | "
+            f"{p['von_mises'] / 1e3:.4g} |"
+        )
+    return lines
+
+
+def _parameters(run) -> dict:
+    f = run.footing
+    return {
+        "engine": run.engine,
+        "rve": str(run.rve_path),
+        "kn [N/m^2]": run.kn,
+        "rho [kg/m^3]": run.rho,
+        "g [m/s^2]": run.gravity,
+        "elements": len(run.cells),
+        "nodes": len(run.nodes),
+        "load steps": len(run.steps),
+        "footing [m]": f"x = {f['x0']:g} .. {f['x1']:g} (width {f['x1'] - f['x0']:g})",
+        "load point x [m]": f["load_x"],
+        "eccentricity [m]": float(f["load_x"] - np.asarray(f["centre"])[0]),
+        "footing force [N/m]": f["force"],
+    }
+
+
+def _kv_table(d: dict, head=("quantity", "value")) -> list[str]:
+    lines = [f"| {head[0]} | {head[1]} |", "|---|---|"]
+    for k, v in d.items():
+        lines.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |")
+    return lines
+
+
+def report_markdown(run, points, output_time: float) -> str:
+    """The text of ``report.md``; ``points`` as returned for the RVE panels."""
+    r = reading(run, points)
+    table2 = slope_tables.table2_markdown(run).split("\n", 2)[2]
+    timings = dict(run.timings)
+    timings.setdefault("output", output_time)
+    lines = [
+        "# Slope stability benchmark: two-scale FE x DEM-RVE",
+        "",
+        "Zienkiewicz & Pande (1977) slope under dead load and an eccentric strip footing, "
+        "as in §5 of the paper (Figs. 6-7, Table 2). Plane strain, per unit thickness.",
+        "",
+        "## Reading",
+        "",
+        *_reading_text(r),
+        "",
+        "## Mesh and boundary conditions (Fig. 6)",
+        "",
+        "![mesh and boundary conditions](mesh_bc.png)",
+        "",
+        "Bottom fixed, sides on vertical rollers; the confining traction P(I)·N acts on the "
+        "whole boundary (THEORY §5); the rigid footing carries the eccentric force.",
+        "",
+        "## von Mises stress and RVE force networks (Fig. 7)",
+        "",
+        "![von Mises stress and RVEs](von_mises.png)",
+        "",
+        "Contact force networks of the deformed RVEs (cell F·H, particles to scale, line "
+        "width ∝ contact force with one scale for all four panels):",
+        "",
+        *_points_table(points),
+        "",
+        "## Newton convergence (Table 2)",
+        "",
+        "![Newton convergence](newton.png)",
+        "",
+        table2.strip(),
+        "",
+        "Every step: [newton.md](newton.md), [newton.csv](newton.csv).",
+        "",
+        "## Load steps",
+        "",
+        *_steps_table(run),
+        "",
+        "## Parameters",
+        "",
+        *_kv_table(_parameters(run)),
+        "",
+        "Scene as loaded:",
+        "",
+        "```json",
+        json.dumps(json.loads(to_json(run.scene)), indent=2),
+        "```",
+        "",
+        "## Versions",
+        "",
+        *_kv_table(dict(run.versions), ("package", "version")),
+        "",
+        "## Timings",
+        "",
+        *_kv_table({f"{k} [s]": float(v) for k, v in timings.items()}, ("phase", "wall time")),
+        "",
+        "Timings are wall-clock on a shared machine and noisy; `output` covers the files "
+        "before this report.",
+        "",
+        "## Files",
+        "",
+        "- `results.h5`: full record (layout in `workflows/slope_results.py`)",
+        "- `slope.xdmf` + `slope.h5`: ParaView (mesh and Gauss-point series over the steps)",
+        "- `run.json`: parameters, versions, timings and the numbers above",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def run_json(run, points, output_time: float) -> str:
+    """The text of ``run.json``: parameters, versions, timings, steps and the reading."""
+    timings = dict(run.timings)
+    timings.setdefault("output", output_time)
+    obj = {
+        "parameters": _parameters(run),
+        "scene": run.scene,
+        "versions": run.versions,
+        "timings": timings,
+        "reading": reading(run, points),
+        "points_of_interest": points,
+        "steps": [_step_row(run, st) for st in run.steps],
+    }
+    return json.dumps(json.loads(to_json(obj)), indent=2) + "\n"

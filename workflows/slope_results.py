@@ -1,0 +1,90 @@
+"""``results.h5``: the full numerical record of a slope run.
+
+Layout::
+
+    /mesh/nodes          (n, 2)        reference coordinates [m]
+    /mesh/cells          (ne, 4) int   Q1 connectivity, counter-clockwise
+    /mesh/gauss_points   (ne, 4, 2)    reference Gauss-point coordinates [m]
+    /mesh/boundary/<name>  int         node sets: bottom, left, right, footing, surface
+    /steps/<k>           one group per load step k (0 = gravity), attrs index, load_factor
+        displacement (n, 2) [m]; reactions (n, 2) [N/m]; external (n, 2) [N/m]
+        load_factor () ; energy_norm (iterations,) ; footing (3,) = u_x [m], u_y [m], theta [rad]
+        F (ne, 4, 2, 2) ; P (ne, 4, 2, 2) [Pa] ; contacts (ne, 4) int
+        von_mises (ne, 4) [Pa] ; cuts () ; wall_time () [s] ; crosscheck_deviation () (NaN: none)
+    attrs (root): engine, rve_path, kn [N/m^2], rho [kg/m^3], gravity [m/s^2],
+        footing_* , scene (JSON), versions (JSON) and version_<package>, timings (JSON)
+
+Written to a temporary file and renamed into place.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from workflows.outfiles import atomic_path
+from workflows.slope_fields import von_mises_gauss
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return str(obj)
+
+
+def to_json(obj) -> str:
+    """JSON text of a dict that may hold numpy values."""
+    return json.dumps(obj, default=_json_default, sort_keys=True)
+
+
+def _root_attrs(f, run) -> None:
+    f.attrs["engine"] = run.engine
+    f.attrs["rve_path"] = str(run.rve_path)
+    f.attrs["kn"] = float(run.kn)
+    f.attrs["rho"] = float(run.rho)
+    f.attrs["gravity"] = float(run.gravity)
+    for key, value in run.footing.items():
+        f.attrs[f"footing_{key}"] = np.asarray(value, dtype=float)
+    f.attrs["scene"] = to_json(run.scene)
+    f.attrs["versions"] = to_json(run.versions)
+    f.attrs["timings"] = to_json(run.timings)
+    for key, value in run.versions.items():
+        f.attrs[f"version_{key}"] = str(value)
+
+
+def _write_step(g, step) -> None:
+    g.attrs["index"] = int(step.index)
+    g.attrs["load_factor"] = float(step.load_factor)
+    for name in ("displacement", "reactions", "external", "F", "P"):
+        g.create_dataset(name, data=np.asarray(step.__dict__[name], dtype=float))
+    g.create_dataset("contacts", data=np.asarray(step.contacts, dtype=np.int64))
+    g.create_dataset("von_mises", data=von_mises_gauss(step))
+    g.create_dataset("load_factor", data=float(step.load_factor))
+    g.create_dataset("energy_norm", data=np.asarray(step.energy_norm, dtype=float))
+    g.create_dataset("footing", data=np.asarray(step.footing_motion, dtype=float))
+    g.create_dataset("cuts", data=int(step.cuts))
+    g.create_dataset("wall_time", data=float(step.wall_time))
+    dev = step.crosscheck_deviation
+    g.create_dataset("crosscheck_deviation", data=np.nan if dev is None else float(dev))
+
+
+def write_results(path, run):
+    """Write ``results.h5`` (layout in the module docstring) atomically."""
+    import h5py
+
+    with atomic_path(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+        _root_attrs(f, run)
+        mesh = f.create_group("mesh")
+        mesh.create_dataset("nodes", data=np.asarray(run.nodes, dtype=float))
+        mesh.create_dataset("cells", data=np.asarray(run.cells, dtype=np.int64))
+        mesh.create_dataset("gauss_points", data=np.asarray(run.gauss_points, dtype=float))
+        bnd = mesh.create_group("boundary")
+        for name, idx in run.boundary.items():
+            bnd.create_dataset(name, data=np.asarray(idx, dtype=np.int64))
+        steps = f.create_group("steps", track_order=True)
+        for step in run.steps:
+            _write_step(steps.create_group(str(step.index)), step)
+    return path

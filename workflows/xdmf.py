@@ -1,0 +1,169 @@
+"""ParaView-readable output: ``slope.xdmf`` (XDMF 3 light data) + ``slope.h5``.
+
+Two temporal collections over the load steps (time = step index, 0 = gravity):
+
+* ``mesh``: the Q1 mesh (Topology Quadrilateral, Geometry XY, reference
+  coordinates) with point data ``displacement`` (3 components, z = 0, so
+  that ParaView's *Warp By Vector* applies it) and cell data ``von_mises``
+  [Pa], ``P`` [Pa] (Gauss-point average, 3x3 tensor padded with zeros),
+  ``contacts_min`` and ``contacts_mean``;
+* ``gauss_points``: the Gauss points as a Polyvertex point set with
+  ``displacement`` (Q1-interpolated) and, per Gauss point, ``von_mises``,
+  ``P``, ``F``, ``sigma`` (Cauchy) and ``contacts``.
+
+Tensors are 9 components, row-major ``xx xy xz yx yy yz zx zy zz``, with
+``P[i, J]`` / ``F[i, J]`` / ``sigma[i, j]`` in the plane and ``F_zz = 1``.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from workflows.outfiles import atomic_path, write_text
+from workflows.slope_fields import cauchy, gauss_displacement, von_mises_gauss
+
+HEAVY = "slope.h5"
+
+
+def tensor9(T: np.ndarray, zz: float = 0.0) -> np.ndarray:
+    """(..., 2, 2) -> (..., 9) row-major 3x3 with ``T_zz = zz``."""
+    full = np.zeros(T.shape[:-2] + (3, 3))
+    full[..., :2, :2] = T
+    full[..., 2, 2] = zz
+    return full.reshape(T.shape[:-2] + (9,))
+
+
+def vector3(v: np.ndarray) -> np.ndarray:
+    """(..., 2) -> (..., 3) with z = 0."""
+    return np.concatenate([v, np.zeros(v.shape[:-1] + (1,))], axis=-1)
+
+
+def step_fields(run, step) -> dict:
+    """Heavy datasets of one step: ``{"point/...", "cell/...", "gauss/..."}`` -> array."""
+    ne = len(run.cells)
+    vm = von_mises_gauss(step)
+    P = np.asarray(step.P, dtype=float)
+    c = np.asarray(step.contacts)
+    return {
+        "point/displacement": vector3(np.asarray(step.displacement, dtype=float)),
+        "cell/von_mises": vm.mean(axis=1),
+        "cell/P": tensor9(P.mean(axis=1)),
+        "cell/contacts_min": c.min(axis=1).astype(np.int64),
+        "cell/contacts_mean": c.mean(axis=1),
+        "gauss/displacement": vector3(gauss_displacement(run, step.displacement)).reshape(-1, 3),
+        "gauss/von_mises": vm.reshape(-1),
+        "gauss/P": tensor9(P).reshape(4 * ne, 9),
+        "gauss/F": tensor9(np.asarray(step.F, dtype=float), zz=1.0).reshape(4 * ne, 9),
+        "gauss/sigma": tensor9(cauchy(step)).reshape(4 * ne, 9),
+        "gauss/contacts": c.reshape(-1).astype(np.int64),
+    }
+
+
+def write_heavy(path, run) -> dict:
+    """Write ``slope.h5`` atomically; return ``{h5 path: (shape, is_integer)}``."""
+    import h5py
+
+    shapes = {}
+    ng = 4 * len(run.cells)
+    base = {
+        "/mesh/nodes": np.asarray(run.nodes, dtype=float),
+        "/mesh/cells": np.asarray(run.cells, dtype=np.int64),
+        "/gauss/points": np.asarray(run.gauss_points, dtype=float).reshape(ng, 2),
+        "/gauss/connectivity": np.arange(ng, dtype=np.int64).reshape(ng, 1),
+    }
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        for name, data in base.items():
+            f.create_dataset(name, data=data)
+            shapes[name] = (data.shape, data.dtype.kind == "i")
+        for step in run.steps:
+            for name, data in step_fields(run, step).items():
+                key = f"/steps/{step.index}/{name}"
+                f.create_dataset(key, data=data)
+                shapes[key] = (data.shape, data.dtype.kind == "i")
+    return shapes
+
+
+def _data_item(parent, key: str, shape, *, integer: bool = False) -> None:
+    item = ET.SubElement(
+        parent,
+        "DataItem",
+        Dimensions=" ".join(str(s) for s in shape),
+        NumberType="Int" if integer else "Float",
+        Precision="8",
+        Format="HDF",
+    )
+    item.text = f"{HEAVY}:{key}"
+
+
+_KIND = {1: "Scalar", 3: "Vector", 9: "Tensor"}
+
+
+def _attributes(grid, prefix: str, center: str, shapes: dict) -> None:
+    for key, (shape, integer) in shapes.items():
+        if not key.startswith(prefix):
+            continue
+        kind = _KIND[1 if len(shape) == 1 else shape[1]]
+        attr = ET.SubElement(
+            grid, "Attribute", Name=key.rsplit("/", 1)[1], AttributeType=kind, Center=center
+        )
+        _data_item(attr, key, shape, integer=integer)
+
+
+def _mesh_grid(parent, step, shapes) -> None:
+    grid = ET.SubElement(parent, "Grid", Name=f"mesh_{step.index}", GridType="Uniform")
+    ET.SubElement(grid, "Time", Value=str(step.index))
+    ET.SubElement(grid, "Information", Name="load_factor", Value=repr(float(step.load_factor)))
+    cells = shapes["/mesh/cells"][0]
+    topo = ET.SubElement(
+        grid,
+        "Topology",
+        TopologyType="Quadrilateral",
+        NumberOfElements=str(cells[0]),
+        NodesPerElement="4",
+    )
+    _data_item(topo, "/mesh/cells", cells, integer=True)
+    geo = ET.SubElement(grid, "Geometry", GeometryType="XY")
+    _data_item(geo, "/mesh/nodes", shapes["/mesh/nodes"][0])
+    _attributes(grid, f"/steps/{step.index}/point/", "Node", shapes)
+    _attributes(grid, f"/steps/{step.index}/cell/", "Cell", shapes)
+
+
+def _gauss_grid(parent, step, shapes) -> None:
+    grid = ET.SubElement(parent, "Grid", Name=f"gauss_points_{step.index}", GridType="Uniform")
+    ET.SubElement(grid, "Time", Value=str(step.index))
+    conn = shapes["/gauss/connectivity"][0]
+    topo = ET.SubElement(
+        grid,
+        "Topology",
+        TopologyType="Polyvertex",
+        NumberOfElements=str(conn[0]),
+        NodesPerElement="1",
+    )
+    _data_item(topo, "/gauss/connectivity", conn, integer=True)
+    geo = ET.SubElement(grid, "Geometry", GeometryType="XY")
+    _data_item(geo, "/gauss/points", shapes["/gauss/points"][0])
+    _attributes(grid, f"/steps/{step.index}/gauss/", "Node", shapes)
+
+
+def xdmf_text(run, shapes: dict) -> str:
+    """The XDMF 3 document for the datasets in ``shapes`` (from :func:`write_heavy`)."""
+    root = ET.Element("Xdmf", Version="3.0")
+    domain = ET.SubElement(root, "Domain")
+    for name, grid_of in (("mesh", _mesh_grid), ("gauss_points", _gauss_grid)):
+        series = ET.SubElement(
+            domain, "Grid", Name=name, GridType="Collection", CollectionType="Temporal"
+        )
+        for step in run.steps:
+            grid_of(series, step, shapes)
+    ET.indent(root)
+    return '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def write_xdmf(out_dir, run) -> Path:
+    """Write ``slope.h5`` and ``slope.xdmf`` into ``out_dir``; return the XDMF path."""
+    out_dir = Path(out_dir)
+    shapes = write_heavy(out_dir / HEAVY, run)
+    return write_text(out_dir / "slope.xdmf", xdmf_text(run, shapes))
