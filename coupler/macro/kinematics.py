@@ -48,9 +48,9 @@ def gauss_gradients(mesh: MeshQuad) -> GaussGradients:
     """2x2 Gauss data of a Q1 mesh, from a scikit-fem cell basis."""
     basis = CellBasis(mesh, ElementQuad1(), intorder=GAUSS_ORDER)
     nb = len(basis.basis)
-    value = np.stack([basis.basis[a][0].value for a in range(nb)], axis=-1)
+    value = np.stack([np.asarray(basis.basis[a][0]) for a in range(nb)], axis=-1)
     grad = np.stack([np.moveaxis(basis.basis[a][0].grad, 0, -1) for a in range(nb)], axis=-2)
-    points = np.moveaxis(basis.global_coordinates().value, 0, -1)
+    points = np.moveaxis(np.asarray(basis.global_coordinates()), 0, -1)
     return GaussGradients(
         cells=np.ascontiguousarray(basis.element_dofs.T),
         value=value,

@@ -6,8 +6,10 @@ correction Δz_k solved from the residual R_k,
     e_k = |Δz_k · R_k| / |Δz_1 · R_1|,     e_1 = 1.
 
 A step has converged when ``e_k <= tolerance`` (default 1e-20, the paper
-iterates to about 1e-26), or when ``e_k <= floor`` (default 1e-14) and no
-longer decreases: round-off has been reached.  After convergence the
+iterates to about 1e-26), or when round-off has been reached: ``e_k <= floor``
+(default 1e-10) while e_k fell by less than a factor ``stall`` (default 10)
+from e_{k-1}, where quadratic convergence would have squared it.  (Round-off
+in R is absolute, so after a small cut increment e_k bottoms out higher.)  After convergence the
 correction is applied and the state re-evaluated once (its response
 starts the next load step, so each iteration costs one engine call).
 
@@ -34,7 +36,8 @@ class NewtonSettings:
     """Tolerances and limits of :func:`newton_solve` and :func:`solve_increment`."""
 
     tolerance: float = 1e-20
-    floor: float = 1e-14
+    floor: float = 1e-10
+    stall: float = 10.0
     max_iterations: int = 20
     halvings: int = 5
     max_cuts: int = 8
@@ -104,7 +107,7 @@ def newton_solve(
         history.append(e)
         if not e < settings.divergence:
             raise ConvergenceError(f"diverged (e = {e:.3g})")
-        stalled = k > 0 and e <= settings.floor and e >= history[-2]
+        stalled = k > 0 and e <= settings.floor and e * settings.stall > history[-2]
         if e <= settings.tolerance or stalled:
             return system.evaluate(state.z + dz, state.load)
         state = _line_search(system, state, dz, g0, settings, alphas)

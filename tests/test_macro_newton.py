@@ -1,0 +1,71 @@
+"""Newton on the small slope: quadratic convergence, equilibrium, step cutting."""
+
+import numpy as np
+import pytest
+from macro_small import FORCE, RHO, G, run_small, small_system
+
+from coupler.errors import ConvergenceError
+from coupler.macro.newton import NewtonSettings, solve_increment
+from coupler.macro.system import LoadState
+
+
+@pytest.fixture(scope="module")
+def solved():
+    system = small_system()
+    return system, run_small(system, footing_steps=4)
+
+
+def test_energy_norm_converges_quadratically(solved):
+    _, results = solved
+    for res in results:
+        e = res.energy_norm
+        assert e[0] == 1.0 and e[-1] <= 1e-20 and len(e) <= 6 and res.cuts == 0
+        pairs = [(a, b) for a, b in zip(e[1:], e[2:], strict=False) if a < 1e-2 and b > 1e-22]
+        assert pairs, e
+        for a, b in pairs:  # e_{k+1} ~ C e_k^2: the exponent roughly doubles
+            assert np.log(b) / np.log(a) > 1.8, e
+
+
+def test_support_reactions_balance_weight_confining_traction_and_footing_force(solved):
+    system, results = solved
+    state = results[-1].state
+    reac, ext = system.reactions(state), system.nodal_external(state)
+    weight = RHO * G * 1650.0
+    assert ext[:, 1].sum() == pytest.approx(-weight + FORCE, rel=1e-12)  # sum P(I)N = 0
+    assert np.abs(reac.sum(axis=0) + ext.sum(axis=0)).max() < 1e-9 * weight
+    assert reac[:, 1].sum() == pytest.approx(weight - FORCE, rel=1e-10)
+    free = ~system.fixed
+    assert np.all(reac[free] == 0.0)
+
+
+def test_footing_transmits_exactly_its_force_and_moment(solved):
+    system, results = solved
+    state = results[-1].state
+    ft = system.footing
+    tie = state.r_full[ft.nodes]  # forces the footing puts on the soil
+    assert np.abs(tie.sum(axis=0) - [0.0, FORCE]).max() < 1e-9 * abs(FORCE)
+    x = ft.reference + state.response.u[ft.nodes]
+    arm = x - ft.load_position(state.z[-3:])
+    moment = np.sum(arm[:, 0] * tie[:, 1] - arm[:, 1] * tie[:, 0])
+    assert abs(moment) < 1e-9 * abs(FORCE) * 23.25
+    assert state.z[-1] < -1e-3  # tilts towards the slope (clockwise)
+
+
+def test_step_cutting_reaches_the_same_equilibrium(solved):
+    system, results = solved
+    gravity = results[0].state  # from the gravity step to full footing load at once
+    res = solve_increment(system, gravity, LoadState(1.0, 1.0), NewtonSettings(max_iterations=5))
+    assert res.cuts > 0 and len(res.attempts) > 1
+    ref = results[-1].state
+    assert np.abs(res.state.z - ref.z).max() < 1e-9 * np.abs(ref.z).max()
+
+
+def test_failure_after_the_last_cut_raises_convergence_error(solved):
+    system, results = solved
+    with pytest.raises(ConvergenceError, match="after 2 cuts"):
+        solve_increment(
+            system,
+            results[0].state,
+            LoadState(1.0, 1.0),
+            NewtonSettings(max_iterations=1, max_cuts=2),
+        )
