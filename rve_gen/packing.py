@@ -230,7 +230,7 @@ def compress_to_pressure(packer: _Packer, p0: float, say: Callable[[str], None])
     tight ones (force-balance residual below ``RESIDUAL_TOL``) once the
     pressure is within tolerance.  Returns the number of relaxations.
     """
-    below = above = None  # largest phi with p < p0, smallest with p > p0
+    below = above = None  # latest phi with p < p0 and with p > p0 (_update_bracket)
     jammed: list[tuple[float, float]] = []
     tight = False
     for step in range(1, MAX_STEPS + 1):
@@ -242,21 +242,32 @@ def compress_to_pressure(packer: _Packer, p0: float, say: Callable[[str], None])
                 return step
             tight = True
             continue
-        if p < p0:
-            below = phi if below is None else max(below, phi)
-        else:
-            above = phi if above is None else min(above, phi)
+        below, above = _update_bracket(phi, p, p0, below, above)
         if p > 1e-2 * p0:
             jammed.append((phi, p))
+        else:
+            jammed.clear()  # unjammed: earlier jammed states say nothing about the new one
         packer.resize(_next_fraction(phi, p, p0, packer.kn, jammed, below, above))
     raise ConvergenceError(f"no packing at p0 = {p0:.6g} N/m after {MAX_STEPS} compression steps")
+
+
+def _update_bracket(phi, p, p0, below, above):
+    """Latest φ with p < p0 and with p > p0; a point contradicting the other side resets it.
+
+    A jammed packing can rearrange (and lose pressure) under compression, so a
+    bracket is only kept while it is consistent with the newest relaxation.
+    """
+    if p < p0:
+        return phi, (None if above is not None and phi >= above else above)
+    return (None if below is not None and phi <= below else below), phi
 
 
 def _next_fraction(phi, p, p0, kn, jammed, below, above) -> float:
     """Next packing fraction: growth below jamming, secant (or linear model) above.
 
     Linear model of a jammed harmonic packing (module docstring):
-    ``dp/dφ ≈ z φ kn / (4 π φ) ≈ 0.53 kn / φ``, used until two jammed points exist.
+    ``dp/dφ ≈ z kn / (2π) ≈ 0.53 kn / φ`` (z ≈ 4, φ ≈ 0.84), used until two jammed
+    points exist.
     """
     if len(jammed) >= 2 and jammed[-1][0] != jammed[-2][0]:
         (f1, q1), (f2, q2) = jammed[-2], jammed[-1]
@@ -265,10 +276,12 @@ def _next_fraction(phi, p, p0, kn, jammed, below, above) -> float:
         new = phi + (p0 - p) * phi / (0.53 * kn)
     else:
         new = phi * UNJAMMED_GROWTH
-    if above is not None and not ((below or 0.0) < new < above):
-        new = 0.5 * ((below if below is not None else phi / UNJAMMED_GROWTH) + above)
-    elif above is None and below is not None and new <= below:
-        new = below * UNJAMMED_GROWTH
+    lo = below if below is not None else phi / UNJAMMED_GROWTH
+    margin = 1e-9 * phi  # the cell side rounds φ: stay clear of the bracket ends
+    if above is not None and not (lo + margin < new < above - margin):
+        new = 0.5 * (lo + above)
+    elif above is None and new <= lo + margin:
+        new = lo * UNJAMMED_GROWTH
     return float(new)
 
 

@@ -1,0 +1,149 @@
+"""LAMMPS packings: jammed at p0, periodic, reproducible bit for bit."""
+
+import hashlib
+import time
+
+import numpy as np
+import pytest
+from brute_force import brute_force_response
+
+from coupler.errors import InputError
+from coupler.micro import make_engine
+from coupler.rve import load_rve
+from rve_gen import packing
+from rve_gen.packing import (
+    PRESSURE_TOL,
+    RESIDUAL_TOL,
+    analyse_packing,
+    generate_rve,
+    rattler_mask,
+    save_generated,
+)
+
+N = 60
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    rve = generate_rve(N, seed=11)
+    path = save_generated(rve, tmp_path_factory.mktemp("pack") / "rve.h5")
+    return rve, path
+
+
+@pytest.mark.lammps
+def test_packing_is_jammed_at_the_confining_pressure(generated):
+    rve, path = generated
+    meta = load_rve(path).metadata
+    p0 = meta["p0"]
+    assert p0 == pytest.approx(packing.P0_OVER_KN * rve.kn)
+    info = analyse_packing(load_rve(path))
+    assert abs(info["pressure"] - p0) <= PRESSURE_TOL * p0
+    assert info["residual"] <= RESIDUAL_TOL
+    assert info["coordination_number"] >= 3.0
+    assert info["rattlers"] == meta["rattlers"] < N // 2
+    assert meta["coordination_number"] == info["coordination_number"]
+    # relative overlaps are of the order the default p0 was chosen for (about 2 p0/kn)
+    with make_engine("native", rve) as engine:
+        cs = engine.contacts(np.eye(2))
+    rel = cs.overlap / (rve.radii[cs.i] + rve.radii[cs.j]) * 2.0
+    assert 1e-4 < np.mean(rel) < 1e-2
+
+
+@pytest.mark.lammps
+def test_periodic_file_pressure_equals_the_generators_figure(generated):
+    rve, path = generated
+    back = load_rve(path)
+    frac = np.linalg.solve(back.cell, back.positions.T).T
+    assert np.all((frac >= 0.0) & (frac < 1.0))
+    P = make_engine("native", back).evaluate(np.eye(2), tangent=False).first_piola[0]
+    p_file = -0.5 * np.trace(P)
+    meta = back.metadata
+    assert p_file == pytest.approx(meta["pressure_lammps"], rel=1e-9, abs=0.0)
+    assert p_file == pytest.approx(meta["pressure_theory"], rel=1e-12, abs=0.0)
+    # contacts across the cell boundary are counted, and the brute force agrees
+    with make_engine("native", back) as engine:
+        cs = engine.contacts(np.eye(2))
+    assert np.any(cs.image != 0)
+    _, P_bf, _, count = brute_force_response(
+        back.positions, back.radii, back.cell, back.kn, np.eye(2), images=1
+    )
+    assert count == meta["contacts"] == len(cs)
+    np.testing.assert_allclose(P_bf, P, rtol=1e-10, atol=1e-10 * abs(p_file))
+
+
+@pytest.mark.lammps
+def test_same_seed_gives_the_same_file_bytes_and_other_seeds_differ(generated, tmp_path):
+    rve, path = generated
+    time.sleep(1.1)  # a timestamp in the file would now differ
+    again = save_generated(generate_rve(N, seed=11), tmp_path / "again.h5")
+    digest = [hashlib.sha256(p.read_bytes()).hexdigest() for p in (path, again)]
+    assert digest[0] == digest[1]
+    other = generate_rve(N, seed=12)
+    assert not np.array_equal(other.radii, rve.radii)
+    assert not np.array_equal(other.positions, rve.positions)
+
+
+@pytest.mark.lammps
+def test_metadata_records_provenance(generated):
+    rve, path = generated
+    meta = load_rve(path).metadata
+    for key in (
+        "seed",
+        "psd_name",
+        "psd_aperture_mm",
+        "psd_passing_percent",
+        "p0",
+        "pressure_lammps",
+        "pressure_theory",
+        "packing_fraction",
+        "coordination_number",
+        "residual",
+        "rattlers",
+        "contacts",
+        "lammps_version",
+        "compression_steps",
+    ):
+        assert key in meta, key
+    assert meta["seed"] == 11 and meta["lammps_version"] >= 20240000
+    assert "time_taken_s" in rve.metadata and "time_taken_s" not in meta
+    assert meta["packing_fraction"] == pytest.approx(rve.packing_fraction)
+
+
+def test_rattlers_are_removed_iteratively():
+    # a triangle 0-1-2 with 3 reaching out by one contact, and 3-4 a dangling pair:
+    # 4 has one contact -> rattler; then 3 has one -> rattler; with d + 1 = 3 the
+    # triangle (two contacts each) goes too.  A self-image contact counts twice.
+    i = np.array([0, 1, 2, 0, 3, 5, 5])
+    j = np.array([1, 2, 0, 3, 4, 5, 0])
+    np.testing.assert_array_equal(
+        rattler_mask(6, i, j, 2), [False, False, False, True, True, False]
+    )
+    assert rattler_mask(6, i, j, 3).all()
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"n_particles": 1, "seed": 0}, "integer >= 2"),
+        ({"n_particles": 10, "seed": -1}, "seed"),
+        ({"n_particles": 10, "seed": 0, "p0": -1.0}, "p0"),
+        ({"n_particles": 10, "seed": 0, "p0": 1e7}, "p0"),
+        ({"n_particles": 10, "seed": 0, "kn": 0.0}, "kn"),
+        ({"n_particles": 10, "seed": 0, "dimension": 3}, "2D"),
+    ],
+)
+def test_bad_arguments_are_one_line_input_errors(kwargs, words):
+    n = kwargs.pop("n_particles")
+    with pytest.raises(InputError, match=words):
+        generate_rve(n, **kwargs)
+
+
+def test_insertion_does_not_overlap():
+    rng = np.random.default_rng(0)
+    r = rng.uniform(1.0, 3.0, 200)
+    side, X = packing.insert_random(r, rng)
+    d = X[:, None, :] - X[None, :, :]
+    d -= side * np.round(d / side)
+    dist = np.linalg.norm(d, axis=2) + np.diag(np.full(200, np.inf))
+    assert np.all(dist > r[:, None] + r[None, :])
+    assert np.pi * np.sum(r * r) / side**2 == pytest.approx(packing.INSERT_PACKING_FRACTION)
