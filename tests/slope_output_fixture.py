@@ -16,6 +16,7 @@ from coupler.rve import example_rve_path, load_rve
 from workflows.slope_data import SlopeRun, StepData
 from workflows.slope_fields import _shape_gradients, shape_functions
 
+AREA = 15.0 * 12.0 + 9.0 * (12.0 + 6.0) / 2 + 6.0 * 6.0  # of slope_mesh() [m^2]
 GAUSS = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) / np.sqrt(3.0)
 
 
@@ -76,7 +77,7 @@ def _step(k, lam, nodes, cells, engine, bnd, amplitude) -> StepData:
     Xg, F = gauss_F(nodes, cells, u)
     res = engine.evaluate(F.reshape(-1, 2, 2), tangent=False)
     ext = np.zeros_like(nodes)
-    ext[:, 1] = -2.5e3 * 9.81 * 360.0 / len(nodes)
+    ext[:, 1] = -2.5e3 * 9.81 * AREA / len(nodes)  # the weight, spread evenly
     ext[bnd["footing"], 1] += -1.0e5 * lam / len(bnd["footing"])
     reac = np.zeros_like(nodes)
     reac[bnd["bottom"]] = -ext.sum(axis=0) / len(bnd["bottom"])

@@ -11,10 +11,11 @@ import xml.etree.ElementTree as ET
 import h5py
 import numpy as np
 import pytest
-from slope_output_fixture import GAUSS, engine_factory, small_run
+from slope_output_fixture import AREA, GAUSS, engine_factory, small_run
 
 from coupler.errors import InputError
 from workflows import slope_tables
+from workflows.figures_slope import colour_limit, magnification
 from workflows.outfiles import atomic_path, write_text
 from workflows.rve_plot import force_segments
 from workflows.slope_data import StepData
@@ -26,6 +27,7 @@ from workflows.slope_fields import (
     von_mises_gauss,
 )
 from workflows.slope_output import write_all
+from workflows.slope_report import balance, mesh_area
 from workflows.xdmf import tensor9
 
 EXPECTED = [
@@ -282,8 +284,34 @@ def test_report_states_the_numbers_of_the_run(written, run):
     assert f"{vm.max() / 1e3:.4g} kPa" in text
     assert f"tilts by {np.degrees(st.footing_motion[2]):.3g}°" in text
     assert f"at least {st.contacts.min()} per RVE" in text
-    assert "Equilibrium: Σ external + Σ reactions = (0.000e+00, 0.000e+00)" in text
+    assert "relative deviation 0.0e+00" in text  # the fixture's reactions balance exactly
     meta = json.loads((out / "run.json").read_text())
     assert meta["versions"] == run.versions
     assert meta["timings"]["micro"] == run.timings["micro"] and "output" in meta["timings"]
     assert len(meta["steps"]) == len(run.steps)
+
+
+def test_balance_uses_the_weight_of_the_mesh_and_the_footing_force(run):
+    st = run.steps[-1]
+    assert mesh_area(run) == pytest.approx(AREA, rel=1e-14)
+    assert balance(run, st)["relative_imbalance"] < 1e-14
+    wrong = StepData(**{**st.__dict__, "reactions": st.reactions * 1.01})
+    assert balance(run, wrong)["relative_imbalance"] == pytest.approx(0.01, rel=1e-9)
+
+
+def test_colour_limit_clips_only_an_isolated_peak():
+    smooth = np.linspace(0.0, 1.0e6, 1000)
+    assert colour_limit(smooth) == 1.0e6
+    peaked = smooth.copy()
+    peaked[-3:] = 8.0e6
+    vmax = colour_limit(peaked)
+    assert np.percentile(peaked, 99.0) <= vmax < 1.01 * np.percentile(peaked, 99.0)
+
+
+def test_magnification_is_true_scale_for_visible_displacements(run):
+    size = np.max(np.ptp(run.nodes, axis=0))
+    u = np.zeros_like(run.nodes)
+    u[0] = [0.0, -0.02 * size]
+    assert magnification(run, u) == 1.0
+    u[0] = [0.0, -1e-4 * size]
+    assert magnification(run, u) == 500.0  # 5 % of the size, rounded to 1-2-5

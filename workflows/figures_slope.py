@@ -68,7 +68,7 @@ def _ground(ax, x0, x1, y, s) -> None:
 def _walls(ax, run, s) -> None:
     X = run.nodes
     for name, outward in (("left", -1), ("right", 1)):
-        idx = np.asarray(run.boundary[name], dtype=int)
+        idx = np.setdiff1d(run.boundary[name], run.boundary["bottom"])  # corners are fixed
         ys = X[idx, 1]
         xw = X[idx, 0].mean() + outward * 1.44 * s
         ax.plot([xw, xw], [ys.min(), ys.max()], color=SUPPORT, lw=1.0)
@@ -228,13 +228,60 @@ def gauss_patches(run, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return patches, which
 
 
-def _vm_axes(ax, run, step, vm, pois, mag):
+def colour_limit(vm: np.ndarray) -> float:
+    """Upper end of the von Mises colour scale [Pa].
+
+    The largest value, unless it exceeds 1.5 times the 99th percentile (a
+    stress peak at the footing edge would leave the rest of the slope in one
+    colour); then the 99th percentile rounded up to two significant digits.
+    """
+    top, p99 = float(np.max(vm)), float(np.percentile(vm, 99.0))
+    if top <= 1.5 * p99 or p99 <= 0.0:
+        return top
+    decade = 10.0 ** (np.floor(np.log10(p99)) - 1)
+    return float(np.ceil(p99 / decade) * decade)
+
+
+def label_offsets(xy: np.ndarray, radius: float, points: float = 9.0) -> np.ndarray:
+    """Label offsets [pt] pointing away from markers closer than ``radius`` [m]."""
+    out = np.tile([points, points], (len(xy), 1))
+    for k, p in enumerate(xy):
+        near = [q for m, q in enumerate(xy) if m != k and np.linalg.norm(q - p) < radius]
+        if near:
+            d = p - np.mean(near, axis=0)
+            d = d / (np.linalg.norm(d) or 1.0)
+            out[k] = 1.6 * points * d + [0.0, 0.4 * points]
+    return out
+
+
+def _mark_points(ax, run, step, pois, mag) -> None:
+    from workflows.slope_fields import gauss_displacement
+
+    ug = gauss_displacement(run, step.displacement)
+    xy = np.array([p.X + mag * ug[p.element, p.gauss] for p in pois])
+    for p, x, off in zip(pois, xy, label_offsets(xy, 4 * _size(run)), strict=True):
+        ax.plot(*x, "o", ms=7, mfc="white", mec="black", mew=1.2, zorder=6)
+        ax.annotate(
+            p.label,
+            x,
+            xytext=off,
+            textcoords="offset points",
+            fontsize=11,
+            fontweight="bold",
+            color="white",
+            zorder=7,
+            ha="center",
+            va="center",
+            bbox={"boxstyle": "round,pad=0.15", "fc": "black", "ec": "none"},
+        )
+
+
+def _vm_axes(ax, run, step, vm, pois, mag, vmax):
     from matplotlib.colors import Normalize
 
     xy = run.nodes + mag * np.asarray(step.displacement)
     patches, which = gauss_patches(run, xy)
     values = np.take_along_axis(vm, which, axis=1)
-    norm = Normalize(0.0, float(vm.max()))
     coll = PolyCollection(
         patches.reshape(-1, 4, 2),
         array=values.reshape(-1) / 1e3,
@@ -242,7 +289,7 @@ def _vm_axes(ax, run, step, vm, pois, mag):
         edgecolors="face",
         linewidths=0.2,
     )
-    coll.set_norm(Normalize(0.0, norm.vmax / 1e3))
+    coll.set_norm(Normalize(0.0, vmax / 1e3))
     ax.add_collection(coll)
     ax.add_collection(
         _mesh_collection(
@@ -260,23 +307,7 @@ def _vm_axes(ax, run, step, vm, pois, mag):
         )
     )
     draw_footing(ax, run, xy, _size(run))
-    from workflows.slope_fields import gauss_displacement
-
-    ug = gauss_displacement(run, step.displacement)
-    for p in pois:
-        x = p.X + mag * ug[p.element, p.gauss]
-        ax.plot(*x, "o", ms=7, mfc="white", mec="black", mew=1.2, zorder=6)
-        ax.annotate(
-            p.label,
-            x,
-            xytext=(6, 6),
-            textcoords="offset points",
-            fontsize=11,
-            fontweight="bold",
-            color="white",
-            zorder=7,
-            bbox={"boxstyle": "round,pad=0.15", "fc": "black", "ec": "none"},
-        )
+    _mark_points(ax, run, step, pois, mag)
     s = _size(run)
     ax.set_xlim(xy[:, 0].min() - s, xy[:, 0].max() + s)
     ax.set_ylim(xy[:, 1].min() - s, xy[:, 1].max() + 10 * s)
@@ -342,12 +373,19 @@ def plot_von_mises(run, step, vm, pois, rve, panels, *, max_width: float = 3.0):
     fig = plt.figure(figsize=(12, 8.6))
     gs = fig.add_gridspec(2, 4, height_ratios=[1.55, 1.0], hspace=0.38, wspace=0.25)
     ax = fig.add_subplot(gs[0, :])
-    coll = _vm_axes(ax, run, step, vm, pois, mag)
-    fig.colorbar(coll, ax=ax, shrink=0.85, pad=0.01, label="von Mises Cauchy stress [kPa]")
+    vmax = colour_limit(vm)
+    coll = _vm_axes(ax, run, step, vm, pois, mag, vmax)
+    clipped = vmax < float(np.max(vm))
+    label = "von Mises Cauchy stress [kPa]"
+    if clipped:
+        label += f"\n(colours clipped; max {np.max(vm) / 1e3:.4g} kPa)"
+    fig.colorbar(
+        coll, ax=ax, shrink=0.85, pad=0.01, label=label, extend="max" if clipped else "neither"
+    )
     scale = "true scale" if mag == 1.0 else f"displacements magnified x{mag:g}"
     ax.set_title(
-        f"Load step {step.index} (load factor {step.load_factor:.3g}): deformed mesh "
-        f"({scale}; dotted: undeformed), von Mises stress per Gauss point",
+        f"Step {step.index} (load factor {step.load_factor:.3g}): von Mises stress per Gauss "
+        f"point on the deformed mesh ({scale}; dotted: undeformed)",
         fontsize=10,
     )
     axes = [fig.add_subplot(gs[1, k]) for k in range(4)]
@@ -359,7 +397,7 @@ def plot_von_mises(run, step, vm, pois, rve, panels, *, max_width: float = 3.0):
         Line2D([], [], color="#8b0000", lw=max_width * f_leg / force_ref * k)
         for k in (0.2, 0.5, 1.0)
     ]
-    labels = [f"{f_leg * k:.3g} N/m" for k in (0.2, 0.5, 1.0)]
+    labels = [f"{f_leg * k:.4g} N/m" for k in (0.2, 0.5, 1.0)]
     fig.legend(
         handles,
         labels,

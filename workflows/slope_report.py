@@ -31,15 +31,27 @@ def _step_row(run, st) -> dict:
     }
 
 
-def _balance(st) -> dict:
-    """Global equilibrium: sum of external loads plus support reactions [N/m]."""
-    ext = np.asarray(st.external).sum(axis=0)
-    total = ext + np.asarray(st.reactions).sum(axis=0)
-    scale = float(np.abs(np.asarray(st.external)).sum(axis=0).max()) or 1.0
+def mesh_area(run) -> float:
+    """Reference area of the mesh (shoelace formula per element) [m^2]."""
+    c = np.asarray(run.nodes)[np.asarray(run.cells)]
+    x, y = c[..., 0], c[..., 1]
+    return float(0.5 * np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y))
+
+
+def balance(run, st) -> dict:
+    """Global equilibrium of one step from the support reactions alone.
+
+    The confining traction P(I) N has zero resultant (THEORY §5), so the
+    reactions must carry the weight ``rho g A`` and the footing force:
+    ``sum R = (0, rho g A - lambda F_y)`` [N/m].
+    """
+    total = np.asarray(st.reactions).sum(axis=0)
+    expected = np.array([0.0, run.rho * run.gravity * mesh_area(run)])
+    expected[1] -= float(st.load_factor) * float(run.footing["force"])
     return {
-        "external_sum": ext.tolist(),
-        "imbalance": total.tolist(),
-        "relative_imbalance": float(np.abs(total).max() / scale),
+        "reactions_sum": total.tolist(),
+        "expected": expected.tolist(),
+        "relative_imbalance": float(np.linalg.norm(total - expected) / np.linalg.norm(expected)),
     }
 
 
@@ -73,7 +85,7 @@ def reading(run, points) -> dict:
         "orders": [slope_tables.convergence_order(s.energy_norm) for s in footing_steps],
         "crosscheck_max": max(devs) if devs else None,
         "crosscheck_steps": len(devs),
-        "balance": _balance(st),
+        "balance": balance(run, st),
         "panel_counts_agree": all(p["count"] == p["count_run"] for p in points),
     }
 
@@ -109,8 +121,9 @@ def _reading_text(r) -> list[str]:
         )
     b = r["balance"]
     lines.append(
-        f"- Equilibrium: Σ external + Σ reactions = ({b['imbalance'][0]:.3e}, "
-        f"{b['imbalance'][1]:.3e}) N/m, {b['relative_imbalance']:.1e} of the loads."
+        f"- Equilibrium: Σ support reactions = ({b['reactions_sum'][0]:.4e}, "
+        f"{b['reactions_sum'][1]:.4e}) N/m against weight ρgA plus footing force "
+        f"(0, {b['expected'][1]:.4e}) N/m: relative deviation {b['relative_imbalance']:.1e}."
     )
     if not r["panel_counts_agree"]:
         lines.append(
