@@ -196,3 +196,10 @@ def test_stress_only_call_skips_tangent_and_matches(engine):
     assert s.tangent is None
     assert np.array_equal(s.first_piola, t.first_piola)
     assert np.array_equal(s.energy, t.energy)
+
+
+def test_extreme_compression_is_refused_with_a_clear_error(rve):
+    from coupler.errors import InputError
+
+    with pytest.raises(InputError, match="too extreme"):
+        NativeEngine(rve).evaluate(np.diag([1.0, 1e-4]))

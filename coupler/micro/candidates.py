@@ -26,6 +26,9 @@ from coupler.rve import RVE
 #: relative slack on the reach cut-off, far above the round-off of sigma_min
 REACH_SLACK = 1e-9
 
+#: refuse to build lists expected to exceed this many pair/images (memory)
+MAX_CANDIDATES = 30_000_000
+
 
 @dataclass(frozen=True)
 class Candidates:
@@ -101,6 +104,14 @@ def build_candidates(rve: RVE, stretch_limit: float) -> Candidates:
     # |(H^-1 L)_k| <= |row k of H^-1| |L|; fractional differences lie in (-1, 1)
     row_norms = np.linalg.norm(np.linalg.inv(H), axis=1)
     bounds = np.ceil(row_norms * radius_cut + 1.0).astype(int)
+    n = len(X)
+    ball = np.pi * radius_cut**2 if d == 2 else 4.0 / 3.0 * np.pi * radius_cut**3
+    expected = 0.5 * n * n * ball / rve.volume
+    if expected > MAX_CANDIDATES:
+        raise InputError(
+            f"sigma_min(F) = {stretch_limit:.3g} is too extreme for this RVE: the contact search "
+            f"would visit about {expected:.2g} pair/images (limit {MAX_CANDIDATES:.0e})"
+        )
     tree = cKDTree(X)
     chunks_i, chunks_j, chunks_n = [], [], []
     for n in _half_space_images(bounds):
