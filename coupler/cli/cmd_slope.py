@@ -1,0 +1,61 @@
+"""``twoscale slope``: the slope stability benchmark (issue 6, THEORY §6)."""
+
+from __future__ import annotations
+
+from coupler.micro import ENGINES
+
+
+def register(groups) -> None:
+    p = groups[None].add_parser(
+        "slope", help="the slope stability benchmark: FE x RVE with a rigid footing"
+    )
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default=None,
+        help="micro engine (default: the scene's, lammps in workflows/slope.toml)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="write figures, tables, XDMF, results.h5 and report.md into DIR",
+    )
+    p.add_argument(
+        "--scene",
+        metavar="FILE",
+        default=None,
+        help="scene file (TOML; default: workflows/slope.toml)",
+    )
+    p.add_argument(
+        "--steps",
+        metavar="N",
+        type=int,
+        default=None,
+        help="number of footing load steps to full load (default: the scene's, 20)",
+    )
+    p.add_argument(
+        "--rve",
+        metavar="RVE",
+        default=None,
+        help='RVE: "default", "example" or a file (default: the scene\'s)',
+    )
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from workflows.scene import load_scene
+    from workflows.slope import run_slope
+
+    overrides = {}
+    if args.engine is not None:
+        overrides["solver.engine"] = args.engine
+    if args.steps is not None:
+        overrides["loading.footing_steps"] = args.steps
+    if args.rve is not None:
+        overrides["material.rve"] = args.rve
+    scene = load_scene(args.scene, overrides)
+    run_ = run_slope(scene, out_dir=args.out, progress=lambda line: print(line, flush=True))
+    t = run_.timings
+    print("timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()), flush=True)
+    return 0

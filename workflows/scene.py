@@ -1,0 +1,185 @@
+"""The slope scene file (TOML, ``workflows/slope.toml``): loading and validation.
+
+Every section and key is optional (the defaults are those of
+``workflows/slope.toml``, i.e. THEORY §6); unknown sections or keys, wrong
+types and out-of-range values are one-line :class:`InputError` s that name
+the key, e.g. ``scene slope.toml: footing.x1: must be a number, got 'a'``.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from coupler.errors import InputError
+from coupler.macro.mesh import SlopeDivisions, SlopeGeometry, check_geometry
+from coupler.macro.newton import NewtonSettings
+from coupler.micro import ENGINES
+from coupler.rve import resolve_rve
+
+DEFAULT_SCENE = Path(__file__).with_name("slope.toml")
+
+_NUMBER, _INT, _STR = "number", "integer", "string"
+SCHEMA = {
+    "geometry": {
+        k: _NUMBER for k in ("width", "foundation_depth", "crest_height", "crest_x", "toe_x")
+    },
+    "mesh": {
+        "crest": "crest",
+        "embankment_rows": _INT,
+        "foundation_rows": _INT,
+        "toe_columns": _INT,
+    },
+    "material": {"rve": _STR, "kn": _NUMBER, "rho": _NUMBER, "gravity": _NUMBER},
+    "footing": {"x0": _NUMBER, "x1": _NUMBER, "load_x": _NUMBER, "force": _NUMBER},
+    "loading": {"footing_steps": _INT},
+    "solver": {"engine": _STR, "tolerance": _NUMBER, "max_iterations": _INT, "max_cuts": _INT},
+    "crosscheck": {"sample": _INT, "seed": _INT},
+}
+DEFAULTS = {
+    "geometry": {
+        "width": 75.0,
+        "foundation_depth": 10.0,
+        "crest_height": 30.0,
+        "crest_x": 35.0,
+        "toe_x": 55.0,
+    },
+    "mesh": {
+        "crest": [3, 10, 5, 4],
+        "embankment_rows": 10,
+        "foundation_rows": 5,
+        "toe_columns": 10,
+    },
+    "material": {"rve": "default", "kn": 2.8e7, "rho": 2.5e3, "gravity": 9.81},
+    "footing": {"x0": 5.0, "x1": 28.25, "load_x": 20.5, "force": -4.0e7},
+    "loading": {"footing_steps": 20},
+    "solver": {"engine": "lammps", "tolerance": 1e-20, "max_iterations": 20, "max_cuts": 8},
+    "crosscheck": {"sample": 8, "seed": 2026},
+}
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated slope scene; ``data`` is the full dict (defaults filled in)."""
+
+    source: str
+    data: dict
+    geometry: SlopeGeometry
+    divisions: SlopeDivisions
+    rve_path: Path
+    newton: NewtonSettings
+
+    def __getitem__(self, key: str):
+        """``scene["footing.force"]``: a value by its dotted key."""
+        section, name = key.split(".")
+        return self.data[section][name]
+
+
+def load_scene(path: str | Path | None = None, overrides: dict | None = None) -> Scene:
+    """Read and validate a scene file (default: ``workflows/slope.toml``).
+
+    ``overrides`` maps dotted keys ("solver.engine", "loading.footing_steps")
+    to values applied before validation (the CLI options).
+    """
+    path = Path(path) if path is not None else DEFAULT_SCENE
+    src = f"scene {path}"
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{src}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{src}: unreadable ({exc.__class__.__name__})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{src}: not valid TOML ({exc})") from None
+    data = _merge(raw, src)
+    for key, value in (overrides or {}).items():
+        section, name = key.split(".")
+        data[section][name] = value
+    _check_types(data, src)
+    return _build(data, src)
+
+
+def _merge(raw: dict, src: str) -> dict:
+    data = copy.deepcopy(DEFAULTS)
+    for section, table in raw.items():
+        if section not in SCHEMA:
+            raise InputError(f"{src}: unknown section [{section}] (known: {', '.join(SCHEMA)})")
+        if not isinstance(table, dict):
+            raise InputError(f"{src}: {section} must be a table [{section}]")
+        for key, value in table.items():
+            if key not in SCHEMA[section]:
+                raise InputError(
+                    f"{src}: unknown key {section}.{key} (known: {', '.join(SCHEMA[section])})"
+                )
+            data[section][key] = value
+    return data
+
+
+def _check_types(data: dict, src: str) -> None:
+    for section, keys in SCHEMA.items():
+        for key, kind in keys.items():
+            v = data[section][key]
+            ok = {
+                _NUMBER: isinstance(v, int | float) and not isinstance(v, bool),
+                _INT: isinstance(v, int) and not isinstance(v, bool),
+                _STR: isinstance(v, str),
+                "crest": isinstance(v, list)
+                and len(v) == 4
+                and all(isinstance(n, int) and not isinstance(n, bool) for n in v),
+            }[kind]
+            if not ok:
+                what = "a list of four integers" if kind == "crest" else f"a {kind}"
+                raise InputError(f"{src}: {section}.{key}: must be {what}, got {v!r}")
+
+
+def _positive(data: dict, src: str, *keys: str) -> None:
+    for key in keys:
+        section, name = key.split(".")
+        v = data[section][name]
+        if not (v > 0 and v < float("inf")):
+            raise InputError(f"{src}: {key}: must be positive and finite, got {v!r}")
+
+
+def _build(data: dict, src: str) -> Scene:
+    _positive(
+        data,
+        src,
+        "material.kn",
+        "material.rho",
+        "material.gravity",
+        "loading.footing_steps",
+        "solver.tolerance",
+        "solver.max_iterations",
+        "mesh.embankment_rows",
+        "mesh.foundation_rows",
+        "mesh.toe_columns",
+    )
+    if min(data["mesh"]["crest"]) < 1:
+        raise InputError(f"{src}: mesh.crest: divisions must be >= 1, got {data['mesh']['crest']}")
+    for key in ("solver.max_cuts", "crosscheck.sample"):
+        section, name = key.split(".")
+        if data[section][name] < 0:
+            raise InputError(f"{src}: {key}: must be >= 0, got {data[section][name]}")
+    if data["solver"]["engine"] not in ENGINES:
+        raise InputError(
+            f"{src}: solver.engine: must be one of {', '.join(ENGINES)}, "
+            f"got {data['solver']['engine']!r}"
+        )
+    g, f = data["geometry"], data["footing"]
+    geometry = SlopeGeometry(**g, footing_x0=f["x0"], footing_x1=f["x1"], load_x=f["load_x"])
+    try:
+        check_geometry(geometry)
+        rve_path = resolve_rve(data["material"]["rve"])
+    except InputError as exc:
+        key = "material.rve" if str(exc).startswith("RVE") else "geometry/footing"
+        raise InputError(f"{src}: {key}: {exc}") from None
+    m, s = data["mesh"], data["solver"]
+    divisions = SlopeDivisions(
+        tuple(m["crest"]), m["embankment_rows"], m["foundation_rows"], m["toe_columns"]
+    )
+    newton = NewtonSettings(
+        tolerance=float(s["tolerance"]), max_iterations=s["max_iterations"], max_cuts=s["max_cuts"]
+    )
+    return Scene(src, data, geometry, divisions, rve_path, newton)

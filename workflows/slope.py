@@ -1,0 +1,222 @@
+"""The slope stability benchmark (issue 6, THEORY §6): run a scene, collect the steps.
+
+``run_slope(scene)`` meshes the slope, makes the micro engine (and the other
+engine for the per-step cross-check), applies gravity in load step 0 and the
+footing force in ``loading.footing_steps`` equal steps, prints one progress
+line per step, and returns a :class:`workflows.slope_data.SlopeRun`; with
+``out_dir`` it hands the run to ``workflows.slope_output.write_all``.
+
+Cross-check: after each step a sample of Gauss points (the one with the
+smallest sigma_min(F) and ``crosscheck.sample - 1`` random others, seeded by
+``crosscheck.seed`` + step index) is re-evaluated by the other engine;
+the deviation is ``max |P_a - P_b| / max |P_a|`` over the sample.
+
+Timings (seconds, wall clock): ``micro`` (engine calls of the solver),
+``assembly``, ``solve`` (sparse linear solves), ``crosscheck``, ``total``
+(everything before the outputs), ``output`` (``write_all``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.metadata
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from coupler.errors import ConvergenceError
+from coupler.macro.mesh import SlopeMesh, slope_mesh
+from coupler.macro.newton import IncrementResult, solve_increment
+from coupler.macro.slope import slope_system
+from coupler.macro.system import LoadState, MacroSystem
+from coupler.micro import make_engine
+from coupler.rve import RVE, load_rve
+from coupler.tensors import smallest_singular_value
+from workflows.scene import Scene
+from workflows.slope_data import SlopeRun, StepData
+
+PACKAGES = ("granular-twoscale", "numpy", "scipy", "scikit-fem", "numba", "h5py", "lammps")
+
+
+def scene_rve(scene: Scene) -> RVE:
+    """The scene's RVE with the scene's kn (it overrides the file's)."""
+    rve = load_rve(scene.rve_path)
+    meta = dict(rve.metadata, kn_in_file=rve.kn)
+    return RVE(rve.positions, rve.radii, rve.cell, float(scene["material.kn"]), meta)
+
+
+def versions() -> dict:
+    """Versions of Python and the packages a run depends on."""
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        with contextlib.suppress(importlib.metadata.PackageNotFoundError):
+            out[name] = importlib.metadata.version(name)
+    return out
+
+
+def _other_engine(stack, name: str, rve: RVE, scene: Scene, progress):
+    if scene["crosscheck.sample"] == 0:
+        return None
+    other = "native" if name == "lammps" else "lammps"
+    try:
+        return stack.enter_context(make_engine(other, rve))
+    except ImportError as exc:
+        progress(f"cross-check off: the {other} engine is not available ({exc})")
+        return None
+
+
+def crosscheck_deviation(other, F: np.ndarray, P: np.ndarray, sample: int, seed: int) -> float:
+    """Largest relative deviation of P between the run and ``other`` on a sample."""
+    Fl, Pl = F.reshape(-1, 2, 2), P.reshape(-1, 2, 2)
+    worst = int(np.argmin(smallest_singular_value(Fl)))
+    rest = np.delete(np.arange(len(Fl)), worst)
+    pick = np.random.default_rng(seed).choice(rest, size=min(sample - 1, len(rest)), replace=False)
+    idx = np.concatenate([[worst], pick])
+    Pb = other.evaluate(Fl[idx], tangent=False).first_piola
+    Pa = Pl[idx]
+    scale = max(np.abs(Pa).max(), np.abs(Pb).max())
+    return 0.0 if scale == 0.0 else float(np.abs(Pa - Pb).max() / scale)
+
+
+def _step_data(system: MacroSystem, index: int, res: IncrementResult, wall: float) -> StepData:
+    state = res.state
+    resp = state.response
+    return StepData(
+        index=index,
+        load_factor=float(state.load.footing),
+        displacement=resp.u.copy(),
+        reactions=system.reactions(state),
+        external=system.nodal_external(state),
+        energy_norm=[float(e) for e in res.energy_norm],
+        footing_motion=tuple(float(v) for v in state.z[-3:]),
+        F=resp.F.copy(),
+        P=resp.P.copy(),
+        contacts=resp.contacts.astype(int),
+        cuts=res.cuts,
+        wall_time=wall,
+    )
+
+
+def _progress_line(step: StepData, n_steps: int) -> str:
+    F = step.F.reshape(-1, 2, 2)
+    ux, uy, th = step.footing_motion
+    xc = "-" if step.crosscheck_deviation is None else f"{step.crosscheck_deviation:.1e}"
+    return (
+        f"step {step.index:2d}/{n_steps}  load {step.load_factor:5.3f}  "
+        f"it {len(step.energy_norm):2d}  e {step.energy_norm[-1]:.1e}  cuts {step.cuts}  "
+        f"footing u=({ux:+.3f}, {uy:+.3f}) m theta={np.degrees(th):+.2f} deg  "
+        f"sigma_min {smallest_singular_value(F).min():.3f}  "
+        f"open {int(np.sum(step.contacts == 0))}  xcheck {xc}  {step.wall_time:.1f} s"
+    )
+
+
+def solve_steps(system: MacroSystem, scene: Scene, other, progress, run: SlopeRun) -> None:
+    """Gravity step, then the footing steps; appends to ``run.steps`` as they converge."""
+    n = int(scene["loading.footing_steps"])
+    loads = [LoadState(1.0, 0.0)] + [LoadState(1.0, k / n) for k in range(1, n + 1)]
+    state = system.evaluate(np.zeros(system.n_unknowns), LoadState())
+    for index, load in enumerate(loads):
+        t0 = time.perf_counter()
+        res = solve_increment(system, state, load, scene.newton)
+        state = res.state
+        step = _step_data(system, index, res, 0.0)
+        if other is not None:
+            t1 = time.perf_counter()
+            step.crosscheck_deviation = crosscheck_deviation(
+                other, step.F, step.P, scene["crosscheck.sample"], scene["crosscheck.seed"] + index
+            )
+            run.timings["crosscheck"] = run.timings.get("crosscheck", 0.0) + (
+                time.perf_counter() - t1
+            )
+        step.wall_time = time.perf_counter() - t0
+        run.steps.append(step)
+        progress(_progress_line(step, n))
+
+
+def _new_run(scene: Scene, sm: SlopeMesh, system: MacroSystem, name: str) -> SlopeRun:
+    g, ft = scene.geometry, system.footing
+    return SlopeRun(
+        nodes=sm.nodes,
+        cells=sm.cells,
+        gauss_points=system.gg.points.copy(),
+        boundary={k: v.copy() for k, v in sm.boundary.items()},
+        footing={
+            "x0": g.footing_x0,
+            "x1": g.footing_x1,
+            "load_x": g.load_x,
+            "force": float(scene["footing.force"]),
+            "centre": ft.centre.copy(),
+        },
+        rve_path=str(scene.rve_path),
+        kn=float(scene["material.kn"]),
+        rho=float(scene["material.rho"]),
+        gravity=float(scene["material.gravity"]),
+        engine=name,
+        scene={"source": scene.source, **scene.data},
+        versions=versions(),
+    )
+
+
+def run_slope(scene: Scene, *, engine: str | None = None, out_dir=None, progress=print) -> SlopeRun:
+    """Run the slope scene; write the outputs into ``out_dir`` when given.
+
+    A step that fails to converge ends the run: the steps done so far are
+    still written, then the ConvergenceError propagates.
+    """
+    t0 = time.perf_counter()
+    name = engine or scene["solver.engine"]
+    rve = scene_rve(scene)
+    sm = slope_mesh(scene.geometry, scene.divisions)
+    failure = None
+    with contextlib.ExitStack() as stack:
+        eng = stack.enter_context(make_engine(name, rve))
+        other = _other_engine(stack, name, rve, scene, progress)
+        system = slope_system(
+            sm,
+            eng,
+            rho=scene["material.rho"],
+            gravity=scene["material.gravity"],
+            force=scene["footing.force"],
+        )
+        run = _new_run(scene, sm, system, name)
+        progress(
+            f"slope: {len(sm.cells)} Q1 elements, {len(sm.cells) * 4} Gauss points, "
+            f"RVE {rve.n_particles} discs ({scene.rve_path.name}), engine {name}"
+        )
+        try:
+            solve_steps(system, scene, other, progress, run)
+        except ConvergenceError as exc:
+            failure = exc
+            progress(f"step {len(run.steps)} failed: {exc}")
+    run.timings.update({k: float(v) for k, v in system.timings.items()})
+    run.timings["total"] = time.perf_counter() - t0
+    if out_dir is not None:
+        write_outputs(run, Path(out_dir), rve, progress)
+    if failure is not None:
+        raise failure
+    return run
+
+
+def write_outputs(run: SlopeRun, out_dir: Path, rve: RVE, progress) -> None:
+    """Hand the run to ``workflows.slope_output.write_all`` (figures, XDMF, results.h5)."""
+    try:
+        from workflows.slope_output import write_all
+    except ImportError as exc:
+        progress(f"outputs not written: workflows.slope_output unavailable ({exc})")
+        return
+    if not run.steps:
+        progress("outputs not written: no load step converged")
+        return
+    t0 = time.perf_counter()
+    write_all(out_dir, run, engine_factory=lambda: make_engine(run.engine, rve), progress=None)
+    run.timings["output"] = time.perf_counter() - t0
+    progress(f"wrote {out_dir} in {run.timings['output']:.1f} s")
+
+
+if __name__ == "__main__":  # python -m workflows.slope [scene.toml]
+    from workflows.scene import load_scene
+
+    run_slope(load_scene(sys.argv[1] if len(sys.argv) > 1 else None))
