@@ -83,7 +83,7 @@ def test_stress_curves_reproduce_engine_values_at_the_same_F(tmp_path, sets_dir)
 
 @pytest.mark.lammps
 def test_stress_curves_with_lammps_match_native(tmp_path, sets_dir):
-    pytest.importorskip("coupler.micro.lammps")
+    pytest.importorskip("coupler.micro.lammps", exc_type=ImportError)
     out, task_list = _prepared(tmp_path, sets_dir, engine="lammps")
     picks = [0, 3]
     study.run_tasks(out, picks)
@@ -226,3 +226,49 @@ def test_cli_array_task_without_prepared_study_is_a_one_line_error(tmp_path, cap
     )
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "--prepare" in r.stderr
+
+
+# ------------------------------------------------------------ the trade
+
+
+def test_tradeoff_spreads_timings_and_fd_tangent(tmp_path, sets_dir, monkeypatch):
+    from workflows import tradeoff
+    from workflows.tradeoff_report import spread
+
+    monkeypatch.setattr(tradeoff, "TIME_BUDGET_S", 0.0)  # minimum repeats: fast
+    monkeypatch.setattr(  # the fixture's RVEs instead of generating afresh
+        tradeoff, "generate", lambda n, seed, g: (load_rve(sets_dir / f"n{n}_{seed}.h5"), 0.5)
+    )
+    monkeypatch.setattr(tradeoff, "lammps_available", lambda: False)
+    rows = tradeoff.run_tradeoff(tmp_path, sizes=(24, 32), seeds=2, generator="jammed")
+    assert [r["size"] for r in rows] == [24, 32]
+    results = [tasks.read_result_h5(p) for p in sorted((tmp_path / "tasks").glob("*_n24_*.h5"))]
+    s11 = [r.attrs["s11"] for r in results]
+    assert rows[0]["spread_s11"] == pytest.approx(np.std(s11, ddof=1) / abs(np.mean(s11)))
+    assert spread([1.0]) != spread([1.0])  # NaN for a single value
+    for r in results:  # the stored values are the engine's at the fixed strain
+        rve = load_rve(r.attrs["rve"])
+        with make_engine("native", rve) as eng:
+            res = eng.evaluate(tradeoff.F_COMPRESSION)
+            assert r.attrs["A1212"] == pytest.approx(res.tangent[0, 0, 1, 0, 1], rel=1e-12)
+        h = list(r.arrays["fd_steps"]).index(1e-6)
+        assert r.arrays["fd_rel_error"][h] < 1e-6  # analytic tangent = FD of P
+        assert r.attrs["native_tangent_s"] > 0 and r.attrs["generation_s"] > 0
+    table = (tmp_path / "tradeoff.md").read_text()
+    assert table.count("\n") == 2 + len(rows)
+    for name in ("tradeoff.csv", "tradeoff.h5", "tradeoff.png", "run.json"):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+def test_fd_tangent_is_exact_for_a_linear_response():
+    from workflows.tradeoff import fd_tangent
+
+    class Linear:  # P = C : F with a fixed random C
+        C = np.random.default_rng(1).standard_normal((2, 2, 2, 2))
+
+        def evaluate(self, F, tangent=False):
+            P = np.einsum("iJkL,mkL->miJ", self.C, F)
+            return type("R", (), {"first_piola": P})
+
+    A = fd_tangent(Linear(), np.eye(2), 1e-3)
+    np.testing.assert_allclose(A, Linear.C, rtol=1e-9, atol=1e-12)

@@ -66,6 +66,12 @@ def register(groups) -> None:
         help="--tradeoff: comma-separated RVE sizes (default: 70,350,700,1400,2800)",
     )
     p.add_argument("--seeds", type=int, default=5, help="--tradeoff: RVEs per size (default: 5)")
+    p.add_argument(
+        "--generator",
+        choices=("auto", "lammps", "jammed"),
+        default="auto",
+        help="--tradeoff: RVE generator (default: auto = LAMMPS where installed)",
+    )
     p.set_defaults(run=run)
 
 
@@ -158,5 +164,5 @@ def _run_tradeoff(args) -> int:
             ) from None
     if args.seeds < 2:
         raise InputError(f"--seeds must be >= 2 (a spread needs two RVEs), got {args.seeds}")
-    run_tradeoff(Path(args.out), sizes=sizes, seeds=args.seeds)
+    run_tradeoff(Path(args.out), sizes=sizes, seeds=args.seeds, generator=args.generator)
     return 0

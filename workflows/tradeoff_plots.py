@@ -1,0 +1,166 @@
+"""The figure of the speed/accuracy trade: spread and cost vs size, spread vs cost, FD error."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from workflows.tasks import atomic_write, read_result_h5, result_path
+from workflows.tradeoff import FD_STEPS, QUANTITIES
+
+TIME_SERIES = (
+    ("generation_s", "generate one RVE", "k", "o"),
+    ("native_tangent_s", "native P+A, one GP", "C0", "s"),
+    ("native_batch_tangent_s", "native P+A per GP, batch of 64", "C0", "v"),
+    ("native_fd_tangent_s", "native FD tangent (8 P), one GP", "C0", "x"),
+    ("lammps_tangent_s", "LAMMPS P+A, one GP", "C3", "s"),
+    ("lammps_fd_tangent_s", "LAMMPS FD tangent (8 P), one GP", "C3", "x"),
+)
+SPREAD_LABELS = {
+    "s11": r"$\sigma_{11}$",
+    "s22": r"$\sigma_{22}$",
+    "s12_shear": r"$\sigma_{12}$ (shear)",
+    "A1111": r"$A_{1111}$",
+    "A2222": r"$A_{2222}$",
+    "A1122": r"$A_{1122}$",
+    "A1212": r"$A_{1212}$",
+}
+
+
+def _spread_panel(ax, rows):
+    n = np.array([r["size"] for r in rows], dtype=float)
+    for k, q in enumerate(QUANTITIES):
+        ls = "-" if q.startswith("s") else "--"
+        ax.plot(
+            n,
+            [100 * r[f"spread_{q}"] for r in rows],
+            ls=ls,
+            marker="o",
+            ms=4,
+            color=f"C{k}",
+            label=SPREAD_LABELS[q],
+        )
+    ref = 100 * rows[0]["spread_s11"] * np.sqrt(n[0] / n)
+    ax.plot(n, ref, color="0.5", lw=0.8, ls=":", label=r"$\propto N^{-1/2}$")
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel="particles per RVE N",
+        ylabel="spread std/|mean| over seeds [%]",
+        title="(a) spread at F11 = 0.95 (σ12: F12 = 0.05)",
+    )
+    ax.legend(fontsize=7, ncol=2)
+
+
+def _time_panel(ax, rows):
+    n = np.array([r["size"] for r in rows], dtype=float)
+    for key, label, colour, marker in TIME_SERIES:
+        if all(key in r for r in rows):
+            ax.plot(n, [r[key] for r in rows], color=colour, marker=marker, label=label)
+    gen = rows[0]["generator"]
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel="particles per RVE N",
+        ylabel="wall time [s]",
+        title=f"(b) cost (median over seeds; generator: {gen})",
+    )
+    ax.legend(fontsize=7)
+
+
+def _trade_panel(ax, rows):
+    for key, label, marker in (
+        ("native_batch_tangent_s", "native, batched", "v"),
+        ("lammps_tangent_s", "LAMMPS", "s"),
+    ):
+        if not all(key in r for r in rows):
+            continue
+        t = [r[key] for r in rows]
+        for q, colour in (("s11", "C0"), ("A1111", "C3"), ("s12_shear", "C2")):
+            ax.plot(
+                t,
+                [100 * r[f"spread_{q}"] for r in rows],
+                marker=marker,
+                color=colour,
+                ls="-" if key.startswith("native") else "--",
+                label=f"{SPREAD_LABELS[q]}, {label}",
+            )
+        for r, x in zip(rows, t, strict=True):
+            ax.annotate(
+                f"N={r['size']}",
+                (x, 100 * r["spread_s11"]),
+                fontsize=6,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel="time per Gauss point, P + A [s]",
+        ylabel="spread [%]",
+        title="(c) accuracy bought per Gauss-point cost",
+    )
+    _plain_log_ticks(ax)
+    ax.legend(fontsize=7)
+
+
+def _fd_panel(ax, rows, out_dir, finished):
+    for k, r in enumerate(rows):
+        mine = [t for t in finished if t.params["size"] == r["size"]]
+        res = [read_result_h5(result_path(out_dir, t)).arrays for t in mine]
+        ax.plot(
+            FD_STEPS,
+            np.median([a["fd_rel_error"] for a in res], axis=0),
+            marker="o",
+            ms=4,
+            color=f"C{k}",
+            label=f"N={r['size']} native",
+        )
+        if all("lammps_fd_rel_error" in a for a in res):
+            ax.plot(
+                FD_STEPS,
+                np.median([a["lammps_fd_rel_error"] for a in res], axis=0),
+                marker="x",
+                ls="--",
+                color=f"C{k}",
+                label=f"N={r['size']} LAMMPS",
+            )
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel="finite-difference step h [-]",
+        ylabel=r"$|A_{FD} - A| / |A|$ (median)",
+        title="(d) central FD tangent vs analytic, F11 = 0.95",
+    )
+    ax.legend(fontsize=7, ncol=2)
+
+
+def _plain_log_ticks(ax):
+    """Readable ticks on short log ranges: no overlapping minor labels."""
+    from matplotlib.ticker import LogFormatterSciNotation, NullFormatter
+
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(LogFormatterSciNotation())
+        axis.set_minor_formatter(NullFormatter())
+
+
+def plot_tradeoff(path, rows: list[dict], out_dir, finished) -> Path:
+    """Write the 2x2 trade figure (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8.5), constrained_layout=True)
+    if rows:
+        _spread_panel(axes[0, 0], rows)
+        _time_panel(axes[0, 1], rows)
+        _trade_panel(axes[1, 0], rows)
+        _fd_panel(axes[1, 1], rows, out_dir, finished)
+    for ax in axes.flat:
+        ax.grid(True, which="both", lw=0.3, alpha=0.5)
+    try:
+        return atomic_write(Path(path), lambda tmp: fig.savefig(tmp, dpi=140, format="png"))
+    finally:
+        plt.close(fig)

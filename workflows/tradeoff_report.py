@@ -1,0 +1,189 @@
+"""Tables and the figure of the speed/accuracy trade (:mod:`workflows.tradeoff`)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from workflows.tasks import (
+    Task,
+    atomic_write,
+    read_result_h5,
+    result_path,
+    split_finished,
+    versions,
+    write_json,
+)
+from workflows.tradeoff import FD_HEADLINE, FD_STEPS, QUANTITIES
+
+TIMINGS = (
+    "generation_s",
+    "native_stress_s",
+    "native_tangent_s",
+    "native_fd_tangent_s",
+    "native_batch_stress_s",
+    "native_batch_tangent_s",
+    "lammps_setup_s",
+    "lammps_stress_s",
+    "lammps_tangent_s",
+    "lammps_fd_tangent_s",
+)
+LABELS = {
+    "s11": "σ11",
+    "s22": "σ22",
+    "s12_shear": "σ12 (shear)",
+    "A1111": "A1111",
+    "A2222": "A2222",
+    "A1122": "A1122",
+    "A1212": "A1212",
+}
+
+
+def spread(values: np.ndarray) -> float:
+    """Sample standard deviation (ddof=1) over |mean|; NaN with fewer than two values."""
+    values = np.asarray(values, dtype=float)
+    if len(values) < 2:
+        return float("nan")
+    return float(values.std(ddof=1) / abs(values.mean()))
+
+
+def size_rows(out_dir, finished: list[Task]) -> list[dict]:
+    """One row per RVE size: spreads, means, median timings, FD accuracy."""
+    by_size: dict = {}
+    for t in finished:
+        by_size.setdefault(t.params["size"], []).append(read_result_h5(result_path(out_dir, t)))
+    rows = []
+    h_index = FD_STEPS.index(FD_HEADLINE)
+    for n in sorted(by_size):
+        rs = by_size[n]
+        row = {
+            "size": n,
+            "rves": len(rs),
+            "generator": rs[0].attrs["generator"],
+            "contacts": float(np.mean([r.attrs["contacts"] for r in rs])),
+        }
+        for q in QUANTITIES:
+            vals = np.array([r.attrs[q] for r in rs])
+            row[f"mean_{q}"] = float(vals.mean())
+            row[f"spread_{q}"] = spread(vals)
+        for key in TIMINGS:
+            if key in rs[0].attrs:
+                row[key] = float(np.median([r.attrs[key] for r in rs]))
+        fd = np.array([r.arrays["fd_rel_error"] for r in rs])
+        row["fd_error_median"] = float(np.median(fd[:, h_index]))
+        row["fd_error_max"] = float(fd[:, h_index].max())
+        row["fd_error_best_h"] = float(FD_STEPS[int(np.argmin(np.median(fd, axis=0)))])
+        if "lammps_vs_native_tangent" in rs[0].attrs:
+            row["lammps_vs_native_tangent"] = float(
+                max(r.attrs["lammps_vs_native_tangent"] for r in rs)
+            )
+        rows.append(row)
+    return rows
+
+
+def write_csv(path, rows: list[dict]) -> Path:
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+
+    def write(tmp):
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=keys)
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+
+    return atomic_write(path, write)
+
+
+def _ms(row, key):
+    return f"{1e3 * row[key]:.3g}" if key in row else "–"
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """The trade table: spread (%) of stress and moduli vs cost, one line per size."""
+    lam = any("lammps_tangent_s" in r for r in rows)
+    head = ["N", "RVEs", "generate [s]", "native P+A [ms]", "native P+A per GP in batch [ms]"]
+    head += ["LAMMPS P+A [ms]"] if lam else []
+    head += [f"spread {LABELS[q]} [%]" for q in QUANTITIES]
+    head += [f"FD tangent error (h={FD_HEADLINE:g})", "FD/analytic cost (native)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [
+            str(r["size"]),
+            str(r["rves"]),
+            f"{r['generation_s']:.3g}",
+            _ms(r, "native_tangent_s"),
+            _ms(r, "native_batch_tangent_s"),
+        ]
+        cells += [_ms(r, "lammps_tangent_s")] if lam else []
+        cells += [f"{100 * r[f'spread_{q}']:.2g}" for q in QUANTITIES]
+        cells += [
+            f"{r['fd_error_median']:.1e}",
+            f"{r['native_fd_tangent_s'] / r['native_tangent_s']:.2g}×",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_h5(path, out_dir, finished: list[Task]) -> Path:
+    """Per-RVE raw values: one group per task with its attributes and arrays."""
+    import h5py
+
+    def write(tmp):
+        with h5py.File(tmp, "w") as f:
+            f.attrs["fd_steps"] = np.array(FD_STEPS)
+            for t in finished:
+                r = read_result_h5(result_path(out_dir, t))
+                g = f.create_group(t.key)
+                for k, v in r.attrs.items():
+                    g.attrs[k] = v
+                for k, v in r.arrays.items():
+                    g.create_dataset(k, data=v)
+
+    return atomic_write(path, write)
+
+
+def summarise(out_dir, tasks: list[Task], *, study: dict, log=None) -> list[dict]:
+    """Table (CSV, Markdown), raw data (HDF5), figure and run.json from the finished tasks."""
+    from workflows.tradeoff_plots import plot_tradeoff
+
+    log = sys.stderr if log is None else log
+    out_dir = Path(out_dir)
+    t0 = time.perf_counter()
+    finished, missing = split_finished(out_dir, tasks)
+    if missing:
+        print("tradeoff: missing " + ", ".join(t.key for t in missing), file=log)
+    rows = size_rows(out_dir, finished)
+    table = markdown_table(rows)
+    files = [
+        write_csv(out_dir / "tradeoff.csv", rows),
+        atomic_write(out_dir / "tradeoff.md", lambda tmp: tmp.write_text(table)),
+        write_h5(out_dir / "tradeoff.h5", out_dir, finished),
+        plot_tradeoff(out_dir / "tradeoff.png", rows, out_dir, finished),
+    ]
+    write_json(
+        out_dir / "run.json",
+        {
+            "kind": "tradeoff",
+            "study": study,
+            "finished": [t.key for t in finished],
+            "missing": [t.key for t in missing],
+            "load_average": os.getloadavg(),
+            "cpu_count": os.cpu_count(),
+            "versions": versions(),
+            "timings": {
+                "summarise_s": time.perf_counter() - t0,
+                "task_s": {
+                    t.key: float(read_result_h5(result_path(out_dir, t)).attrs["seconds"])
+                    for t in finished
+                },
+            },
+            "files": [str(f) for f in files],
+        },
+    )
+    print(table, file=log)
+    return rows
