@@ -198,25 +198,50 @@ def insert_random(
             f"{len(radii)} particles are too few for this grain size "
             f"distribution: the largest grain spans over half the cell"
         )
+    grid = _BinGrid(side, 2.0 * float(radii.max()))
     positions = np.zeros((len(radii), 2))
-    order = np.argsort(-radii, kind="stable")
-    for count, k in enumerate(order):
-        positions[k] = _place_one(
-            positions[order[:count]], radii[order[:count]], radii[k], side, rng
-        )
+    for k in np.argsort(-radii, kind="stable"):
+        positions[k] = _place_one(grid, positions, radii, k, rng)
+        grid.add(k, positions[k])
     return side, positions
 
 
-def _place_one(placed, placed_r, r, side, rng, max_batches=1000):
+class _BinGrid:
+    """Square bins of side >= the largest contact distance: overlaps lie in the 3x3 block."""
+
+    def __init__(self, side: float, reach: float):
+        self.side = side
+        self.nb = max(1, int(side // reach))
+        self.bins: dict[tuple[int, int], list[int]] = {}
+
+    def _bin(self, x) -> tuple[int, int]:
+        b = np.minimum((x / self.side * self.nb).astype(int), self.nb - 1)
+        return int(b[0]), int(b[1])
+
+    def add(self, k: int, x) -> None:
+        self.bins.setdefault(self._bin(x), []).append(k)
+
+    def near(self, x) -> list[int]:
+        if self.nb < 3:
+            return [k for ks in self.bins.values() for k in ks]
+        bx, by = self._bin(x)
+        out = []
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                out += self.bins.get(((bx + dx) % self.nb, (by + dy) % self.nb), [])
+        return out
+
+
+def _place_one(grid, positions, radii, k, rng, max_batches=1000):
+    """First of batches of INSERT_BATCH uniform trial centres that overlaps no placed disc."""
+    side = grid.side
     for _ in range(max_batches):
-        trial = rng.random((INSERT_BATCH, 2)) * side
-        if len(placed) == 0:
-            return trial[0]
-        d = trial[:, None, :] - placed[None, :, :]
-        d -= side * np.round(d / side)
-        ok = np.all(np.einsum("tkd,tkd->tk", d, d) > (placed_r + r) ** 2, axis=1)
-        if ok.any():
-            return trial[int(np.argmax(ok))]
+        for trial in rng.random((INSERT_BATCH, 2)) * side:
+            near = grid.near(trial)
+            d = positions[near] - trial
+            d -= side * np.round(d / side)
+            if np.all(np.einsum("kd,kd->k", d, d) > (radii[near] + radii[k]) ** 2):
+                return trial
     raise ConvergenceError("random insertion found no free place (cell too dense)")
 
 
@@ -289,6 +314,8 @@ class _Packer:
     """One LAMMPS instance holding the packing (templates ``lammps_inputs/pack_*.lmp``)."""
 
     MASS_DENSITY = 2650.0  #: quartz [kg/m³]; inertia is fictitious in a quasi-static packing
+    TIMESTEP = 0.05  #: initial FIRE time step / sqrt(m / kn)
+    DMAX = 0.01  #: largest move of a disc in one FIRE step / smallest radius
 
     def __init__(self, radii: np.ndarray, positions: np.ndarray, side: float, kn: float):
         from coupler.lammps_runtime import open_lammps, render_template, run_commands
