@@ -1,0 +1,109 @@
+"""The slope driver and ``twoscale slope`` on a small scene (17 elements, example RVE)."""
+
+import importlib
+import importlib.util
+
+import numpy as np
+import pytest
+
+from coupler.cli import main
+from workflows.scene import load_scene
+from workflows.slope import run_slope
+
+SMALL_SCENE = """
+[mesh]
+crest = [1, 2, 1, 1]
+embankment_rows = 2
+foundation_rows = 1
+toe_columns = 2
+[material]
+rve = "example"
+[loading]
+footing_steps = 2
+[solver]
+engine = "native"
+[crosscheck]
+sample = {sample}
+"""
+
+
+def _scene(tmp_path, sample=0):
+    p = tmp_path / "small.toml"
+    p.write_text(SMALL_SCENE.format(sample=sample))
+    return p
+
+
+def test_run_fills_the_data_contract(tmp_path):
+    lines = []
+    run = run_slope(load_scene(_scene(tmp_path)), progress=lines.append)
+    n, ne = len(run.nodes), len(run.cells)
+    assert ne == 17 and run.gauss_points.shape == (ne, 4, 2)
+    assert set(run.boundary) == {"bottom", "left", "right", "footing", "surface"}
+    assert [s.index for s in run.steps] == [0, 1, 2]
+    assert [s.load_factor for s in run.steps] == [0.0, 0.5, 1.0]
+    for s in run.steps:
+        assert s.displacement.shape == s.reactions.shape == s.external.shape == (n, 2)
+        assert s.F.shape == s.P.shape == (ne, 4, 2, 2) and s.contacts.shape == (ne, 4)
+        assert s.energy_norm[0] == 1.0 and s.energy_norm[-1] <= 1e-20
+        assert len(s.footing_motion) == 3 and s.crosscheck_deviation is None
+        # free nodes carry no reaction; reactions balance all external loads
+        assert np.all(s.reactions[run.boundary["surface"][1:-1], 1] == 0.0)
+        assert np.abs((s.reactions + s.external).sum(axis=0)).max() < 1e-9 * 4e7
+    assert run.steps[-1].external[:, 1].sum() == pytest.approx(
+        -run.rho * run.gravity * 1650.0 + run.footing["force"], rel=1e-12
+    )
+    assert {"micro", "assembly", "solve", "total"} <= set(run.timings)
+    assert len(lines) == 4 and "step  2/2" in lines[-1]
+
+
+def test_cli_writes_the_outputs(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert (
+        main(
+            [
+                "slope",
+                "--engine",
+                "native",
+                "--scene",
+                str(_scene(tmp_path)),
+                "--out",
+                str(out),
+                "--steps",
+                "1",
+            ]
+        )
+        == 0
+    )
+    assert "step  1/1" in capsys.readouterr().out
+    if importlib.util.find_spec("workflows.slope_output") is not None:
+        assert (out / "results.h5").is_file() and (out / "report.md").is_file()
+
+
+def test_cli_bad_scene_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[footing]\nforce = 'heavy'\n")
+    assert main(["slope", "--scene", str(bad)]) == 2
+    assert "footing.force" in capsys.readouterr().err
+
+
+def _lammps_available():
+    try:
+        importlib.import_module("coupler.micro.lammps")
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.lammps
+def test_both_engines_give_the_same_slope(tmp_path):
+    if not _lammps_available():
+        pytest.skip("coupler.micro.lammps not importable")
+    scene = load_scene(_scene(tmp_path, sample=4))
+    native = run_slope(scene, engine="native", progress=lambda s: None)
+    lammps = run_slope(scene, engine="lammps", progress=lambda s: None)
+    for a, b in zip(native.steps, lammps.steps, strict=True):
+        scale = np.abs(a.displacement).max()
+        assert np.abs(a.displacement - b.displacement).max() < 1e-9 * scale
+        assert np.allclose(a.footing_motion, b.footing_motion, rtol=1e-9, atol=1e-12)
+        assert len(a.energy_norm) == len(b.energy_norm)
+        assert a.crosscheck_deviation < 1e-10 and b.crosscheck_deviation < 1e-10
