@@ -69,3 +69,47 @@ def test_failure_after_the_last_cut_raises_convergence_error(solved):
             LoadState(1.0, 1.0),
             NewtonSettings(max_iterations=1, max_cuts=2),
         )
+
+
+class _OpenElement:
+    """Wraps an engine; the Gauss points of one element lose every contact (P = A = 0),
+    like the tension zone behind the footing."""
+
+    def __init__(self, engine, element):
+        self.engine, self.name, self.rve = engine, engine.name, engine.rve
+        self.points = slice(4 * element, 4 * element + 4)
+
+    def evaluate(self, F, *, tangent=True):
+        from coupler.micro.engine import MicroResponse
+
+        res = self.engine.evaluate(F, tangent=tangent)
+        P, A, n = res.first_piola.copy(), res.tangent, res.contacts.copy()
+        if F.ndim == 3 and len(F) > 4:
+            P[self.points], n[self.points] = 0.0, 0
+            if A is not None:
+                A = A.copy()
+                A[self.points] = 0.0
+        return MicroResponse(res.energy, P, A, n)
+
+
+def test_gauss_points_without_contacts_keep_newton_quadratic():
+    from macro_small import native_engine
+
+    # element 9: lowest embankment row, every node shared with other elements
+    system = small_system(_OpenElement(native_engine(), element=9))
+    results = run_small(system, footing_steps=2)
+    assert np.all(results[-1].state.response.contacts[9] == 0)
+    for res in results:
+        e = res.energy_norm
+        assert e[-1] <= 1e-20 and len(e) <= 6 and res.cuts == 0, e
+
+
+def test_a_node_without_stiffness_is_reported():
+    """The crest corner node belongs to element 12 only: with its contacts gone it
+    cannot carry its weight, and the error says why."""
+    from macro_small import native_engine
+
+    system = small_system(_OpenElement(native_engine(), element=12))
+    state = system.evaluate(np.zeros(system.n_unknowns), LoadState())
+    with pytest.raises(ConvergenceError, match="lost all contacts"):
+        solve_increment(system, state, LoadState(1.0, 0.0), NewtonSettings(max_cuts=0))

@@ -22,6 +22,7 @@ remainder retried from the last converged state.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,9 +62,13 @@ class IncrementResult:
 
 
 def _solve(system: MacroSystem, state: State) -> np.ndarray:
-    import time
-
     t0 = time.perf_counter()
+    loose = np.flatnonzero(state.K.diagonal() == 0.0)
+    if len(loose):
+        raise ConvergenceError(
+            f"singular tangent: unknown {loose[0]} has no stiffness "
+            "(every Gauss point around it lost all contacts)"
+        )
     with np.errstate(all="ignore"):
         dz = spla.spsolve(state.K.tocsc(), -state.R)
     system.timings["solve"] += time.perf_counter() - t0
