@@ -272,3 +272,20 @@ def test_fd_tangent_is_exact_for_a_linear_response():
 
     A = fd_tangent(Linear(), np.eye(2), 1e-3)
     np.testing.assert_allclose(A, Linear.C, rtol=1e-9, atol=1e-12)
+
+
+def test_sbatch_script_runs_the_array_element_it_is_given(tmp_path, sets_dir):
+    out, task_list = _prepared(tmp_path, sets_dir)
+    script = Path(__file__).parents[1] / "workflows" / "study.sbatch"
+    bindir = str(Path(sys.executable).parent)
+    env = {
+        **os.environ,
+        "OUT": str(out),
+        "SLURM_ARRAY_TASK_ID": "5",
+        "PATH": bindir + os.pathsep + os.environ.get("PATH", ""),
+    }
+    r = subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    finished, _ = tasks.split_finished(out, task_list)
+    assert finished == [task_list[5]]
+    assert f"task 5/{len(task_list)}" in r.stderr

@@ -221,18 +221,25 @@ def tradeoff_tasks(sizes, seeds: int, generator: str, lammps: bool) -> list[Task
 
 
 def run_tradeoff(
-    out_dir, *, sizes=DEFAULT_SIZES, seeds: int = DEFAULT_SEEDS, generator: str = "auto", log=None
+    out_dir,
+    *,
+    sizes=DEFAULT_SIZES,
+    seeds: int = DEFAULT_SEEDS,
+    generator: str = "auto",
+    lammps: bool | None = None,
+    log=None,
 ):
     """Measure every (size, seed) task not yet finished, then summarise (table, figure).
 
-    ``generator``: ``"lammps"``, ``"jammed"`` or ``"auto"`` (LAMMPS where installed).
+    ``generator``: ``"lammps"``, ``"jammed"`` or ``"auto"`` (LAMMPS where installed);
+    ``lammps``: also time the LAMMPS engine (default: where installed).
     """
     log = sys.stderr if log is None else log
     out_dir = Path(out_dir)
     if generator not in ("auto", "lammps", "jammed"):
         raise InputError(f"unknown generator {generator!r}; choose auto, lammps or jammed")
     generator = generator_name() if generator == "auto" else generator
-    lammps = lammps_available()
+    lammps = lammps_available() if lammps is None else lammps
     if generator == "jammed":
         print(
             "tradeoff: rve_gen.packing not installed; generating with the fallback "
