@@ -55,7 +55,12 @@ def render_template(name: str, **params) -> str:
 
 def run_commands(lmp, text: str) -> None:
     """Run LAMMPS input text line by line; a failure names the failing command."""
-    for cmd in command_lines(text):
+    run_command_list(lmp, command_lines(text))
+
+
+def run_command_list(lmp, commands: list[str]) -> None:
+    """Run prepared commands (e.g. :meth:`Template.render_commands`); a failure names one."""
+    for cmd in commands:
         try:
             lmp.command(cmd)
         except Exception as exc:
@@ -97,13 +102,23 @@ class Template:
         self.name = name
         self.text = text
         self.placeholders = frozenset(_PLACEHOLDER.findall(text))
+        self._commands = command_lines(text)
 
-    def render(self, **params) -> str:
-        """The text with every ``{{key}}`` replaced by ``params[key]``."""
+    def _values(self, params) -> dict:
         keys = params.keys()
         if keys != self.placeholders:
             missing = sorted(self.placeholders - keys)
             unused = sorted(keys - self.placeholders)
             raise InputError(f"template {self.name}.lmp: missing {missing}, unused {unused}")
-        values = {k: repr(float(v)) if isinstance(v, float) else str(v) for k, v in params.items()}
+        return {k: repr(float(v)) if isinstance(v, float) else str(v) for k, v in params.items()}
+
+    def render(self, **params) -> str:
+        """The text with every ``{{key}}`` replaced by ``params[key]``."""
+        values = self._values(params)
         return _PLACEHOLDER.sub(lambda m: values[m.group(1)], self.text)
+
+    def render_commands(self, **params) -> list[str]:
+        """The rendered commands (as :func:`command_lines` of :meth:`render`)."""
+        values = self._values(params)
+        sub = _PLACEHOLDER.sub
+        return [sub(lambda m: values[m.group(1)], c) for c in self._commands]

@@ -1,0 +1,329 @@
+"""The LAMMPS micro engine: the RVE in a restricted-triclinic LAMMPS box.
+
+For each deformation gradient F (THEORY §4):
+
+1. ``F H M = Q h`` (:mod:`coupler.micro.lammps_box`): h is the LAMMPS box,
+   M an integer cell map that keeps the tilt inside LAMMPS's limits (large
+   shear), Q the rotation of the LAMMPS frame; LAMMPS evaluates ``F' = Q^T F``.
+2. Every particle is placed affinely from its **reference** position
+   (THEORY (1)), wrapped into the box, and written into the LAMMPS position
+   array by atom id, after ``change_box`` (``lammps_inputs/rve_box_2d.lmp``)
+   and before ``run 0 post no`` (``rve_run.lmp``).  Nothing carries over from one
+   evaluation to the next, so an evaluation is a pure function of F.
+3. Extracted:
+
+   (a) the virial pressure p -> ``sigma' = -p``, ``P' = J sigma' F'^-T``
+       (THEORY (11)), ``P = Q P'``; this is the engine's P;
+   (b) per-contact pair data (``compute pair/local`` + ``property/local``):
+       force, ``x_I - x_J`` with its image, ids -> :meth:`contacts` and the
+       pair-data P (debug);
+   (c) the pair style's neighbour list with ghost positions -> contacts
+       (eps >= 0, THEORY (4)) -> W (THEORY (8); granular styles tally no
+       energy) and A = A_geo + A_mat (THEORY (10)) in the LAMMPS frame,
+       rotated back with Q (``A = Q Q A'``).
+
+Boxes, the virial-to-Piola conversion and the rotations are vectorised over
+the batch; per F the LAMMPS calls remain, plus two compiled loops
+(:mod:`coupler.micro.lammps_kernels`: placing the atoms, summing over the
+neighbour list).  In (c) the reference branch vector is ``L = F'^-1 l``;
+:meth:`contacts` instead
+rebuilds ``L = X_j - X_i + H n`` exactly as the native engine does, from the
+image n that LAMMPS's branch vector implies.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from coupler.errors import InputError, LammpsError
+from coupler.lammps_data import write_lammps_data
+from coupler.lammps_runtime import (
+    load_template,
+    open_lammps,
+    render_template,
+    run_command_list,
+    run_commands,
+)
+from coupler.micro.contact_order import canonical_contacts
+from coupler.micro.engine import ContactSet, MicroResponse
+from coupler.micro.lammps_box import LammpsBoxes, lammps_boxes
+from coupler.micro.lammps_kernels import neighbour_contact_sums, place_affine_at
+from coupler.micro.lammps_neighbours import LammpsPointers
+from coupler.rve import RVE
+from coupler.tensors import (
+    as_deformation_batch,
+    cauchy_from_pressure,
+    first_piola_from_cauchy,
+    rotate_first_piola,
+    rotate_tangent,
+)
+
+#: neighbour-list skin as a fraction of the largest radius sum; the list is
+#: rebuilt at every evaluation, so the skin only has to cover round-off
+SKIN_FRACTION = 0.01
+# lammps.constants values (LAMMPS itself is imported only by open_lammps)
+_STYLE_GLOBAL, _STYLE_LOCAL = 0, 2
+_TYPE_VECTOR, _TYPE_ARRAY = 1, 2
+
+
+class LammpsEngine:
+    """The LAMMPS engine (module docstring); implements ``MicroEngine``.
+
+    Parameters
+    ----------
+    rve : RVE
+    comm : mpi4py communicator, optional
+        Communicator of the LAMMPS instance (default ``MPI.COMM_SELF``).  One
+        RVE runs on one rank; parallelism is over Gauss points.
+    debug : bool
+        Also extract the pair data at every evaluation and record the P of each F
+        from the virial (a), the pair data (b) and the neighbour list (c) in
+        :attr:`debug_records` (dicts with keys F, virial, pair, neighbour).
+    log : str, optional
+        LAMMPS log file (default: none).
+    neigh_one : int
+        ``neigh_modify one``: most neighbours per atom (raise for extreme compression).
+    """
+
+    name = "lammps"
+
+    def __init__(
+        self,
+        rve: RVE,
+        *,
+        comm=None,
+        debug: bool = False,
+        log: str | None = None,
+        neigh_one: int = 2000,
+    ):
+        if comm is not None and comm.Get_size() != 1:
+            raise InputError(
+                f"the LAMMPS engine runs one RVE on one rank; got a communicator of size "
+                f"{comm.Get_size()} (use one engine per rank on MPI.COMM_SELF)"
+            )
+        self.rve = rve
+        self.debug = bool(debug)
+        self.debug_records: list[dict] = []
+        self._comm = comm
+        self._log = log
+        self._neigh_one = int(neigh_one)
+        self._fractional = np.linalg.solve(rve.cell, rve.positions.T).T
+        self._box = load_template(f"rve_box_{rve.dimension}d")
+        self._run_commands = load_template("rve_run").render_commands()
+        self._lmp = None
+        self._start()
+
+    # -- lifecycle --------------------------------------------------------
+    def _start(self) -> None:
+        """A fresh LAMMPS instance with the RVE loaded (``rve_setup.lmp``)."""
+        rve = self.rve
+        lmp = open_lammps(self._comm, log=self._log)
+        try:
+            with tempfile.TemporaryDirectory(prefix="twoscale-rve-") as tmp:
+                data = write_lammps_data(rve, Path(tmp) / "rve.data")
+                setup = render_template(
+                    "rve_setup",
+                    dimension=rve.dimension,
+                    data_file=str(data),
+                    kn=rve.kn,
+                    skin=float(SKIN_FRACTION * 2.0 * rve.radii.max()),
+                    neigh_one=self._neigh_one,
+                    neigh_page=max(100000, 20 * self._neigh_one),
+                )
+                run_commands(lmp, setup)
+            if lmp.extract_atom_datatype("id") != 0:  # LAMMPS_INT: 32-bit tagint
+                raise LammpsError("this LAMMPS build has 64-bit atom ids; the engine needs 32-bit")
+            self._pointers = LammpsPointers(lmp)
+        except BaseException:
+            lmp.close()
+            raise
+        self._lmp = lmp
+        self._list_index = None
+
+    def _discard(self) -> None:
+        """Drop the instance after a failure; the next call starts a fresh one."""
+        lmp, self._lmp = self._lmp, None
+        if lmp is not None:
+            lmp.close()
+
+    def close(self) -> None:
+        """Close the LAMMPS instance (idempotent)."""
+        self._discard()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _guarded(self, fn, *args):
+        """Run ``fn``; after any failure drop the instance, so the engine stays usable."""
+        if self._lmp is None:
+            self._start()
+        try:
+            return fn(*args)
+        except BaseException:
+            self._discard()
+            raise
+
+    # -- LAMMPS side of one F ----------------------------------------------
+    def _run(self, h: np.ndarray, cell_map_inverse: np.ndarray) -> None:
+        """Box h, affine positions from the reference ones, then ``run 0 post no``."""
+        lmp = self._lmp
+        box = {"lx": float(h[0, 0]), "ly": float(h[1, 1]), "xy": float(h[0, 1])}
+        if self.rve.dimension == 3:
+            box.update(lz=float(h[2, 2]), xz=float(h[0, 2]), yz=float(h[1, 2]))
+        run_command_list(lmp, self._box.render_commands(**box))
+        ptr = self._pointers
+        place_affine_at(
+            self._fractional,
+            cell_map_inverse.astype(float),
+            h,
+            self.rve.n_particles,
+            ptr.atom(b"x"),
+            ptr.atom(b"id"),
+        )
+        run_command_list(lmp, self._run_commands)
+        if self._list_index is None:
+            self._list_index = lmp.find_pair_neighlist("granular")
+
+    def _pressure(self) -> np.ndarray:
+        """(a): the virial pressure ``[xx, yy, zz, xy, xz, yz]`` [Pa; 2D: N/m]."""
+        return self._pointers.compute_vector(b"p", 6)
+
+    def _contact_sums(self, Fp_inverse: np.ndarray, tangent: bool, P, A):
+        """(c): W', P', A' in the LAMMPS frame from the neighbour list (THEORY (8)-(10)).
+
+        ``P`` and ``A`` (unscaled) are filled in place; returns ``(W', contacts)``
+        with W' unscaled too (multiply all by kn/V).
+        """
+        ptr = self._pointers
+        idx = self._list_index
+        n_all = self.rve.n_particles + ptr.global_int(b"nghost")
+        return neighbour_contact_sums(
+            ptr.neighbours_fn,
+            ptr.handle,
+            idx,
+            ptr.num_elements(idx),
+            ptr.atom(b"x"),
+            ptr.atom(b"id"),
+            n_all,
+            self.rve.radii,
+            Fp_inverse,
+            tangent,
+            P,
+            A,
+        )
+
+    def _pair_contacts(self, Fp: np.ndarray) -> ContactSet:
+        """(b): contacts from ``compute pair/local`` and ``property/local``, LAMMPS frame.
+
+        ``L = X_j - X_i + H n`` with the image n implied by LAMMPS's branch vector.
+        """
+        lmp = self._lmp
+        rve = self.rve
+        d = rve.dimension
+        rows = lmp.numpy.extract_compute("pl", _STYLE_LOCAL, _TYPE_ARRAY)
+        pairs = lmp.numpy.extract_compute("pp", _STYLE_LOCAL, _TYPE_ARRAY)
+        rows = np.zeros((0, 7)) if rows is None else np.array(rows, dtype=float).reshape(-1, 7)
+        pairs = np.zeros((0, 2)) if pairs is None else np.array(pairs).reshape(-1, 2)
+        i = pairs[:, 0].astype(np.int64) - 1
+        j = pairs[:, 1].astype(np.int64) - 1
+        l = -rows[:, 4 : 4 + d]  # p10.. = x_I - x_J; the branch runs from I to J
+        S = self._fractional
+        fractional_branch = np.linalg.solve(rve.cell, np.linalg.solve(Fp, l.T)).T
+        image = np.rint(fractional_branch - (S[j] - S[i])).astype(np.int64)
+        branch = (rve.positions[j] - rve.positions[i]) + image.astype(float) @ rve.cell.T
+        eps = rve.radii[i] + rve.radii[j] - rows[:, 0]
+        return ContactSet(i, j, image, branch, l, eps, rows[:, 1 : 1 + d])
+
+    # -- interface --------------------------------------------------------
+    def _prepare(self, F) -> tuple[np.ndarray, LammpsBoxes, np.ndarray]:
+        F = as_deformation_batch(F, self.rve.dimension)
+        boxes = lammps_boxes(F, self.rve.cell)
+        Fp = np.einsum("mai,maJ->miJ", boxes.rotation, F)  # F' = Q^T F
+        return F, boxes, Fp
+
+    def _virial_first_piola(self, Fp, p6, boxes) -> np.ndarray:
+        """P = Q J sigma' F'^-T with sigma' = -p (THEORY (11), §4), batched."""
+        sigma = cauchy_from_pressure(p6, self.rve.dimension)
+        return rotate_first_piola(boxes.rotation, first_piola_from_cauchy(Fp, sigma))
+
+    def evaluate(self, F, *, tangent: bool = True) -> MicroResponse:
+        """W, P, optional A and contact count for a batch of F (THEORY (8)-(11))."""
+        d = self.rve.dimension
+        F, boxes, Fp = self._prepare(F)
+        M = len(F)
+        Fp_inverse = np.linalg.inv(Fp)
+        p6 = np.empty((M, 6))
+        W = np.empty(M)
+        Pn = np.empty((M, d, d))
+        A = np.empty((M, d, d, d, d) if tangent else (M, 1, 1, 1, 1))
+        count = np.empty(M, dtype=np.int64)
+        Ppair = np.empty((M, d, d)) if self.debug else None
+
+        def one(m):
+            self._run(boxes.h[m], boxes.cell_map_inverse[m])
+            p6[m] = self._pressure()
+            W[m], count[m] = self._contact_sums(Fp_inverse[m], tangent, Pn[m], A[m])
+            if self.debug:
+                Ppair[m] = self._pair_first_piola(Fp[m])
+
+        for m in range(M):
+            self._guarded(one, m)
+        scale = self.rve.kn / self.rve.volume
+        P = self._virial_first_piola(Fp, p6, boxes)
+        if self.debug:
+            Q = boxes.rotation
+            self._record(F, P, rotate_first_piola(Q, Ppair), rotate_first_piola(Q, scale * Pn))
+        A = rotate_tangent(boxes.rotation, scale * A) if tangent else None
+        return MicroResponse(scale * W, P, A, count)
+
+    def _pair_first_piola(self, Fp) -> np.ndarray:
+        """P' from the pair data (b): ``(1/V) sum f (x) L`` (THEORY (9))."""
+        cs = self._pair_contacts(Fp)
+        return np.einsum("ci,cJ->iJ", cs.force, cs.branch) / self.rve.volume
+
+    def _record(self, F, P_virial, P_pair, P_neighbour) -> None:
+        for m in range(len(F)):
+            self.debug_records.append(
+                {"F": F[m], "virial": P_virial[m], "pair": P_pair[m], "neighbour": P_neighbour[m]}
+            )
+
+    def first_piola_sources(self, F) -> dict:
+        """P of one F from (a) the virial and (b) the pair data; they agree to round-off.
+
+        Returns ``{"F", "virial", "pair"}`` (arrays (d, d)).
+        """
+        F, boxes, Fp = self._prepare(F)
+        if len(F) != 1:
+            raise ValueError("first_piola_sources() takes a single F")
+
+        def sources():
+            self._run(boxes.h[0], boxes.cell_map_inverse[0])
+            return self._pressure(), self._pair_first_piola(Fp[0])
+
+        p6, Pp = self._guarded(sources)
+        P = self._virial_first_piola(Fp, p6[None], boxes)[0]
+        return {"F": F[0], "virial": P, "pair": boxes.rotation[0] @ Pp}
+
+    def contacts(self, F) -> ContactSet:
+        """Per-contact data for one F from the LAMMPS pair data (b), in the frame of F."""
+        F, boxes, Fp = self._prepare(F)
+        if len(F) != 1:
+            raise ValueError("contacts() takes a single F")
+
+        def pair_data():
+            self._run(boxes.h[0], boxes.cell_map_inverse[0])
+            return self._pair_contacts(Fp[0])
+
+        cs = self._guarded(pair_data)
+        Q = boxes.rotation[0]
+        return canonical_contacts(
+            ContactSet(
+                cs.i, cs.j, cs.image, cs.branch, cs.current_branch @ Q.T, cs.overlap, cs.force @ Q.T
+            )
+        )

@@ -1,0 +1,218 @@
+"""Compiled per-evaluation loops of the LAMMPS engine (numba, cached, no fast-math).
+
+Both run once per deformation gradient on arrays that LAMMPS owns or fills,
+so that no per-atom or per-contact work is left to Python:
+
+* :func:`place_affine` writes the affine positions (THEORY (1)) of the
+  reference particles into the LAMMPS position array, by atom id;
+* :func:`contact_sums` turns the neighbour list and ghost positions into the
+  sums of THEORY (8)-(10).
+
+Every evaluation performs the same IEEE operations in the same order on the
+same inputs, so results are a pure function of F, bitwise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from coupler.micro.lammps_neighbours import _read_list, ids_view, positions_view
+
+
+@njit(cache=True)
+def place_affine(fractional, cell_map_inverse, h, ids, x):
+    """``x[k] = h wrap(M^-1 S[id_k])`` for the local atoms (THEORY (1), §4).
+
+    Parameters
+    ----------
+    fractional : ndarray (N, d)
+        Reference fractional coordinates ``S = H^-1 X``.
+    cell_map_inverse : ndarray (d, d)
+        ``M^-1`` (integer values) of the box.
+    h : ndarray (d, d)
+        Upper-triangular LAMMPS box [m].
+    ids : ndarray (n,) int
+        LAMMPS atom ids (1-based) of the local atoms.
+    x : ndarray (n, 3)
+        LAMMPS positions, overwritten in their first d columns [m].
+    """
+    d = h.shape[0]
+    s = np.empty(d)
+    for k in range(len(ids)):
+        row = fractional[ids[k] - 1]
+        for a in range(d):
+            v = 0.0
+            for b in range(d):
+                v += cell_map_inverse[a, b] * row[b]
+            s[a] = v - np.floor(v)
+        for a in range(d):
+            v = 0.0
+            for b in range(a, d):
+                v += h[a, b] * s[b]
+            x[k, a] = v
+
+
+@njit(cache=True)
+def contact_sums(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A):
+    """Unscaled sums of THEORY (8)-(10) over the touching entries of a neighbour list.
+
+    For each entry (i, j) with ``l = x_j - x_i`` (LAMMPS frame, ghosts
+    included), ``eps = r_i + r_j - |l|``; entries with ``eps >= 0`` are
+    contacts (THEORY (4)), with reference branch ``L = F'^-1 l`` and normal
+    ``n = l / |l|``.  Accumulates into ``P`` (d, d) and, if ``tangent``, ``A``
+    (d, d, d, d) (both zeroed first)::
+
+        P_iJ   -= eps n_i L_J                                     (9)
+        A_iJkL += (r_i + r_j)/l n_i n_k L_J L_L - delta_ik eps/l L_J L_L   (10)
+
+    Returns ``(sum eps^2 / 2, number of contacts)``; multiply by kn/V.
+    """
+    d = P.shape[0]
+    P[:] = 0.0
+    if tangent:
+        A[:] = 0.0
+    l = np.empty(d)
+    L = np.empty(d)
+    n = np.empty(d)
+    W = 0.0
+    count = 0
+    for k in range(len(ii)):
+        a = ii[k]
+        b = jj[k]
+        s = 0.0
+        for q in range(d):
+            l[q] = x[b, q] - x[a, q]
+            s += l[q] * l[q]
+        dist = np.sqrt(s)
+        rsum = radii[ids[a] - 1] + radii[ids[b] - 1]
+        eps = rsum - dist
+        if eps < 0.0:
+            continue
+        count += 1
+        for q in range(d):
+            v = 0.0
+            for r in range(d):
+                v += Fp_inverse[q, r] * l[r]
+            L[q] = v
+            n[q] = l[q] / dist
+        W += 0.5 * eps * eps
+        for i in range(d):
+            for J in range(d):
+                P[i, J] -= eps * n[i] * L[J]
+        if tangent:
+            g = eps / dist
+            c = rsum / dist
+            for i in range(d):
+                for J in range(d):
+                    for kk in range(d):
+                        cn = c * n[i] * n[kk]
+                        for Lc in range(d):
+                            A[i, J, kk, Lc] += cn * L[J] * L[Lc]
+                    for Lc in range(d):
+                        A[i, J, i, Lc] -= g * L[J] * L[Lc]
+    return W, count
+
+
+@njit(cache=True)
+def contact_sums_2d(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A):
+    """:func:`contact_sums` for d = 2 with scalar accumulators (same sums, same results).
+
+    Accumulates ``G_JL = -sum eps/l L_J L_L`` and the ten distinct entries of
+    ``sum (r_i+r_j)/l u u^T`` (``u = n (x) L`` flattened iJ), then assembles A.
+    """
+    f00, f01 = Fp_inverse[0, 0], Fp_inverse[0, 1]
+    f10, f11 = Fp_inverse[1, 0], Fp_inverse[1, 1]
+    W = 0.0
+    count = 0
+    p = np.zeros(4)
+    g = np.zeros(3)
+    m = np.zeros((4, 4))
+    for k in range(len(ii)):
+        a = ii[k]
+        b = jj[k]
+        lx = x[b, 0] - x[a, 0]
+        ly = x[b, 1] - x[a, 1]
+        dist = np.sqrt(lx * lx + ly * ly)
+        rsum = radii[ids[a] - 1] + radii[ids[b] - 1]
+        eps = rsum - dist
+        if eps < 0.0:
+            continue
+        count += 1
+        X = f00 * lx + f01 * ly
+        Y = f10 * lx + f11 * ly
+        nx = lx / dist
+        ny = ly / dist
+        W += 0.5 * eps * eps
+        u0 = nx * X
+        u1 = nx * Y
+        u2 = ny * X
+        u3 = ny * Y
+        p[0] -= eps * u0
+        p[1] -= eps * u1
+        p[2] -= eps * u2
+        p[3] -= eps * u3
+        if tangent:
+            e = eps / dist
+            g[0] -= e * X * X
+            g[1] -= e * X * Y
+            g[2] -= e * Y * Y
+            c = rsum / dist
+            cu0 = c * u0
+            cu1 = c * u1
+            cu2 = c * u2
+            m[0, 0] += cu0 * u0
+            m[0, 1] += cu0 * u1
+            m[0, 2] += cu0 * u2
+            m[0, 3] += cu0 * u3
+            m[1, 1] += cu1 * u1
+            m[1, 2] += cu1 * u2
+            m[1, 3] += cu1 * u3
+            m[2, 2] += cu2 * u2
+            m[2, 3] += cu2 * u3
+            m[3, 3] += c * u3 * u3
+    for q in range(4):
+        P[q // 2, q % 2] = p[q]
+    if tangent:
+        for q in range(4):
+            for r in range(q):
+                m[q, r] = m[r, q]
+        G = ((g[0], g[1]), (g[1], g[2]))
+        for q in range(4):
+            i, J = q // 2, q % 2
+            for r in range(4):
+                kk, Lc = r // 2, r % 2
+                A[i, J, kk, Lc] = m[q, r] + (G[J][Lc] if i == kk else 0.0)
+    return W, count
+
+
+@njit(cache=True)
+def place_affine_at(fractional, cell_map_inverse, h, n, x_address, id_address):
+    """:func:`place_affine` on LAMMPS's own arrays, given their addresses."""
+    place_affine(
+        fractional, cell_map_inverse, h, ids_view(id_address, n), positions_view(x_address, n)
+    )
+
+
+@njit(cache=True)
+def neighbour_contact_sums(
+    fn,
+    handle,
+    list_index,
+    n_elements,
+    x_address,
+    id_address,
+    n_all,
+    radii,
+    Fp_inverse,
+    tangent,
+    P,
+    A,
+):
+    """Read the neighbour list and sum over its contacts (:func:`contact_sums`), in one call."""
+    ii, jj = _read_list(fn, handle, list_index, n_elements)
+    x = positions_view(x_address, n_all)
+    ids = ids_view(id_address, n_all)
+    if P.shape[0] == 2:
+        return contact_sums_2d(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A)
+    return contact_sums(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A)
