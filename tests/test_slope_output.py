@@ -186,7 +186,8 @@ def _synthetic_steps(n=21):
 def test_table2_has_the_paper_layout_and_step_mapping(run):
     synthetic = type(run)(**{**run.__dict__, "steps": _synthetic_steps()})
     text = slope_tables.table2_markdown(synthetic)
-    lines = text.splitlines()
+    ours, paper = text.split("The paper's Table 2")
+    lines = ours.splitlines()
     header = next(line for line in lines if line.startswith("| iter"))
     assert header == "| iter | step 2 | step 6 | step 10 | step 15 | step 18 |"
     rows = {line.split("|")[1].strip(): line for line in lines if line.startswith("| ")}
@@ -197,6 +198,7 @@ def test_table2_has_the_paper_layout_and_step_mapping(run):
     assert second == [f"{1e-2 / s:.3E}" for s in (2, 6, 10, 15, 18)]
     assert "| footing step | 1 | 5 | 9 | 14 | 17 |" in lines
     assert "Not in this run" not in text
+    assert "| 6 | 3.057E-26 |" in paper  # the paper's values, for comparison
 
 
 def test_newton_csv_round_trips_every_energy_norm(run):

@@ -422,16 +422,24 @@ def plot_newton(run, highlight: dict):
     for st in run.steps:
         e = np.asarray(st.energy_norm, float)
         ax.semilogy(np.arange(1, len(e) + 1), np.where(e > 0, e, np.nan), color="#c8c8c8", lw=0.8)
+    from workflows.slope_tables import PAPER_TABLE2
+
     for label, st in highlight.items():
         e = np.asarray(st.energy_norm, float)
-        ax.semilogy(
+        (line,) = ax.semilogy(
             np.arange(1, len(e) + 1), np.where(e > 0, e, np.nan), "o-", ms=4, lw=1.4, label=label
         )
+        paper = PAPER_TABLE2.get(int(label.split()[-1]))
+        if paper is not None:
+            ax.semilogy(np.arange(1, len(paper) + 1), paper, "--", lw=0.9, color=line.get_color())
     ax.plot([], [], color="#c8c8c8", lw=0.8, label="all other steps")
+    ax.plot([], [], "--", color="black", lw=0.9, label="paper, Table 2")
     ax.set_xlabel("Newton iteration k")
     ax.set_ylabel(r"relative energy norm $e_k = |\Delta u_k \cdot R_k| / |\Delta u_1 \cdot R_1|$")
     ax.xaxis.get_major_locator().set_params(integer=True)
     ax.grid(True, which="major", alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title("Newton convergence per load step (Table 2 steps in colour)", fontsize=10)
+    ax.set_title(
+        "Newton convergence per load step (Table 2 steps in colour; dashed: paper)", fontsize=10
+    )
     return fig

@@ -84,6 +84,10 @@ def reading(run, points) -> dict:
         "total_cuts": int(sum(s.cuts for s in run.steps)),
         "orders": [slope_tables.convergence_order(s.energy_norm) for s in footing_steps],
         "crosscheck_max": max(devs) if devs else None,
+        "crosscheck_engine": "lammps" if run.engine == "native" else "native",
+        "table2_iterations": {
+            k: len(v.energy_norm) for k, v in slope_tables.table2_steps(run).items()
+        },
         "crosscheck_steps": len(devs),
         "balance": balance(run, st),
         "panel_counts_agree": all(p["count"] == p["count_run"] for p in points),
@@ -114,10 +118,15 @@ def _reading_text(r) -> list[str]:
             f"- Observed convergence order over the last three iterations: median "
             f"{np.median(orders):.2f} (2 = quadratic; the last e_k may sit at round-off)."
         )
+    it = r["table2_iterations"]
+    if it:
+        ours = ", ".join(f"{k}: {n}" for k, n in it.items())
+        paper = ", ".join(f"{k}: {len(slope_tables.PAPER_TABLE2[int(k.split()[1])])}" for k in it)
+        lines.append(f"- Iterations of the Table 2 steps: {ours} (paper: {paper}).")
     if r["crosscheck_max"] is not None:
         lines.append(
-            f"- Cross-check with the other engine: largest relative deviation of P "
-            f"{r['crosscheck_max']:.2e} over {r['crosscheck_steps']} steps."
+            f"- Cross-check with the {r['crosscheck_engine']} engine: largest relative deviation "
+            f"of P {r['crosscheck_max']:.2e} over {r['crosscheck_steps']} steps."
         )
     b = r["balance"]
     lines.append(

@@ -16,6 +16,15 @@ import numpy as np
 
 PAPER_TABLE2_STEPS = (2, 6, 10, 15, 18)
 
+# The paper's Table 2 (relative energy norm per iteration), for comparison only.
+PAPER_TABLE2 = {
+    2: (1.000e00, 1.318e-02, 1.947e-04, 1.492e-07, 5.846e-13, 3.057e-26),
+    6: (1.000e00, 3.341e-04, 2.308e-08, 7.110e-16, 3.441e-26),
+    10: (1.000e00, 3.940e-04, 1.503e-08, 7.415e-16, 5.014e-26),
+    15: (1.000e00, 1.322e-03, 1.999e-07, 6.114e-14, 4.023e-26),
+    18: (1.000e00, 4.817e-03, 3.816e-06, 7.276e-12, 5.932e-24),
+}
+
 
 def sci(value: float) -> str:
     """Scientific notation as in the paper's tables, e.g. ``1.318E-02``."""
@@ -39,13 +48,11 @@ def table2_steps(run) -> dict:
 
 
 def _wide_table(columns: dict, header0: str = "iter") -> list[str]:
-    """Markdown table: iteration rows, one column per entry of ``columns``."""
-    n = max((len(st.energy_norm) for st in columns.values()), default=0)
+    """Markdown table: iteration rows, one column per ``{name: e_k sequence}``."""
+    n = max((len(e) for e in columns.values()), default=0)
     lines = ["| " + " | ".join([header0, *columns]) + " |", "|" + "---:|" * (len(columns) + 1)]
     for k in range(n):
-        cells = [
-            sci(st.energy_norm[k]) if k < len(st.energy_norm) else "" for st in columns.values()
-        ]
+        cells = [sci(e[k]) if k < len(e) else "" for e in columns.values()]
         lines.append("| " + " | ".join([str(k + 1), *cells]) + " |")
     return lines
 
@@ -61,7 +68,7 @@ def table2_markdown(run) -> str:
         "load step s of 21 (step 1: dead load), i.e. footing step s - 1.",
         "",
     ]
-    lines += _wide_table(cols)
+    lines += _wide_table({name: st.energy_norm for name, st in cols.items()})
     lines += [
         "",
         "| | " + " | ".join(cols) + " |",
@@ -72,6 +79,8 @@ def table2_markdown(run) -> str:
     ]
     if missing:
         lines += ["", "Not in this run: " + ", ".join(f"step {s}" for s in missing) + "."]
+    lines += ["", "The paper's Table 2, for comparison:", ""]
+    lines += _wide_table({f"step {s}": e for s, e in PAPER_TABLE2.items()})
     return "\n".join(lines) + "\n"
 
 
@@ -119,7 +128,7 @@ def newton_markdown(run, *, per_table: int = 7) -> str:
             f"{steps[min(a + per_table, len(steps)) - 1].index}:",
             "",
         ]
-        lines += _wide_table(chunk)
+        lines += _wide_table({name: st.energy_norm for name, st in chunk.items()})
     return "\n".join(lines) + "\n"
 
 
