@@ -237,7 +237,9 @@ def test_tradeoff_spreads_timings_and_fd_tangent(tmp_path, sets_dir, monkeypatch
 
     monkeypatch.setattr(tradeoff, "TIME_BUDGET_S", 0.0)  # minimum repeats: fast
     monkeypatch.setattr(  # the fixture's RVEs instead of generating afresh
-        tradeoff, "generate", lambda n, seed, g: (load_rve(sets_dir / f"n{n}_{seed}.h5"), 0.5)
+        tradeoff,
+        "generate",
+        lambda n, seed, g: (load_rve(sets_dir / f"n{n}_{seed % 1000}.h5"), 0.5),
     )
     monkeypatch.setattr(tradeoff, "lammps_available", lambda: False)
     rows = tradeoff.run_tradeoff(tmp_path, sizes=(24, 32), seeds=2, generator="jammed")
@@ -255,7 +257,7 @@ def test_tradeoff_spreads_timings_and_fd_tangent(tmp_path, sets_dir, monkeypatch
         assert r.arrays["fd_rel_error"][h] < 1e-6  # analytic tangent = FD of P
         assert r.attrs["native_tangent_s"] > 0 and r.attrs["generation_s"] > 0
     table = (tmp_path / "tradeoff.md").read_text()
-    assert table.count("\n") == 2 + len(rows)
+    assert sum(line.startswith("| 24 | 2 |") for line in table.splitlines()) == 2  # both tables
     for name in ("tradeoff.csv", "tradeoff.h5", "tradeoff.png", "run.json"):
         assert (tmp_path / name).stat().st_size > 0
 

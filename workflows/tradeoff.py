@@ -1,7 +1,8 @@
 """The speed/accuracy trade of the RVE size, measured (issue 5, item 3).
 
-For each RVE size N (default 70, 350, 700, 1400, 2800) and seed k (default
-5 seeds) one task of the job-array runner (:mod:`workflows.tasks`):
+For each RVE size N (default 70, 350, 700, 1400, 2800) and index k (default
+5 per size, seed ``1000 N + k`` as in ``rve_gen.sets``) one task of the
+job-array runner (:mod:`workflows.tasks`):
 
 1. generates the RVE (timed) with the LAMMPS generator
    (``rve_gen.packing.generate_rve``) or, where that is not installed, the
@@ -50,7 +51,7 @@ QUANTITIES = ("s11", "s22", "s12_shear", *MODULI)
 FD_STEPS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
 FD_HEADLINE = 1e-6
 BATCH = 64
-TIME_BUDGET_S = 0.5  # per timed quantity
+TIME_BUDGET_S = 1.0  # per timed quantity [s]
 
 
 # ------------------------------------------------------------ generation
@@ -83,7 +84,7 @@ def generate(n: int, seed: int, generator: str):
 
 
 def best_time(
-    fn, *, budget_s: float | None = None, min_repeats: int = 5, max_repeats: int = 200
+    fn, *, budget_s: float | None = None, min_repeats: int = 10, max_repeats: int = 500
 ) -> float:
     """Best (smallest) wall time of ``fn()`` [s] over repeats within about ``budget_s``.
 
@@ -198,7 +199,7 @@ def compute_tradeoff_task(task: Task, out_dir: Path) -> TaskResult:
         with make_engine("lammps", rve) as eng:
             attrs["lammps_setup_s"] = time.perf_counter() - t0
             _, A_l = fixed_strain_values(eng)
-            attrs.update(engine_timings(eng, "lammps", batched=False))
+            attrs.update(engine_timings(eng, "lammps", batched=True))
             arrays["lammps_fd_rel_error"] = fd_errors(eng, A_l)
         attrs["lammps_vs_native_tangent"] = float(np.linalg.norm(A_l - A) / np.linalg.norm(A))
     return TaskResult(arrays, attrs)
@@ -213,11 +214,24 @@ def tradeoff_tasks(sizes, seeds: int, generator: str, lammps: bool) -> list[Task
     tag = f"{generator}_{'lmp' if lammps else 'nolmp'}"
     return [
         Task(
-            f"{tag}_n{n}_{k}", {"size": int(n), "seed": k, "generator": generator, "lammps": lammps}
+            f"{tag}_n{n}_{k}",
+            {
+                "size": int(n),
+                "index": k,
+                "seed": rve_seed(n, k),
+                "generator": generator,
+                "lammps": lammps,
+            },
         )
         for n in sizes
         for k in range(seeds)
     ]
+
+
+def rve_seed(n: int, k: int) -> int:
+    """Seed of the k-th RVE of n discs: ``1000 n + k``, the convention of ``rve_gen.sets``,
+    so that the trade's 70/350/700-disc RVEs are those of the paper's sets."""
+    return 1000 * int(n) + int(k)
 
 
 def run_tradeoff(

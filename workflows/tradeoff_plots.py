@@ -15,6 +15,7 @@ TIME_SERIES = (
     ("native_batch_tangent_s", "native P+A per GP, batch of 64", "C0", "v"),
     ("native_fd_tangent_s", "native FD tangent (8 P), one GP", "C0", "x"),
     ("lammps_tangent_s", "LAMMPS P+A, one GP", "C3", "s"),
+    ("lammps_batch_tangent_s", "LAMMPS P+A per GP, batch of 64", "C3", "v"),
     ("lammps_fd_tangent_s", "LAMMPS FD tangent (8 P), one GP", "C3", "x"),
 )
 SPREAD_LABELS = {
@@ -72,7 +73,7 @@ def _time_panel(ax, rows):
 def _trade_panel(ax, rows):
     for key, label, marker in (
         ("native_batch_tangent_s", "native, batched", "v"),
-        ("lammps_tangent_s", "LAMMPS", "s"),
+        ("lammps_batch_tangent_s", "LAMMPS, batched", "s"),
     ):
         if not all(key in r for r in rows):
             continue

@@ -32,6 +32,8 @@ TIMINGS = (
     "lammps_stress_s",
     "lammps_tangent_s",
     "lammps_fd_tangent_s",
+    "lammps_batch_stress_s",
+    "lammps_batch_tangent_s",
 )
 LABELS = {
     "s11": "σ11",
@@ -103,30 +105,77 @@ def _ms(row, key):
     return f"{1e3 * row[key]:.3g}" if key in row else "–"
 
 
-def markdown_table(rows: list[dict]) -> str:
-    """The trade table: spread (%) of stress and moduli vs cost, one line per size."""
-    lam = any("lammps_tangent_s" in r for r in rows)
-    head = ["N", "RVEs", "generate [s]", "native P+A [ms]", "native P+A per GP in batch [ms]"]
-    head += ["LAMMPS P+A [ms]"] if lam else []
-    head += [f"spread {LABELS[q]} [%]" for q in QUANTITIES]
-    head += [f"FD tangent error (h={FD_HEADLINE:g})", "FD/analytic cost (native)"]
+def _ratio(row, num, den):
+    return f"{row[num] / row[den]:.2g}" if num in row and den in row else "–"
+
+
+def _table(head: list[str], body: list[list[str]]) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in rows:
-        cells = [
+    lines += ["| " + " | ".join(cells) + " |" for cells in body]
+    return "\n".join(lines) + "\n"
+
+
+def cost_table(rows: list[dict]) -> str:
+    """Cost per RVE size: generation, one Gauss point (P + A), FD vs analytic tangent."""
+    head = [
+        "N",
+        "RVEs",
+        "contacts",
+        "generate [s]",
+        "native P+A, 1 GP [ms]",
+        "native P+A per GP, batch 64 [ms]",
+        "LAMMPS P+A, 1 GP [ms]",
+        "LAMMPS P+A per GP, batch 64 [ms]",
+        "FD/analytic time native",
+        "FD/analytic time LAMMPS",
+        f"FD error (h={FD_HEADLINE:g}) median / max",
+    ]
+    body = [
+        [
             str(r["size"]),
             str(r["rves"]),
+            f"{r['contacts']:.0f}",
             f"{r['generation_s']:.3g}",
             _ms(r, "native_tangent_s"),
             _ms(r, "native_batch_tangent_s"),
+            _ms(r, "lammps_tangent_s"),
+            _ms(r, "lammps_batch_tangent_s"),
+            _ratio(r, "native_fd_tangent_s", "native_tangent_s"),
+            _ratio(r, "lammps_fd_tangent_s", "lammps_tangent_s"),
+            f"{r['fd_error_median']:.1e} / {r['fd_error_max']:.1e}",
         ]
-        cells += [_ms(r, "lammps_tangent_s")] if lam else []
-        cells += [f"{100 * r[f'spread_{q}']:.2g}" for q in QUANTITIES]
-        cells += [
-            f"{r['fd_error_median']:.1e}",
-            f"{r['native_fd_tangent_s'] / r['native_tangent_s']:.2g}×",
+        for r in rows
+    ]
+    return _table(head, body)
+
+
+def spread_table(rows: list[dict]) -> str:
+    """Spread (std/|mean|, %) of the stress and the moduli per RVE size, and their means."""
+    head = ["N", "RVEs"] + [f"{LABELS[q]} [%]" for q in QUANTITIES]
+    body = [
+        [str(r["size"]), str(r["rves"])] + [f"{100 * r[f'spread_{q}']:.2g}" for q in QUANTITIES]
+        for r in rows
+    ]
+    means = (
+        [
+            ["mean, largest N", str(rows[-1]["rves"])]
+            + [f"{rows[-1][f'mean_{q}']:.4g} Pa" for q in QUANTITIES]
         ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        if rows
+        else []
+    )
+    return _table(head, body + means)
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """Both tables, as Markdown."""
+    return (
+        "Spread over seeds, std/|mean| (sample std), at F11 = 0.95 "
+        "(σ12: simple shear F12 = 0.05)\n\n"
+        + spread_table(rows)
+        + "\nCost (wall time, best of repeats, median over seeds)\n\n"
+        + cost_table(rows)
+    )
 
 
 def write_h5(path, out_dir, finished: list[Task]) -> Path:
