@@ -113,3 +113,27 @@ def test_a_node_without_stiffness_is_reported():
     state = system.evaluate(np.zeros(system.n_unknowns), LoadState())
     with pytest.raises(ConvergenceError, match="lost all contacts"):
         solve_increment(system, state, LoadState(1.0, 0.0), NewtonSettings(max_cuts=0))
+
+
+class _Counting:
+    """Counts batched engine calls (all Gauss points at once)."""
+
+    def __init__(self, engine):
+        self.engine, self.name, self.rve, self.batches = engine, engine.name, engine.rve, []
+
+    def evaluate(self, F, *, tangent=True):
+        if F.ndim == 3 and len(F) > 1:
+            self.batches.append((len(F), tangent))
+        return self.engine.evaluate(F, tangent=tangent)
+
+
+def test_one_batched_engine_call_per_newton_iteration():
+    from macro_small import native_engine
+
+    engine = _Counting(native_engine())
+    system = small_system(engine)
+    results = run_small(system, footing_steps=2)
+    iterations = sum(len(r.energy_norm) for r in results)
+    assert all(r.alphas == [1.0] * (len(r.energy_norm) - 1) for r in results)
+    n_gauss = 4 * len(system.gg.cells)
+    assert engine.batches == [(n_gauss, True)] * (iterations + 1)  # + the reference state
