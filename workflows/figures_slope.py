@@ -334,13 +334,25 @@ def _panel_limits(rve, Fs) -> float:
     return 1.04 * half
 
 
-def _rve_panels(fig, axes, rve, panels, force_ref, max_width):
-    """Draw the four RVE panels with one force scale and one length scale."""
+def line_width_scale(fig, ax, rve, half: float, cap: float = 3.0) -> float:
+    """Line width [pt] of the largest force: 0.4 mean particle diameters on
+    screen, at most ``cap``, so that force chains stay apart in dense RVEs."""
+    width_pt = ax.get_position().width * fig.get_figwidth() * 72.0
+    diameter_pt = 2.0 * float(np.mean(rve.radii)) * width_pt / (2.0 * half)
+    return min(cap, 0.4 * diameter_pt)
+
+
+def _rve_panels(fig, axes, rve, panels, force_ref) -> float:
+    """Draw the four RVE panels with one force scale and one length scale.
+
+    Returns the line width [pt] that stands for ``force_ref``.
+    """
     from matplotlib.ticker import FuncFormatter
 
     from workflows.rve_plot import cell_polygon, draw_rve
 
     half = _panel_limits(rve, [p["F"] for p in panels])
+    max_width = line_width_scale(fig, axes[0], rve, half)
     mm = FuncFormatter(lambda v, _: f"{1e3 * v:.0f}")
     for ax, p in zip(axes, panels, strict=True):
         draw_rve(ax, rve, p["F"], p["contacts"], force_ref=force_ref, max_width=max_width)
@@ -353,9 +365,10 @@ def _rve_panels(fig, axes, rve, panels, force_ref, max_width):
         ax.set_xlabel("x [mm]", fontsize=8)
         ax.set_title(p["title"], fontsize=8.5)
     axes[0].set_ylabel("y [mm]", fontsize=8)
+    return max_width
 
 
-def plot_von_mises(run, step, vm, pois, rve, panels, *, max_width: float = 3.0):
+def plot_von_mises(run, step, vm, pois, rve, panels):
     """Fig. 7: deformed mesh coloured by von Mises stress with four RVE panels.
 
     Parameters
@@ -370,7 +383,7 @@ def plot_von_mises(run, step, vm, pois, rve, panels, *, max_width: float = 3.0):
     from matplotlib.lines import Line2D
 
     mag = magnification(run, step.displacement)
-    fig = plt.figure(figsize=(12, 8.6))
+    fig = plt.figure(figsize=(14, 10))
     gs = fig.add_gridspec(2, 4, height_ratios=[1.55, 1.0], hspace=0.38, wspace=0.25)
     ax = fig.add_subplot(gs[0, :])
     vmax = colour_limit(vm)
@@ -391,7 +404,7 @@ def plot_von_mises(run, step, vm, pois, rve, panels, *, max_width: float = 3.0):
     axes = [fig.add_subplot(gs[1, k]) for k in range(4)]
     forces = [np.linalg.norm(p["contacts"].force, axis=1) for p in panels]
     force_ref = max([float(f.max()) for f in forces if len(f)] or [1.0])
-    _rve_panels(fig, axes, rve, panels, force_ref, max_width)
+    max_width = _rve_panels(fig, axes, rve, panels, force_ref)
     f_leg = _round_down(force_ref)
     handles = [
         Line2D([], [], color="#8b0000", lw=max_width * f_leg / force_ref * k)

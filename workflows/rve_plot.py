@@ -82,7 +82,7 @@ def draw_rve(ax, rve, F, contact_set, *, force_ref: float, max_width: float = 3.
         offset_transform=ax.transData,
         facecolors=PARTICLE_FACE,
         edgecolors=PARTICLE_EDGE,
-        linewidths=0.3,
+        linewidths=min(0.3, 0.1 * max_width),
     )
     discs.set_clip_path(clip)
     ax.add_collection(discs)
