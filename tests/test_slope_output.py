@@ -27,7 +27,7 @@ from workflows.slope_fields import (
     von_mises_gauss,
 )
 from workflows.slope_output import write_all
-from workflows.slope_report import balance, mesh_area
+from workflows.slope_report import balance, flatten, mesh_area
 from workflows.xdmf import tensor9
 
 EXPECTED = [
@@ -317,3 +317,9 @@ def test_magnification_is_true_scale_for_visible_displacements(run):
     assert magnification(run, u) == 1.0
     u[0] = [0.0, -1e-4 * size]
     assert magnification(run, u) == 500.0  # 5 % of the size, rounded to 1-2-5
+
+
+def test_flatten_gives_dotted_scene_keys():
+    scene = {"solver": {"engine": "native", "tolerance": 1e-20}, "mesh": {"crest": [3, 10]}}
+    flat = flatten(scene)
+    assert flat == {"solver.engine": "native", "solver.tolerance": 1e-20, "mesh.crest": [3, 10]}

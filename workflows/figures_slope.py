@@ -449,6 +449,9 @@ def plot_newton(run, highlight: dict):
     ax.plot([], [], "--", color="black", lw=0.9, label="paper, Table 2")
     ax.set_xlabel("Newton iteration k")
     ax.set_ylabel(r"relative energy norm $e_k = |\Delta u_k \cdot R_k| / |\Delta u_1 \cdot R_1|$")
+    tol = (run.scene.get("solver") or {}).get("tolerance") if isinstance(run.scene, dict) else None
+    if isinstance(tol, (int, float)) and tol > 0:
+        ax.axhline(tol, color="black", lw=0.8, ls=":", label=f"tolerance {tol:.0e}")
     ax.xaxis.get_major_locator().set_params(integer=True)
     ax.grid(True, which="major", alpha=0.3)
     ax.legend(fontsize=8)

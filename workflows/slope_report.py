@@ -191,6 +191,17 @@ def _parameters(run) -> dict:
     }
 
 
+def flatten(d: dict, prefix: str = "") -> dict:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}`` (lists kept as values)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def _kv_table(d: dict, head=("quantity", "value")) -> list[str]:
     lines = [f"| {head[0]} | {head[1]} |", "|---|---|"]
     for k, v in d.items():
@@ -248,9 +259,7 @@ def report_markdown(run, points, output_time: float) -> str:
         "",
         "Scene as loaded:",
         "",
-        "```json",
-        json.dumps(json.loads(to_json(run.scene)), indent=2),
-        "```",
+        *_kv_table(flatten(json.loads(to_json(run.scene))), ("scene key", "value")),
         "",
         "## Versions",
         "",
