@@ -32,7 +32,7 @@ from workflows.xdmf import tensor9
 
 EXPECTED = [
     "mesh_bc.png", "von_mises.png", "newton.png", "newton.csv", "newton.md", "table2.md",
-    "slope.xdmf", "slope.h5", "results.h5", "report.md", "run.json",
+    "slope.xdmf", "slope_gauss.xdmf", "slope.h5", "results.h5", "report.md", "run.json",
 ]  # fmt: skip
 
 
@@ -112,9 +112,10 @@ def _data_items(path):
     return root, root.findall(".//DataItem")
 
 
-def test_xdmf_references_existing_datasets_with_their_shapes(written, run):
+@pytest.mark.parametrize("name", ["slope.xdmf", "slope_gauss.xdmf"])
+def test_xdmf_references_existing_datasets_with_their_shapes(written, name):
     out, _, _ = written
-    root, items = _data_items(out / "slope.xdmf")
+    root, items = _data_items(out / name)
     assert items
     with h5py.File(out / "slope.h5", "r") as f:
         for item in items:
@@ -126,23 +127,30 @@ def test_xdmf_references_existing_datasets_with_their_shapes(written, run):
             assert (item.get("NumberType") == "Int") == (f[key].dtype.kind == "i")
 
 
-def test_xdmf_has_two_temporal_series_over_every_step(written, run):
-    out, _, _ = written
-    root, _ = _data_items(out / "slope.xdmf")
+def _series(path):
+    root, _ = _data_items(path)
     series = root.findall("./Domain/Grid")
-    assert [s.get("Name") for s in series] == ["mesh", "gauss_points"]
-    for s in series:
-        assert s.get("CollectionType") == "Temporal"
+    assert len(series) == 1 and series[0].get("CollectionType") == "Temporal"
+    return series[0]
+
+
+def test_xdmf_series_run_over_every_step_with_the_fields(written, run):
+    out, _, _ = written
+    mesh, gauss = _series(out / "slope.xdmf"), _series(out / "slope_gauss.xdmf")
+    for s in (mesh, gauss):
         times = [float(g.find("Time").get("Value")) for g in s.findall("./Grid")]
         assert times == [float(st.index) for st in run.steps]
-    topo = series[0].find("./Grid/Topology")
+    topo = mesh.find("./Grid/Topology")
     assert topo.get("TopologyType") == "Quadrilateral"
     assert int(topo.get("NumberOfElements")) == len(run.cells)
-    names = {a.get("Name"): a.get("Center") for a in series[0].find("./Grid").findall("Attribute")}
+    names = {a.get("Name"): a.get("Center") for a in mesh.find("./Grid").findall("Attribute")}
     assert names["displacement"] == "Node" and names["von_mises"] == "Cell"
     assert names["P"] == "Cell" and names["contacts_min"] == "Cell"
-    gauss = {a.get("Name") for a in series[1].find("./Grid").findall("Attribute")}
-    assert {"von_mises", "P", "F", "sigma", "contacts", "displacement"} <= gauss
+    topo = gauss.find("./Grid/Topology")
+    assert topo.get("TopologyType") == "Polyvertex"
+    assert int(topo.get("NumberOfElements")) == 4 * len(run.cells)
+    fields = {a.get("Name") for a in gauss.find("./Grid").findall("Attribute")}
+    assert {"von_mises", "P", "F", "sigma", "contacts", "displacement"} <= fields
 
 
 def test_xdmf_heavy_data_are_the_run_fields(written, run):

@@ -5,7 +5,7 @@
 * ``mesh_bc.png`` (Fig. 6), ``von_mises.png`` (Fig. 7 with four RVE panels),
   ``newton.png`` (convergence plot);
 * ``newton.csv``, ``newton.md``, ``table2.md`` (Table 2 layout);
-* ``slope.xdmf`` + ``slope.h5`` (ParaView), ``results.h5`` (full record);
+* ``slope.xdmf``, ``slope_gauss.xdmf`` + ``slope.h5`` (ParaView), ``results.h5`` (full record);
 * ``report.md`` and ``run.json`` (parameters, versions, timings, reading).
 """
 
@@ -117,7 +117,8 @@ def write_all(out_dir, run, *, engine_factory=None, progress=None) -> dict:
             progress(f"wrote {Path(path).name}")
 
     note(write_results(out / "results.h5", run))
-    note(write_xdmf(out, run))
+    for path in write_xdmf(out, run):
+        note(path)
     note(write_text(out / "newton.csv", slope_tables.newton_csv(run)))
     note(write_text(out / "newton.md", slope_tables.newton_markdown(run)))
     note(write_text(out / "table2.md", slope_tables.table2_markdown(run)))

@@ -275,7 +275,8 @@ def report_markdown(run, points, output_time: float) -> str:
         "## Files",
         "",
         "- `results.h5`: full record (layout in `workflows/slope_results.py`)",
-        "- `slope.xdmf` + `slope.h5`: ParaView (mesh and Gauss-point series over the steps)",
+        "- `slope.xdmf` (mesh) and `slope_gauss.xdmf` (Gauss points) + `slope.h5`: ParaView "
+        "series over the steps",
         "- `run.json`: parameters, versions, timings and the numbers above",
         "",
     ]

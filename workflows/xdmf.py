@@ -1,13 +1,14 @@
-"""ParaView-readable output: ``slope.xdmf`` (XDMF 3 light data) + ``slope.h5``.
+"""ParaView-readable output: two XDMF 3 files over one heavy-data file ``slope.h5``.
 
-Two temporal collections over the load steps (time = step index, 0 = gravity):
+Each file holds one temporal collection over the load steps (time = step
+index, 0 = gravity), so readers that take one series per file (meshio) work:
 
-* ``mesh``: the Q1 mesh (Topology Quadrilateral, Geometry XY, reference
+* ``slope.xdmf``, series ``mesh``: the Q1 mesh (Topology Quadrilateral, Geometry XY, reference
   coordinates) with point data ``displacement`` (3 components, z = 0, so
   that ParaView's *Warp By Vector* applies it) and cell data ``von_mises``
   [Pa], ``P`` [Pa] (Gauss-point average, 3x3 tensor padded with zeros),
   ``contacts_min`` and ``contacts_mean``;
-* ``gauss_points``: the Gauss points as a Polyvertex point set with
+* ``slope_gauss.xdmf``, series ``gauss_points``: the Gauss points as a Polyvertex point set with
   ``displacement`` (Q1-interpolated) and, per Gauss point, ``von_mises``,
   ``P``, ``F``, ``sigma`` (Cauchy) and ``contacts``.
 
@@ -148,22 +149,26 @@ def _gauss_grid(parent, step, shapes) -> None:
     _attributes(grid, f"/steps/{step.index}/gauss/", "Node", shapes)
 
 
-def xdmf_text(run, shapes: dict) -> str:
-    """The XDMF 3 document for the datasets in ``shapes`` (from :func:`write_heavy`)."""
+def xdmf_text(run, shapes: dict, name: str = "mesh") -> str:
+    """XDMF 3 document of the series ``name`` ("mesh" or "gauss_points")
+    over the datasets in ``shapes`` (from :func:`write_heavy`)."""
+    grid_of = {"mesh": _mesh_grid, "gauss_points": _gauss_grid}[name]
     root = ET.Element("Xdmf", Version="3.0")
     domain = ET.SubElement(root, "Domain")
-    for name, grid_of in (("mesh", _mesh_grid), ("gauss_points", _gauss_grid)):
-        series = ET.SubElement(
-            domain, "Grid", Name=name, GridType="Collection", CollectionType="Temporal"
-        )
-        for step in run.steps:
-            grid_of(series, step, shapes)
+    series = ET.SubElement(
+        domain, "Grid", Name=name, GridType="Collection", CollectionType="Temporal"
+    )
+    for step in run.steps:
+        grid_of(series, step, shapes)
     ET.indent(root)
     return '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def write_xdmf(out_dir, run) -> Path:
-    """Write ``slope.h5`` and ``slope.xdmf`` into ``out_dir``; return the XDMF path."""
+def write_xdmf(out_dir, run) -> list[Path]:
+    """Write ``slope.h5``, ``slope.xdmf`` and ``slope_gauss.xdmf`` into ``out_dir``."""
     out_dir = Path(out_dir)
     shapes = write_heavy(out_dir / HEAVY, run)
-    return write_text(out_dir / "slope.xdmf", xdmf_text(run, shapes))
+    return [
+        write_text(out_dir / "slope.xdmf", xdmf_text(run, shapes, "mesh")),
+        write_text(out_dir / "slope_gauss.xdmf", xdmf_text(run, shapes, "gauss_points")),
+    ]
