@@ -15,7 +15,7 @@ from slope_output_fixture import AREA, GAUSS, engine_factory, small_run
 
 from coupler.errors import InputError
 from workflows import slope_tables
-from workflows.figures_slope import colour_limit, magnification
+from workflows.figures_slope import colour_limit, label_offsets, magnification
 from workflows.outfiles import atomic_path, write_text
 from workflows.rve_plot import force_segments
 from workflows.slope_data import StepData
@@ -331,3 +331,23 @@ def test_flatten_gives_dotted_scene_keys():
     scene = {"solver": {"engine": "native", "tolerance": 1e-20}, "mesh": {"crest": [3, 10]}}
     flat = flatten(scene)
     assert flat == {"solver.engine": "native", "solver.tolerance": 1e-20, "mesh.crest": [3, 10]}
+
+
+def test_fewest_contacts_ties_go_to_the_most_dilated_point(run):
+    st = run.steps[-1]
+    F = st.F.copy()
+    F[5, 2] = 1.05 * np.eye(2)  # two contact-free, stress-free RVEs; the second more dilated
+    F[7, 1] = 1.08 * np.eye(2)
+    contacts, P = st.contacts.copy(), st.P.copy()
+    contacts[5, 2] = contacts[7, 1] = 0
+    P[5, 2] = P[7, 1] = 0.0
+    opened = StepData(**{**st.__dict__, "F": F, "P": P, "contacts": contacts})
+    d = points_of_interest(run, opened)[3]
+    assert (d.element, d.gauss) == (7, 1)
+
+
+def test_label_offsets_push_close_labels_apart():
+    xy = np.array([[0.0, 0.0], [1.0, 0.0], [50.0, 50.0]])
+    off = label_offsets(xy, radius=3.0)
+    assert off[0, 0] < 0 < off[1, 0]  # the close pair: one to the left, one to the right
+    assert off[2].tolist() == [9.0, 9.0]  # the lone one keeps the default

@@ -145,9 +145,11 @@ def _ranked_nearest(run, point) -> np.ndarray:
 
 
 def _ranked_fewest_contacts(step, sigma) -> np.ndarray:
-    """Fewest contacts first; ties broken by the least compressive mean stress."""
+    """Fewest contacts first; ties broken by the least compressive mean stress,
+    then (e.g. among RVEs without contacts, all stress-free) by the largest det F."""
     mean = np.trace(sigma, axis1=-2, axis2=-1).reshape(-1) / 2.0
-    return np.lexsort((-mean, np.asarray(step.contacts).reshape(-1)))
+    J = np.linalg.det(np.asarray(step.F)).reshape(-1)
+    return np.lexsort((-J, -mean, np.asarray(step.contacts).reshape(-1)))
 
 
 def points_of_interest(run, step) -> list[PointOfInterest]:
@@ -158,7 +160,8 @@ def points_of_interest(run, step) -> list[PointOfInterest]:
     B: the Gauss point nearest to the load point; C: the one nearest to the
     slope toe, where a slip surface would surface; D: the one with the fewest
     contacts (the tension zone behind the footing), ties broken by the least
-    compressive mean stress.  A point already taken goes to the next in rank.
+    compressive mean stress, then the largest det F.  A point already taken
+    goes to the next in rank.
     """
     sigma = cauchy(step)
     top = run.nodes[np.asarray(run.boundary["footing"], dtype=int), 1].max()
