@@ -64,7 +64,8 @@ def run_command_list(lmp, commands: list[str]) -> None:
         try:
             lmp.command(cmd)
         except Exception as exc:
-            raise LammpsError(f"LAMMPS command failed: {cmd!r}: {exc}") from exc
+            message = " ".join(str(exc).split())  # one line
+            raise LammpsError(f"LAMMPS command failed: {cmd!r}: {message}") from exc
 
 
 def command_lines(text: str) -> list[str]:

@@ -1,17 +1,22 @@
 """The LAMMPS box of a deformed periodic cell (THEORY §4), without LAMMPS.
 
-LAMMPS boxes are restricted triclinic: an upper-triangular ``h`` whose tilts
-obey ``|xy|, |xz| <= lx/2`` and ``|yz| <= ly/2``.  The deformed cell ``F H``
-is split as
+LAMMPS boxes are restricted triclinic: an upper-triangular ``h`` with tilt
+factors xy, xz, yz.  The deformed cell ``F H`` is split as
 
     F H M = Q h                    (QR, diag h > 0; THEORY §4)
 
 with ``M`` an integer matrix of determinant 1.  ``H M`` spans the same
 lattice as ``H``, so it describes the same periodic system; the particles do
-not move.  ``M`` is chosen so that ``h`` is within LAMMPS's tilt limits for
-any F (e.g. simple shear to gamma = 5): in 2D by Lagrange-Gauss reduction of
-the deformed cell (shortest, most orthogonal basis), then, in any dimension,
-by subtracting whole box vectors from the tilted ones (the LAMMPS "flip").
+not move.  ``M`` makes the basis *pairwise reduced*: no cell vector can be
+shortened by adding or subtracting another one, ``|b_p . b_q| <= |b_p|^2 / 2``
+for all p != q (in 2D this is Lagrange-Gauss reduction).  The box is then as
+close to orthogonal as the lattice allows; in particular simple shear of a
+square or cubic cell to any gamma gives tilts within half the box, where
+LAMMPS (22 Jul 2025, ``Domain::set_initial_box``) would otherwise warn
+"Triclinic box skew is large. LAMMPS will run inefficiently."  A deformed
+lattice that is itself strongly skewed (e.g. close to hexagonal) has no such
+basis; LAMMPS then warns but computes correctly.
+
 Everything here is a deterministic function of F, so an evaluation stays a
 pure function of F.
 """
@@ -24,9 +29,11 @@ import numpy as np
 
 from coupler.tensors import qr_positive
 
-#: a basis vector is swapped for a shorter one only if it is shorter by this factor,
-#: so that near F = I the square reference cell keeps M = I
-_SWAP_MARGIN = 1.0 - 1e-9
+#: a pair is reduced when |t| <= 1/2 up to round-off; without the margin, round-off at a
+#: tie (|t| = 1/2, e.g. simple shear by a half-integer gamma) could flip b_q back and forth
+_HALF = 0.5 * (1.0 + 1e-9)
+#: relative distance from a tilt of exactly half the box that counts as round-off
+_TIE_ULPS = 8 * np.finfo(float).eps
 
 
 @dataclass(frozen=True)
@@ -54,54 +61,49 @@ class LammpsBoxes:
         return len(self.h)
 
     @property
-    def tilt_ratios(self) -> np.ndarray:
-        """``[xy/lx, xz/lx, yz/ly]`` per box (2D: ``[xy/lx]``); LAMMPS needs each within 1/2."""
+    def skew(self) -> np.ndarray:
+        """LAMMPS's skew measure per box: ``|xy|/ly``, in 3D also ``(|xz|+|yz|)/lz``.
+
+        LAMMPS warns that it runs inefficiently when it exceeds 1/2.
+        """
         h = self.h
-        r = [h[:, 0, 1] / h[:, 0, 0]]
+        s = np.abs(h[:, 0, 1]) / h[:, 1, 1]
         if h.shape[1] == 3:
-            r += [h[:, 0, 2] / h[:, 0, 0], h[:, 1, 2] / h[:, 1, 1]]
-        return np.stack(r, axis=-1)
+            s = np.maximum(s, (np.abs(h[:, 0, 2]) + np.abs(h[:, 1, 2])) / h[:, 2, 2])
+        return s
 
 
-def gauss_reduction(C: np.ndarray) -> np.ndarray:
-    """Integer M (M, 2, 2), det M = 1, making each 2D basis ``C M`` Lagrange-Gauss reduced.
+def pairwise_reduction(C: np.ndarray) -> np.ndarray:
+    """Integer M (M, d, d), det M = 1, making each basis ``C M`` pairwise reduced.
 
-    Reduced: ``|b1| <= |b2|`` (up to ``_SWAP_MARGIN``) and ``|b1 . b2| <= |b1|^2 / 2``.
-    Vectorised over the batch; a reduced basis is left exactly as it is.
+    Repeats ``b_q -= rint(t) b_p``, ``t = b_p . b_q / |b_p|^2``, over all pairs
+    while some ``|t| > 1/2`` (beyond round-off, ``_HALF``); every change
+    shortens a vector, so this terminates.  A
+    reduced basis (e.g. the reference cell near F = I) is left exactly as it
+    is.  Vectorised over the batch.
     """
-    M = np.tile(np.eye(2, dtype=np.int64), (len(C), 1, 1))
-    for _ in range(200):
-        B = C @ M
-        n1 = np.einsum("mi,mi->m", B[:, :, 0], B[:, :, 0])
-        n2 = np.einsum("mi,mi->m", B[:, :, 1], B[:, :, 1])
-        swap = n2 < _SWAP_MARGIN * n1
-        M[swap] = M[swap][:, :, ::-1]
-        B = C @ M
-        n1 = np.einsum("mi,mi->m", B[:, :, 0], B[:, :, 0])
-        mu = np.rint(np.einsum("mi,mi->m", B[:, :, 0], B[:, :, 1]) / n1).astype(np.int64)
-        M[:, :, 1] -= mu[:, None] * M[:, :, 0]
-        if not (swap.any() or mu.any()):
+    m, d = C.shape[0], C.shape[1]
+    M = np.tile(np.eye(d, dtype=np.int64), (m, 1, 1))
+    for _ in range(500):
+        changed = False
+        for p in range(d):
+            for q in range(d):
+                if p == q:
+                    continue
+                B = C @ M
+                bp, bq = B[:, :, p], B[:, :, q]
+                t = np.einsum("mi,mi->m", bp, bq) / np.einsum("mi,mi->m", bp, bp)
+                mu = np.where(np.abs(t) > _HALF, np.rint(t), 0.0)
+                if mu.any():
+                    M[:, :, q] -= mu.astype(np.int64)[:, None] * M[:, :, p]
+                    changed = True
+        if not changed:
             break
-    else:  # pragma: no cover - Gauss reduction terminates in a few steps
-        raise RuntimeError("Gauss reduction did not terminate")
-    det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
-    M[:, :, 1] *= det[:, None]  # det is +-1; make it +1
+    else:  # pragma: no cover - every step shortens a vector
+        raise RuntimeError("lattice reduction did not terminate")
+    det = np.rint(np.linalg.det(M)).astype(np.int64)
+    M[:, :, d - 1] *= det[:, None]  # det is +-1; make it +1
     return M
-
-
-def tilt_reduction(h: np.ndarray) -> np.ndarray:
-    """Integer upper unitriangular T (M, d, d) with ``h T`` inside LAMMPS's tilt limits.
-
-    Subtracts whole box vectors: ``c -= k b`` (yz), ``c -= k a`` (xz), ``b -= k a`` (xy).
-    """
-    m, d = h.shape[0], h.shape[1]
-    T = np.tile(np.eye(d, dtype=np.int64), (m, 1, 1))
-    if d == 3:
-        T[:, :, 2] -= np.rint(h[:, 1, 2] / h[:, 1, 1]).astype(np.int64)[:, None] * T[:, :, 1]
-        g = h @ T
-        T[:, :, 2] -= np.rint(g[:, 0, 2] / g[:, 0, 0]).astype(np.int64)[:, None] * T[:, :, 0]
-    T[:, :, 1] -= np.rint(h[:, 0, 1] / h[:, 0, 0]).astype(np.int64)[:, None] * T[:, :, 0]
-    return T
 
 
 def _integer_inverse(M: np.ndarray) -> np.ndarray:
@@ -117,7 +119,7 @@ def _integer_inverse(M: np.ndarray) -> np.ndarray:
 
 
 def lammps_boxes(F: np.ndarray, H: np.ndarray) -> LammpsBoxes:
-    """``F H M = Q h`` with h inside LAMMPS's tilt limits, for a batch (module docstring).
+    """``F H M = Q h`` with a pairwise-reduced cell ``H M``, for a batch (module docstring).
 
     Parameters
     ----------
@@ -129,15 +131,20 @@ def lammps_boxes(F: np.ndarray, H: np.ndarray) -> LammpsBoxes:
     Each box depends on its own F only (bitwise), whatever else is in the batch.
     """
     C = F @ H
-    d = C.shape[1]
-    eye = np.eye(d, dtype=np.int64)
-    M = gauss_reduction(C) if d == 2 else np.tile(eye, (len(C), 1, 1))
+    M = pairwise_reduction(C)
     Q, h = qr_positive(C @ M)
-    for _ in range(3):  # one pass suffices; the others only absorb round-off
-        T = tilt_reduction(h)
-        if (T == eye).all():
-            break
-        M = M @ T
-        Q, h = qr_positive(C @ M)
-    h = np.triu(h)
-    return LammpsBoxes(Q, h, M, _integer_inverse(M))
+    return LammpsBoxes(Q, _settle_ties(np.triu(h)), M, _integer_inverse(M))
+
+
+def _settle_ties(h: np.ndarray) -> np.ndarray:
+    """Set ``xy = +-ly/2`` where QR round-off put it a few ulps beyond that.
+
+    At a tie of the reduction (e.g. simple shear of a square cell by a
+    half-integer gamma) every basis has ``|xy| = ly/2`` up to round-off, and
+    LAMMPS would warn about a skew of 0.5000000000000001.  The change is
+    within the round-off of the QR factorisation itself.
+    """
+    half = 0.5 * h[:, 1, 1]
+    over = (np.abs(h[:, 0, 1]) > half) & (np.abs(h[:, 0, 1]) <= half * (1.0 + _TIE_ULPS))
+    h[over, 0, 1] = np.copysign(half[over], h[over, 0, 1])
+    return h

@@ -1,0 +1,263 @@
+"""The LAMMPS micro engine (coupler.micro.lammps) against the native engine and itself."""
+
+import json
+
+import numpy as np
+import pytest
+
+from coupler.cli import main
+from coupler.errors import InputError, LammpsError
+from coupler.micro import make_engine
+from coupler.micro.contact_order import canonical_contacts
+from coupler.micro.crosscheck import battery, crosscheck, relative_deviation
+from coupler.micro.lammps import LammpsEngine
+from coupler.micro.native import NativeEngine
+from coupler.rve import RVE, example_rve_path, load_rve
+
+pytestmark = pytest.mark.lammps
+
+F_SHEARED = np.array([[0.97, 0.21], [-0.04, 0.99]])
+
+
+@pytest.fixture(scope="module")
+def rve():
+    return load_rve(example_rve_path())
+
+
+@pytest.fixture(scope="module")
+def engines(rve):
+    with NativeEngine(rve) as native, LammpsEngine(rve) as lammps:
+        yield native, lammps
+
+
+def tiny_rve(dimension=2):
+    """Two particles larger than half the cell: they touch their own images (THEORY §1)."""
+    if dimension == 2:
+        X = np.array([[0.1, 0.2], [0.62, 0.55]])
+        H = np.array([[1.0, 0.15], [0.0, 0.9]])
+        r = np.array([0.56, 0.41])
+    else:
+        X = np.array([[0.1, 0.2, 0.3], [0.62, 0.55, 0.7]])
+        H = np.array([[1.0, 0.15, 0.0], [0.0, 0.9, 0.1], [0.0, 0.0, 1.1]])
+        r = np.array([0.56, 0.41])
+    return RVE(X, r, H, kn=3.0)
+
+
+def random_3d_rve(n=24, seed=4):
+    rng = np.random.default_rng(seed)
+    H = np.diag([1.0, 1.1, 0.9])
+    X = rng.random((n, 3)) @ H.T
+    r = rng.uniform(0.16, 0.22, n)
+    return RVE(X, r, H, kn=5.0)
+
+
+def assert_same_response(a, b, tol=1e-10):
+    assert np.array_equal(a.contacts, b.contacts)
+    for m in range(len(a.energy)):
+        assert relative_deviation(a.energy[m], b.energy[m]) <= tol
+        assert relative_deviation(a.first_piola[m], b.first_piola[m]) <= tol
+        assert relative_deviation(a.tangent[m], b.tangent[m]) <= tol
+
+
+# -- the cross-check battery ------------------------------------------------
+
+
+def test_crosscheck_battery_agrees_with_native(engines):
+    rows = crosscheck(*engines)
+    assert len(rows) == len(battery(2))
+    worst = max(r.worst() for r in rows)
+    assert worst <= 1e-10, "\n".join(f"{r.label}: {r.worst():.2e}" for r in rows)
+    by_label = {r.label: r for r in rows}
+    assert by_label["tension 1.5"].contacts_a == 0  # the case opens every contact
+    assert all(r.contacts_a > 0 for r in rows if not r.label.startswith("tension"))
+
+
+def test_crosscheck_cli_passes_on_example_rve(capsys):
+    assert main(["rve", "crosscheck", str(example_rve_path()), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["passed"] and out["max_deviation"] <= 1e-10
+    assert len(out["rows"]) == len(battery(2))
+
+
+def test_crosscheck_cli_exits_nonzero_above_tolerance(capsys):
+    # an impossible tolerance: round-off alone exceeds it
+    assert main(["rve", "crosscheck", str(example_rve_path()), "--tolerance", "1e-30"]) == 1
+    assert "FAILED" in capsys.readouterr().out
+
+
+def test_eval_cli_with_lammps_engine_matches_native(capsys):
+    path = str(example_rve_path())
+    out = {}
+    for engine in ("native", "lammps"):
+        assert main(["rve", "eval", path, "--F", "0.97,0.21,-0.04,0.99", "--engine", engine]) == 0
+        out[engine] = json.loads(capsys.readouterr().out)
+    assert out["lammps"]["engine"] == "lammps"
+    assert out["lammps"]["contacts"] == out["native"]["contacts"]
+    for key in ("energy", "P", "A"):
+        assert relative_deviation(out["lammps"][key], out["native"][key]) <= 1e-10
+
+
+# -- the three routes to P and the tangent ------------------------------------
+
+
+@pytest.mark.parametrize(
+    "F",
+    [
+        np.eye(2),
+        F_SHEARED,
+        np.array([[1.0, 5.0], [0.0, 1.0]]),
+        np.array([[-0.05, -0.8], [0.9, 0.02]]),
+    ],
+)
+def test_virial_first_piola_equals_pair_data_first_piola(engines, F):
+    src = engines[1].first_piola_sources(F)
+    assert np.abs(src["virial"]).max() > 0
+    assert relative_deviation(src["virial"], src["pair"]) <= 1e-12
+
+
+def test_debug_option_records_all_three_first_piola(rve):
+    F = np.stack([np.eye(2), F_SHEARED])
+    with LammpsEngine(rve, debug=True) as engine:
+        res = engine.evaluate(F)
+        assert len(engine.debug_records) == 2
+        for m, rec in enumerate(engine.debug_records):
+            assert np.array_equal(rec["virial"], res.first_piola[m])
+            assert relative_deviation(rec["virial"], rec["pair"]) <= 1e-12
+            assert relative_deviation(rec["virial"], rec["neighbour"]) <= 1e-12
+
+
+def test_tangent_matches_central_differences_of_virial_stress(engines):
+    lammps = engines[1]
+    F0 = F_SHEARED
+    A = lammps.evaluate(F0).tangent[0]
+    step = 1e-7
+    dF = np.zeros((4, 2, 2))
+    dF.reshape(4, 4)[np.arange(4), np.arange(4)] = step
+    P_plus = lammps.evaluate(F0 + dF, tangent=False).first_piola
+    P_minus = lammps.evaluate(F0 - dF, tangent=False).first_piola
+    fd = np.moveaxis((P_plus - P_minus) / (2 * step), 0, -1).reshape(2, 2, 2, 2)
+    assert relative_deviation(fd, A) <= 1e-6
+    # and A is a Hessian: major symmetry
+    assert relative_deviation(A, A.transpose(2, 3, 0, 1)) <= 1e-13
+
+
+def test_energy_derivative_is_virial_stress(engines):
+    lammps = engines[1]
+    step = 1e-7
+    P = lammps.evaluate(F_SHEARED, tangent=False).first_piola[0]
+    fd = np.zeros((2, 2))
+    for k in range(2):
+        for L in range(2):
+            d = np.zeros((2, 2))
+            d[k, L] = step
+            W = lammps.evaluate(np.stack([F_SHEARED + d, F_SHEARED - d]), tangent=False).energy
+            fd[k, L] = (W[0] - W[1]) / (2 * step)
+    assert relative_deviation(fd, P) <= 1e-6
+
+
+# -- purity, large shear, lifecycle -------------------------------------------
+
+
+def test_evaluation_is_a_pure_function_of_F_bitwise(rve):
+    F1 = F_SHEARED
+    F2 = np.array([[1.0, 0.0], [4.6, 1.0]])  # another box, another cell map
+    with LammpsEngine(rve) as engine:
+        first = engine.evaluate(F1)
+        engine.evaluate(F2)
+        last = engine.evaluate(F1)
+        batch = engine.evaluate(np.stack([F1, F2, F1]))
+    for res in (last,):
+        assert np.array_equal(first.energy, res.energy)
+        assert np.array_equal(first.first_piola, res.first_piola)
+        assert np.array_equal(first.tangent, res.tangent)
+    for m in (0, 2):
+        assert batch.energy[m] == first.energy[0]
+        assert np.array_equal(batch.first_piola[m], first.first_piola[0])
+        assert np.array_equal(batch.tangent[m], first.tangent[0])
+
+
+def test_large_shear_runs_without_skew_warning(rve, tmp_path):
+    log = tmp_path / "lammps.log"
+    # every simple shear of the battery, ties at half-integer gamma included
+    F = np.stack([f for label, f in battery(2) if label.startswith("shear")])
+    with LammpsEngine(rve, log=str(log)) as engine, NativeEngine(rve) as native:
+        res = engine.evaluate(F)
+        ref = native.evaluate(F)
+    text = log.read_text()
+    assert "run 0 post no" in " ".join(text.split())  # the log did record the runs
+    assert "skew" not in text.lower()
+    assert_same_response(res, ref)
+
+
+def test_engine_survives_a_lammps_error_and_closes(rve):
+    engine = LammpsEngine(rve, neigh_one=20)
+    before = engine.evaluate(F_SHEARED)
+    with pytest.raises(LammpsError, match="'run +0 post no'.*Neighbor list overflow"):
+        engine.evaluate(np.stack([np.eye(2), 0.2 * np.eye(2)]))  # too many neighbours
+    after = engine.evaluate(F_SHEARED)
+    assert np.array_equal(before.first_piola, after.first_piola)
+    assert np.array_equal(before.tangent, after.tangent)
+    engine.close()
+    engine.close()  # idempotent
+
+
+def test_context_manager_closes_on_error(rve):
+    with pytest.raises(InputError):
+        with LammpsEngine(rve) as engine:
+            engine.evaluate(np.array([[1.0, 0.0], [0.0, -1.0]]))  # det F < 0
+    assert engine._lmp is None
+
+
+def test_make_engine_gives_the_lammps_engine(rve):
+    with make_engine("lammps", rve) as engine:
+        assert engine.name == "lammps"
+        assert engine.evaluate(np.eye(2), tangent=False).tangent is None
+
+
+def test_multi_rank_communicator_is_refused(rve):
+    class FakeComm:
+        def Get_size(self):
+            return 4
+
+    with pytest.raises(InputError, match="one rank"):
+        LammpsEngine(rve, comm=FakeComm())
+
+
+# -- contacts -------------------------------------------------------------------
+
+
+def same_contacts(a, b):
+    a, b = canonical_contacts(a), canonical_contacts(b)
+    assert len(a) == len(b) > 0
+    assert np.array_equal(a.i, b.i) and np.array_equal(a.j, b.j)
+    assert np.array_equal(a.image, b.image)
+    assert np.array_equal(a.branch, b.branch)
+    scale = np.abs(a.force).max()
+    assert np.abs(a.force - b.force).max() <= 1e-10 * scale
+    assert np.abs(a.current_branch - b.current_branch).max() <= 1e-12 * np.abs(a.branch).max()
+
+
+@pytest.mark.parametrize(
+    "F", [np.eye(2), np.array([[0.2, -0.95], [0.9, 0.1]]), np.array([[1.0, 0.0], [5.0, 1.0]])]
+)
+def test_pair_data_contacts_match_native(engines, F):
+    native, lammps = engines
+    same_contacts(native.contacts(F), lammps.contacts(F))
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_self_image_contacts_in_tiny_cell_match_native(dimension):
+    rve = tiny_rve(dimension)
+    F = np.stack([f for _, f in battery(dimension)])
+    with NativeEngine(rve) as native, LammpsEngine(rve) as lammps:
+        cs = native.contacts(np.eye(dimension))
+        assert np.any(cs.i == cs.j)  # the cell really has self-image contacts
+        same_contacts(cs, lammps.contacts(np.eye(dimension)))
+        assert_same_response(lammps.evaluate(F), native.evaluate(F))
+
+
+def test_3d_battery_agrees_with_native():
+    rve = random_3d_rve()
+    with NativeEngine(rve) as native, LammpsEngine(rve) as lammps:
+        rows = crosscheck(native, lammps)
+    assert max(r.worst() for r in rows) <= 1e-10
