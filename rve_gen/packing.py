@@ -50,7 +50,7 @@ INSERT_PACKING_FRACTION = 0.4  #: solid fraction of the random insertion
 PRESSURE_TOL = 1e-3  #: relative tolerance |p - p0| / p0 of the final state
 RESIDUAL_TOL = 1e-8  #: force-balance residual max_i |Σ f| / mean |f_c| (analyse_packing)
 PRESSURE_MATCH_TOL = 1e-9  #: relative agreement of LAMMPS and THEORY (9) pressures
-UNJAMMED_GROWTH = 1.04  #: packing-fraction ratio per compression step below jamming
+UNJAMMED_GROWTH = 1.02  #: packing-fraction ratio per compression step below jamming
 MAX_STEPS = 200  #: compression steps before giving up
 INSERT_BATCH = 64  #: candidate centres drawn per particle and attempt
 
@@ -251,9 +251,10 @@ def _place_one(grid, positions, radii, k, rng, max_batches=1000):
 def compress_to_pressure(packer: _Packer, p0: float, say: Callable[[str], None]) -> int:
     """Shrink the cell step by step until the relaxed pressure is within tolerance of p0.
 
-    Loose relaxations (``ftol`` 1e-4 of the tight one) while searching, then
-    tight ones (force-balance residual below ``RESIDUAL_TOL``) once the
-    pressure is within tolerance.  Returns the number of relaxations.
+    Loose relaxations (global force norm below ``1e-4 p r_mean``) while
+    searching, then tight ones (``1e-9 p r_mean``, which brings the
+    force-balance residual below ``RESIDUAL_TOL``) once the pressure is within
+    tolerance.  Returns the number of relaxations.
     """
     below = above = None  # latest phi with p < p0 and with p > p0 (_update_bracket)
     jammed: list[tuple[float, float]] = []
@@ -316,6 +317,7 @@ class _Packer:
     MASS_DENSITY = 2650.0  #: quartz [kg/m³]; inertia is fictitious in a quasi-static packing
     TIMESTEP = 0.05  #: initial FIRE time step / sqrt(m / kn)
     DMAX = 0.01  #: largest move of a disc in one FIRE step / smallest radius
+    LOOSE = 1e4  #: relative force tolerance of the search relaxations / RESIDUAL_TOL
 
     def __init__(self, radii: np.ndarray, positions: np.ndarray, side: float, kn: float):
         from coupler.lammps_runtime import open_lammps, render_template, run_commands
@@ -347,9 +349,14 @@ class _Packer:
         self._force_scale = float(radii.mean())  # times p: a typical contact force [N]
 
     def relax(self, *, tight: bool) -> float:
-        """Relax at fixed cell (FIRE); return the virial pressure [N/m]."""
+        """Relax at fixed cell (FIRE); return the virial pressure [N/m].
+
+        Stops when the 2-norm of the global force vector is below
+        ``tol * p * r_mean`` (``p r_mean`` ~ a mean contact force), with
+        ``tol = 0.1 RESIDUAL_TOL`` (tight) or ``LOOSE * RESIDUAL_TOL``.
+        """
         p_ref = max(self.pressure(), 1e-6 * self.kn)
-        tol = RESIDUAL_TOL * (0.1 if tight else 1e3)
+        tol = RESIDUAL_TOL * (0.1 if tight else self.LOOSE)
         self._run(
             self.lmp,
             self._render("pack_relax", ftol=tol * p_ref * self._force_scale, max_iterations=200000),

@@ -1,0 +1,223 @@
+"""Figures of the RVE generation: the grain size distribution (Fig. 2) and the RVE sets (Fig. 3).
+
+Matplotlib only, with the non-interactive Agg backend; every figure is
+written atomically (temporary file, then rename).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from coupler.rve import RVE
+from rve_gen.fabric import ANGLES_DEG, density
+from rve_gen.psd import SieveCurve, sample_passing
+
+#: the paper's colours of the angles of influence 10°, 20°, 30° (Fig. 3)
+ANGLE_COLOURS = ("black", "tab:blue", "tab:red")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: str | os.PathLike, dpi: int = 200) -> Path:
+    """Write a figure atomically (PNG unless the suffix says otherwise)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight", metadata={"Software": None})
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _pyplot().close(fig)
+    return path
+
+
+def plot_sieve_curve(curve: SieveCurve, samples: dict[str, np.ndarray], path) -> Path:
+    """Fig. 2: mass percent passing over mesh aperture, with sampled RVEs' own curves.
+
+    Parameters
+    ----------
+    samples : dict
+        Label -> radii [m] of an RVE; each is drawn as the step curve of its
+        area-weighted percent passing (2D: area = mass per unit thickness).
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    a = curve.aperture_mm
+    grid = np.geomspace(a[0], a[-1], 600)
+    ax.plot(
+        grid,
+        curve.passing(grid),
+        color="0.7",
+        lw=4.0,
+        solid_capstyle="butt",
+        label=f"sieve curve: {curve.name}",
+    )
+    ax.plot(a, curve.passing_percent, "o", color="black", ms=4, label="sieve points")
+    colours = ["tab:red", "tab:blue", "tab:green", "tab:purple"]
+    for k, (label, radii) in enumerate(samples.items()):
+        ax.step(
+            grid,
+            sample_passing(radii, grid),
+            where="post",
+            lw=1.0,
+            color=colours[k % len(colours)],
+            label=label,
+        )
+    ax.set_xscale("log")
+    ax.set_xlim(a[0] * 0.9, a[-1] * 1.1)
+    ax.set_ylim(0.0, 100.0)
+    ax.set_xlabel("mesh aperture = grain diameter D  [mm]")
+    ax.set_ylabel("mass passing  [%]  (RVEs: area, 2D)")
+    ax.set_xticks(a, [f"{v:g}" for v in a])
+    ax.minorticks_off()
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8, frameon=False)
+    return save_figure(fig, path)
+
+
+def draw_rve(ax, rve: RVE, *, rattlers: np.ndarray | None = None) -> None:
+    """Discs to scale inside the periodic cell [mm]; discs crossing the edge drawn wrapped.
+
+    Rattlers (optional boolean mask) are drawn hollow.
+    """
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle, Polygon
+
+    H = rve.cell * 1e3
+    X, r = rve.positions * 1e3, rve.radii * 1e3
+    rattlers = np.zeros(len(r), bool) if rattlers is None else rattlers
+    cell = Polygon(
+        [[0, 0], H[:, 0], H[:, 0] + H[:, 1], H[:, 1]],
+        closed=True,
+        fill=False,
+        ec="black",
+        lw=0.8,
+        zorder=3,
+    )
+    corners = np.array([[0.0, 0.0], H[:, 0], H[:, 1], H[:, 0] + H[:, 1]])
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    discs, hollow = [], []
+    for n in np.ndindex(3, 3):
+        Y = X + H @ (np.array(n) - 1.0)
+        near = np.all((Y + r[:, None] > lo) & (Y - r[:, None] < hi), axis=1)
+        for k in np.nonzero(near)[0]:
+            (hollow if rattlers[k] else discs).append(Circle(Y[k], r[k]))
+    ax.add_patch(cell)  # first: a clip path needs the axes' transform
+    for patches, style in (
+        (discs, {"fc": "0.6", "ec": "0.15", "lw": 0.25}),
+        (hollow, {"fc": "white", "ec": "0.3", "lw": 0.3}),
+    ):
+        coll = PatchCollection(patches, **style)
+        ax.add_collection(coll)
+        coll.set_clip_path(cell)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+
+
+def draw_density(ax, normals: np.ndarray, angles_deg=ANGLES_DEG, *, rmax: float | None = None):
+    """Rose of ``2π ρ_α(θ)`` (1 = isotropic, dashed) for each angle of influence, polar axes."""
+    theta = np.linspace(0.0, 2.0 * np.pi, 721)
+    for angle, colour in zip(angles_deg, ANGLE_COLOURS, strict=False):
+        ax.plot(
+            theta,
+            2.0 * np.pi * density(normals, angle, theta),
+            color=colour,
+            lw=0.9,
+            label=f"{angle:g}°",
+        )
+    ax.plot(theta, np.ones_like(theta), color="0.5", lw=0.6, ls="--")
+    ax.set_ylim(0.0, rmax)
+    top = ax.get_ylim()[1]
+    ax.set_rticks([top])
+    ax.set_yticklabels([f"{top:.2g}"], fontsize=5)
+    ax.set_rlabel_position(45.0)
+    ax.set_xticks(np.radians([0, 90, 180, 270]), ["0°", "90°", "180°", "270°"])
+    ax.tick_params(axis="x", labelsize=5, pad=-3)
+    ax.grid(alpha=0.3)
+
+
+def plot_rve_sets(entries: list[dict], path, *, highlight: str | None = None) -> Path:
+    """Fig. 3: rows of RVEs (to scale, in their periodic cells) with their density roses.
+
+    Parameters
+    ----------
+    entries : list of dict
+        Each with ``rve`` (RVE), ``normals`` (C, 2), ``rattlers`` (N,) bool,
+        ``label`` (str), ``size`` (int) and ``nonuniformity`` (float).
+        One row pair (RVE, rose) per size, in order of first appearance.
+    highlight : str, optional
+        Label of the RVE to mark (the most uniform 700-particle RVE).
+    """
+    plt = _pyplot()
+    sizes = list(dict.fromkeys(e["size"] for e in entries))
+    cols = max(sum(e["size"] == s for e in entries) for s in sizes)
+    theta = np.linspace(0.0, 2.0 * np.pi, 721)
+    fig = plt.figure(figsize=(2.1 * cols, 4.6 * len(sizes)))
+    grid = fig.add_gridspec(
+        2 * len(sizes),
+        cols,
+        height_ratios=[1.0, 1.0] * len(sizes),
+        hspace=0.3,
+        wspace=0.3,
+        top=0.95,
+        bottom=0.03,
+    )
+    for row, size in enumerate(sizes):
+        group = [e for e in entries if e["size"] == size]
+        # one radial scale per row (size): the roughest 10° curve of the row fits
+        rmax = 1.05 * max(
+            2.0 * np.pi * density(e["normals"], ANGLES_DEG[0], theta).max() for e in group
+        )
+        for col, e in enumerate(group):
+            ax = fig.add_subplot(grid[2 * row, col])
+            draw_rve(ax, e["rve"], rattlers=e["rattlers"])
+            ax.tick_params(labelsize=6, pad=1)
+            bold = e["label"] == highlight
+            ax.set_title(
+                f"{e['label']}  δ = {e['nonuniformity']:.3f}" + ("  ★" if bold else ""),
+                fontsize=7,
+                fontweight="bold" if bold else "normal",
+                pad=3,
+            )
+            if col == 0:
+                ax.set_ylabel(f"N = {size}\ny  [mm]", fontsize=7)
+            ax.set_xlabel("x  [mm]", fontsize=6, labelpad=0)
+            pax = fig.add_subplot(grid[2 * row + 1, col], projection="polar")
+            draw_density(pax, e["normals"], rmax=rmax)
+    handles = [plt.Line2D([], [], color=c, lw=1.2) for c in ANGLE_COLOURS]
+    handles.append(plt.Line2D([], [], color="0.5", lw=0.8, ls="--"))
+    fig.legend(
+        handles,
+        [f"angle of influence {a:g}°" for a in ANGLES_DEG] + ["isotropic (1)"],
+        loc="lower center",
+        ncol=4,
+        fontsize=8,
+        frameon=False,
+        bbox_to_anchor=(0.5, 0.965),
+    )
+    fig.text(
+        0.5,
+        0.005,
+        "roses: normalised contact normal density 2πρ_α(θ), radial scale "
+        "per row (value of the outer circle marked); hollow discs: rattlers; "
+        "δ: non-uniformity (rve_gen.fabric); ★ most uniform of the largest size",
+        ha="center",
+        fontsize=7,
+    )
+    return save_figure(fig, path, dpi=160)
