@@ -115,6 +115,53 @@ def _dimension(ax, x0, x1, y, text, s) -> None:
     ax.text(0.5 * (x0 + x1), y + 0.4 * s, text, ha="center", va="bottom", fontsize=8)
 
 
+def _footing_annotations(ax, run, top: float, s: float) -> None:
+    """Footing width, eccentricity e and the force label above the footing at ``top``."""
+    f = run.footing
+    _dimension(ax, f["x0"], f["x1"], top + 9 * s, f"footing width {f['x1'] - f['x0']:.2f} m", s)
+    cx, lx, y = float(f["centre"][0]), float(f["load_x"]), top + 3.5 * s
+    ax.plot([cx, cx], [top, top + 7.5 * s], ls="--", lw=0.8, color="black")
+    ax.add_patch(
+        FancyArrowPatch(
+            (cx, y),
+            (lx, y),
+            arrowstyle="<|-|>",
+            mutation_scale=8,
+            lw=0.8,
+            color="black",
+            shrinkA=0,
+            shrinkB=0,
+        )
+    )
+    ax.text(min(cx, lx) - 0.5 * s, y, f"e = {lx - cx:.3f} m", ha="right", va="center", fontsize=8)
+    ax.text(
+        lx + 0.6 * s,
+        top + 6 * s,
+        f"F = {f['force']:.2E} N/m",
+        color="#c00000",
+        fontsize=9,
+        ha="left",
+        va="center",
+    )
+
+
+def _gravity(ax, run, s: float) -> None:
+    gx, gy = run.nodes[:, 0].max() - 2 * s, run.nodes[:, 1].max()
+    ax.add_patch(
+        FancyArrowPatch(
+            (gx, gy), (gx, gy - 5 * s), arrowstyle="-|>", mutation_scale=12, color="black"
+        )
+    )
+    ax.text(
+        gx - 0.6 * s,
+        gy - 2.5 * s,
+        rf"g, $\rho_0$ = {run.rho:.3g} kg/m$^3$",
+        ha="right",
+        va="center",
+        fontsize=8,
+    )
+
+
 def plot_mesh_bc(run):
     """Fig. 6: undeformed mesh, fixed bottom, roller sides, footing and its eccentric force."""
     X = run.nodes
@@ -129,54 +176,9 @@ def plot_mesh_bc(run):
         _fixed(ax, p, s)
     _walls(ax, run, s)
     draw_footing(ax, run, X, s)
-    f = run.footing
     top = X[np.asarray(run.boundary["footing"], dtype=int), 1].max() + 0.9 * s
-    _dimension(ax, f["x0"], f["x1"], top + 9 * s, f"footing width {f['x1'] - f['x0']:.2f} m", s)
-    cx = float(f["centre"][0])
-    ax.plot([cx, cx], [top, top + 7.5 * s], ls="--", lw=0.8, color="black")
-    ax.add_patch(
-        FancyArrowPatch(
-            (cx, top + 3.5 * s),
-            (f["load_x"], top + 3.5 * s),
-            arrowstyle="<|-|>",
-            mutation_scale=8,
-            lw=0.8,
-            color="black",
-            shrinkA=0,
-            shrinkB=0,
-        )
-    )
-    ax.text(
-        min(cx, f["load_x"]) - 0.5 * s,
-        top + 3.5 * s,
-        f"e = {f['load_x'] - cx:.3f} m",
-        ha="right",
-        va="center",
-        fontsize=8,
-    )
-    ax.text(
-        f["load_x"] + 0.6 * s,
-        top + 6 * s,
-        f"F = {f['force']:.2E} N/m",
-        color="#c00000",
-        fontsize=9,
-        ha="left",
-        va="center",
-    )
-    gx, gy = X[:, 0].max() - 2 * s, X[:, 1].max()
-    ax.add_patch(
-        FancyArrowPatch(
-            (gx, gy), (gx, gy - 5 * s), arrowstyle="-|>", mutation_scale=12, color="black"
-        )
-    )
-    ax.text(
-        gx - 0.6 * s,
-        gy - 2.5 * s,
-        rf"g, $\rho_0$ = {run.rho:.3g} kg/m$^3$",
-        ha="right",
-        va="center",
-        fontsize=8,
-    )
+    _footing_annotations(ax, run, top, s)
+    _gravity(ax, run, s)
     ax.set_xlim(X[:, 0].min() - 4 * s, X[:, 0].max() + 4 * s)
     ax.set_ylim(X[:, 1].min() - 3 * s, top + 13 * s)
     ax.set_aspect("equal")

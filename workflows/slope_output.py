@@ -76,7 +76,7 @@ def _figures(out, run, step, engine_factory, note) -> list:
     rve, panels = rve_panels(run, step, pois, engine_factory)
     fig = figures_slope.plot_von_mises(run, step, von_mises_gauss(step), pois, rve, panels)
     note(save_figure(fig, out / "von_mises.png", dpi=200))
-    note(save_figure(figures_slope.plot_mesh_bc(run), out / "mesh_bc.png"))
+    note(save_figure(figures_slope.plot_mesh_bc(run), out / "mesh_bc.png", dpi=200))
     fig = figures_slope.plot_newton(run, slope_tables.table2_steps(run))
     note(save_figure(fig, out / "newton.png"))
     keep = ("count", "count_run", "von_mises")

@@ -209,77 +209,51 @@ def _kv_table(d: dict, head=("quantity", "value")) -> list[str]:
     return lines
 
 
+def _figure_sections(run, points) -> list[str]:
+    table2 = slope_tables.table2_markdown(run).split("\n", 2)[2]
+    return [
+        "## Mesh and boundary conditions (Fig. 6)", "",
+        "![mesh and boundary conditions](mesh_bc.png)", "",
+        "Bottom fixed, sides on vertical rollers; the confining traction P(I)·N acts on the "
+        "whole boundary (THEORY §5); the rigid footing carries the eccentric force.", "",
+        "## von Mises stress and RVE force networks (Fig. 7)", "",
+        "![von Mises stress and RVEs](von_mises.png)", "",
+        "Contact force networks of the deformed RVEs (cell F·H, particles to scale, line "
+        "width ∝ contact force with one scale for all four panels):", "",
+        *_points_table(points), "",
+        "## Newton convergence (Table 2)", "", "![Newton convergence](newton.png)", "",
+        table2.strip(), "", "Every step: [newton.md](newton.md), [newton.csv](newton.csv).", "",
+    ]  # fmt: skip
+
+
+def _run_sections(run, timings: dict) -> list[str]:
+    return [
+        "## Load steps", "", *_steps_table(run), "",
+        "## Parameters", "", *_kv_table(_parameters(run)), "", "Scene as loaded:", "",
+        *_kv_table(flatten(json.loads(to_json(run.scene))), ("scene key", "value")), "",
+        "## Versions", "", *_kv_table(dict(run.versions), ("package", "version")), "",
+        "## Timings", "",
+        *_kv_table({f"{k} [s]": float(v) for k, v in timings.items()}, ("phase", "wall time")),
+        "", "Timings are wall-clock on a shared machine and noisy; `output` covers the files "
+        "before this report.", "",
+        "## Files", "", "- `results.h5`: full record (layout in `workflows/slope_results.py`)",
+        "- `slope.xdmf` (mesh) and `slope_gauss.xdmf` (Gauss points) + `slope.h5`: ParaView "
+        "series over the steps",
+        "- `run.json`: parameters, versions, timings and the numbers above", "",
+    ]  # fmt: skip
+
+
 def report_markdown(run, points, output_time: float) -> str:
     """The text of ``report.md``; ``points`` as returned for the RVE panels."""
-    r = reading(run, points)
-    table2 = slope_tables.table2_markdown(run).split("\n", 2)[2]
     timings = dict(run.timings)
     timings.setdefault("output", output_time)
     lines = [
-        "# Slope stability benchmark: two-scale FE x DEM-RVE",
-        "",
+        "# Slope stability benchmark: two-scale FE x DEM-RVE", "",
         "Zienkiewicz & Pande (1977) slope under dead load and an eccentric strip footing, "
-        "as in §5 of the paper (Figs. 6-7, Table 2). Plane strain, per unit thickness.",
-        "",
-        "## Reading",
-        "",
-        *_reading_text(r),
-        "",
-        "## Mesh and boundary conditions (Fig. 6)",
-        "",
-        "![mesh and boundary conditions](mesh_bc.png)",
-        "",
-        "Bottom fixed, sides on vertical rollers; the confining traction P(I)·N acts on the "
-        "whole boundary (THEORY §5); the rigid footing carries the eccentric force.",
-        "",
-        "## von Mises stress and RVE force networks (Fig. 7)",
-        "",
-        "![von Mises stress and RVEs](von_mises.png)",
-        "",
-        "Contact force networks of the deformed RVEs (cell F·H, particles to scale, line "
-        "width ∝ contact force with one scale for all four panels):",
-        "",
-        *_points_table(points),
-        "",
-        "## Newton convergence (Table 2)",
-        "",
-        "![Newton convergence](newton.png)",
-        "",
-        table2.strip(),
-        "",
-        "Every step: [newton.md](newton.md), [newton.csv](newton.csv).",
-        "",
-        "## Load steps",
-        "",
-        *_steps_table(run),
-        "",
-        "## Parameters",
-        "",
-        *_kv_table(_parameters(run)),
-        "",
-        "Scene as loaded:",
-        "",
-        *_kv_table(flatten(json.loads(to_json(run.scene))), ("scene key", "value")),
-        "",
-        "## Versions",
-        "",
-        *_kv_table(dict(run.versions), ("package", "version")),
-        "",
-        "## Timings",
-        "",
-        *_kv_table({f"{k} [s]": float(v) for k, v in timings.items()}, ("phase", "wall time")),
-        "",
-        "Timings are wall-clock on a shared machine and noisy; `output` covers the files "
-        "before this report.",
-        "",
-        "## Files",
-        "",
-        "- `results.h5`: full record (layout in `workflows/slope_results.py`)",
-        "- `slope.xdmf` (mesh) and `slope_gauss.xdmf` (Gauss points) + `slope.h5`: ParaView "
-        "series over the steps",
-        "- `run.json`: parameters, versions, timings and the numbers above",
-        "",
-    ]
+        "as in §5 of the paper (Figs. 6-7, Table 2). Plane strain, per unit thickness.", "",
+        "## Reading", "", *_reading_text(reading(run, points)), "",
+        *_figure_sections(run, points), *_run_sections(run, timings),
+    ]  # fmt: skip
     return "\n".join(lines)
 
 
