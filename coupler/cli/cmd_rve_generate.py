@@ -1,0 +1,83 @@
+"""``twoscale rve generate``: one jammed periodic RVE from a grain size distribution (LAMMPS)."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from coupler.cli.common import print_json
+from coupler.errors import InputError
+
+
+def register(groups) -> None:
+    p = groups["rve"].add_parser(
+        "generate", help="pack N discs in LAMMPS at confining pressure p0 -> RVE file (HDF5)"
+    )
+    p.add_argument("--particles", type=int, required=True, metavar="N", help="number of discs")
+    p.add_argument(
+        "--seed",
+        type=int,
+        required=True,
+        metavar="S",
+        help="random seed (same seed, same file bit for bit)",
+    )
+    p.add_argument(
+        "--p0",
+        type=float,
+        default=None,
+        metavar="P",
+        help="confining pressure [N/m] (default: 1e-3 kn)",
+    )
+    p.add_argument(
+        "--kn",
+        type=float,
+        default=None,
+        help="contact stiffness [N/m^2] (default: 2.8e7, the paper's)",
+    )
+    p.add_argument(
+        "--psd",
+        default=None,
+        metavar="CURVE.csv",
+        help="sieve curve: lines 'aperture_mm,passing_percent' "
+        "(default: built-in ASTM C778 graded quartz sand)",
+    )
+    p.add_argument("-o", "--output", required=True, metavar="RVE.h5", help="output file")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from rve_gen.packing import DEFAULT_KN, generate_rve, save_generated
+    from rve_gen.psd import load_sieve_curve
+
+    for name in ("p0", "kn"):
+        v = getattr(args, name)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise InputError(f"--{name} must be a positive finite number, got {v}")
+    if not args.output.endswith((".h5", ".hdf5")):
+        raise InputError(f"-o {args.output}: the RVE file must end in .h5 or .hdf5")
+    psd = load_sieve_curve(args.psd) if args.psd else None
+    rve = generate_rve(
+        args.particles,
+        seed=args.seed,
+        p0=args.p0,
+        psd=psd,
+        kn=DEFAULT_KN if args.kn is None else args.kn,
+        progress=lambda msg: print(msg, file=sys.stderr, flush=True),
+    )
+    path = save_generated(rve, args.output)
+    m = rve.metadata
+    keys = (
+        "seed",
+        "psd_name",
+        "p0",
+        "pressure_lammps",
+        "pressure_theory",
+        "packing_fraction",
+        "contacts",
+        "coordination_number",
+        "rattlers",
+        "residual",
+        "time_taken_s",
+    )
+    print_json({"file": str(path), "particles": rve.n_particles, **{k: m[k] for k in keys}})
+    return 0
