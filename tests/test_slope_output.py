@@ -17,7 +17,7 @@ from coupler.errors import InputError
 from workflows import slope_tables
 from workflows.figures_slope import colour_limit, label_offsets, magnification
 from workflows.outfiles import atomic_path, write_text
-from workflows.rve_plot import force_segments
+from workflows.rve_plot import cell_polygon, disc_copies, force_segments
 from workflows.slope_data import StepData
 from workflows.slope_fields import (
     gauss_displacement,
@@ -264,14 +264,64 @@ def test_rve_panels_use_contacts_consistent_with_the_run(written, run):
         assert p["count"] == p["count_run"]
 
 
-def test_force_segments_are_the_current_branches_with_their_forces(run):
+def _all_copies(rve, F, cs):
+    x = rve.positions @ F.T
+    n = np.array([[a, b] for a in (-1, 0, 1) for b in (-1, 0, 1)], float) @ (F @ rve.cell).T
+    start = np.concatenate([x[cs.i] + s for s in n])
+    return start, start + np.tile(cs.current_branch, (9, 1)), np.tile(cs.force, (9, 1))
+
+
+def _touches_unit_square(a, b, samples=201):
+    """Does the segment a-b (fractional coordinates) meet [0, 1]^2? By dense sampling."""
+    t = np.linspace(0.0, 1.0, samples)[:, None]
+    p = a + t * (b - a)
+    return bool(np.any(np.all((p >= 0) & (p <= 1), axis=1)))
+
+
+def test_force_segments_keep_every_copy_that_reaches_into_the_cell(run):
+    F = run.steps[-1].F[3, 0]  # the dilated, sheared point of the fixture
     with engine_factory() as engine:
-        F = run.steps[-1].F[0, 0]
+        rve = engine.rve
         cs = engine.contacts(F)
-        segs, mag = force_segments(engine.rve, F, cs)
-    assert segs.shape == (9 * len(cs), 2, 2)
-    np.testing.assert_allclose(segs[:, 1] - segs[:, 0], np.tile(cs.current_branch, (9, 1)))
-    np.testing.assert_allclose(mag, np.tile(engine.rve.kn * cs.overlap, 9), rtol=1e-12)
+    segs, mag = force_segments(rve, F, cs)
+    kept = {tuple(np.round(seg.ravel(), 12)): m for seg, m in zip(segs, mag, strict=True)}
+    start, end, force = _all_copies(rve, F, cs)
+    inv = np.linalg.inv(F @ rve.cell)
+    touching = 0
+    for a, b, f in zip(start, end, force, strict=True):
+        if _touches_unit_square(inv @ a, inv @ b):  # drawn, with its force kn * overlap
+            touching += 1
+            assert kept[tuple(np.round(np.concatenate([a, b]), 12))] == np.linalg.norm(f)
+    assert touching <= len(segs) < 9 * len(cs)  # copies far outside are left out
+    np.testing.assert_allclose(np.linalg.norm(cs.force, axis=1), rve.kn * cs.overlap, rtol=1e-12)
+
+
+def _distance_to_parallelogram(p, corners):
+    """0 inside, else the distance to the nearest edge [m]."""
+    inv = np.linalg.inv(np.column_stack([corners[1], corners[3]]))
+    if np.all((inv @ p >= 0) & (inv @ p <= 1)):
+        return 0.0
+    d = []
+    for a, b in zip(corners, np.roll(corners, -1, axis=0), strict=True):
+        t = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        d.append(np.linalg.norm(p - (a + t * (b - a))))
+    return min(d)
+
+
+def test_disc_copies_are_exactly_those_overlapping_the_cell(run):
+    F = run.steps[-1].F[3, 0]
+    with engine_factory() as engine:
+        rve = engine.rve
+    centres, radii = disc_copies(rve, F)
+    corners = cell_polygon(F @ rve.cell)
+    kept = {tuple(np.round(c, 12)) for c in centres}
+    x = rve.positions @ F.T
+    shifts = np.array([[a, b] for a in (-1, 0, 1) for b in (-1, 0, 1)], float) @ (F @ rve.cell).T
+    for s in shifts:
+        for c, r in zip(x + s, rve.radii, strict=True):
+            if _distance_to_parallelogram(c, corners) < r:
+                assert tuple(np.round(c, 12)) in kept
+    assert len(rve.radii) <= len(centres) < 9 * len(rve.radii)
 
 
 def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):

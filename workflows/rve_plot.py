@@ -33,23 +33,48 @@ def _shifts(cell: np.ndarray) -> np.ndarray:
     return n @ cell.T
 
 
+def _in_cell(FH: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """True where the box [lo, hi] in fractional coordinates of FH meets the unit cell."""
+    return np.all((lo <= 1.0 + 1e-12) & (hi >= -1e-12), axis=-1)
+
+
 def force_segments(rve, F: np.ndarray, contact_set) -> tuple[np.ndarray, np.ndarray]:
-    """Contact segments in the deformed cell with their periodic images.
+    """Contact segments in the deformed cell with the periodic images that reach into it.
+
+    Each contact is the segment ``x_i -> x_i + l_ij``; of its nine copies
+    shifted by ``F H n`` (n in {-1, 0, 1}^2) those that meet the cell are kept
+    (an affine map keeps segments straight, so a copy whose fractional
+    bounding box misses the unit square cannot touch the cell).
 
     Returns
     -------
-    segments : ndarray (9 C, 2, 2)
-        Start and end points [m], one copy per cell translation.
-    magnitude : ndarray (9 C,)
+    segments : ndarray (K, 2, 2)
+        Start and end points [m].
+    magnitude : ndarray (K,)
         Contact force ``|f|`` of each segment [N/m].
     """
+    FH = F @ rve.cell
     x = np.asarray(rve.positions) @ F.T
     start = x[contact_set.i]
     end = start + contact_set.current_branch
     mag = np.linalg.norm(contact_set.force, axis=1)
-    shifts = _shifts(F @ rve.cell)
-    segs = np.concatenate([np.stack([start + s, end + s], axis=1) for s in shifts])
-    return segs, np.tile(mag, len(shifts))
+    segs = np.concatenate([np.stack([start + s, end + s], axis=1) for s in _shifts(FH)])
+    frac = segs @ np.linalg.inv(FH).T
+    keep = _in_cell(FH, frac.min(axis=1), frac.max(axis=1))
+    return segs[keep], np.tile(mag, 9)[keep]
+
+
+def disc_copies(rve, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres [m] and radii [m] of the particle copies that overlap the deformed cell."""
+    FH = F @ rve.cell
+    inv = np.linalg.inv(FH)
+    x = np.asarray(rve.positions) @ F.T
+    centres = np.concatenate([x + s for s in _shifts(FH)])
+    radii = np.tile(np.asarray(rve.radii), 9)
+    frac = centres @ inv.T
+    reach = radii[:, None] * np.linalg.norm(inv, axis=1)[None, :]  # ellipse half-extents
+    keep = _in_cell(FH, frac - reach, frac + reach)
+    return centres[keep], radii[keep]
 
 
 def draw_rve(ax, rve, F, contact_set, *, force_ref: float, max_width: float = 3.0) -> None:
@@ -70,9 +95,8 @@ def draw_rve(ax, rve, F, contact_set, *, force_ref: float, max_width: float = 3.
     F = np.asarray(F, dtype=float)
     FH = F @ rve.cell
     clip = Polygon(cell_polygon(FH), closed=True, transform=ax.transData)
-    x = np.asarray(rve.positions) @ F.T
-    centres = np.concatenate([x + s for s in _shifts(FH)])
-    d = np.tile(2.0 * rve.radii, 9)
+    centres, radii = disc_copies(rve, F)
+    d = 2.0 * radii
     discs = EllipseCollection(
         d,
         d,
