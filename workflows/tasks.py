@@ -258,16 +258,17 @@ def versions(extra: Iterable[str] = ()) -> dict:
 
 
 def _git_commit() -> str | None:
-    try:
-        r = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=Path(__file__).parent,
-            timeout=5,
+    """HEAD's commit, with ``+dirty`` when the working tree has changes; None outside git."""
+
+    def git(*args):
+        return subprocess.run(
+            ["git", *args], capture_output=True, text=True, cwd=Path(__file__).parent, timeout=10
         )
+
+    try:
+        head, status = git("rev-parse", "HEAD"), git("status", "--porcelain", "-uno")
     except (OSError, subprocess.SubprocessError):
         return None
-    if r.returncode != 0:
+    if head.returncode != 0 or not head.stdout.strip():
         return None
-    return r.stdout.strip() or None
+    return head.stdout.strip() + ("+dirty" if status.stdout.strip() else "")

@@ -12,7 +12,7 @@ job-array runner (:mod:`workflows.tasks`):
    moduli A1111, A2222, A1122, A1212 (THEORY (10), A[i,J,k,L] = dP_iJ/dF_kL),
    and simple shear ``F12 = 0.05`` for sigma12;
 3. times one Gauss point with each engine (stress only, stress + tangent;
-   native also per Gauss point in a batch of 64), best of repeats;
+   also per Gauss point in a batch of 64), best of repeats, on one core;
 4. compares the analytic tangent with a central finite-difference tangent
    of P (2 d^2 = 8 stress evaluations) for several steps h: relative error
    ``|A_fd - A|_F / |A|_F`` and cost per evaluation.
@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +53,7 @@ FD_STEPS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
 FD_HEADLINE = 1e-6
 BATCH = 64
 TIME_BUDGET_S = 1.0  # per timed quantity [s]
+TIMING_THREADS = 1  # numba threads while timing (see engine_timings)
 
 
 # ------------------------------------------------------------ generation
@@ -133,8 +135,31 @@ def fixed_strain_values(engine) -> dict:
     return {k: float(v) for k, v in out.items()}, res.tangent[0]
 
 
+@contextmanager
+def timing_threads(n: int):
+    """Run numba kernels on ``n`` threads inside the block (restored afterwards)."""
+    import numba
+
+    old = numba.get_num_threads()
+    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
+
+
 def engine_timings(engine, prefix: str, *, batched: bool) -> dict:
-    """Seconds per Gauss point: stress only, stress + tangent, FD tangent (8 evaluations)."""
+    """Seconds per Gauss point: stress only, stress + tangent, FD tangent (8 evaluations).
+
+    On ``TIMING_THREADS`` threads: with one, both engines are timed serially
+    (one core each, LAMMPS on one MPI rank), which is comparable and robust
+    on a shared machine; a parallel region waits for every thread's core.
+    """
+    with timing_threads(TIMING_THREADS):
+        return _engine_timings(engine, prefix, batched=batched)
+
+
+def _engine_timings(engine, prefix: str, *, batched: bool) -> dict:
     F = F_COMPRESSION
     engine.evaluate(F, tangent=True)  # warm-up (JIT, neighbour lists)
     t = {
@@ -145,14 +170,23 @@ def engine_timings(engine, prefix: str, *, batched: bool) -> dict:
     if batched:
         rng = np.random.default_rng(0)
         Fb = F + 1e-3 * rng.standard_normal((BATCH, 2, 2))
-        engine.evaluate(Fb, tangent=True)
-        t[f"{prefix}_batch_tangent_s"] = (
-            best_time(lambda: engine.evaluate(Fb, tangent=True)) / BATCH
-        )
-        t[f"{prefix}_batch_stress_s"] = (
-            best_time(lambda: engine.evaluate(Fb, tangent=False)) / BATCH
-        )
+        Fd = fd_batch(Fb, FD_HEADLINE)
+        engine.evaluate(np.concatenate([Fb, Fd]), tangent=True)  # neighbour lists for all
+        for name, G, tangent in (
+            ("batch_tangent", Fb, True),
+            ("batch_stress", Fb, False),
+            ("batch_fd_tangent", Fd, False),
+        ):
+            seconds = best_time(lambda G=G, tangent=tangent: engine.evaluate(G, tangent=tangent))
+            t[f"{prefix}_{name}_s"] = seconds / BATCH
     return t
+
+
+def fd_batch(F: np.ndarray, h: float) -> np.ndarray:
+    """The 2 d^2 perturbed copies ``F +- h E_kL`` of every F in a batch (M, d, d)."""
+    d = F.shape[-1]
+    E = np.eye(d * d).reshape(d * d, d, d) * h
+    return np.concatenate([F[:, None] + E, F[:, None] - E], axis=1).reshape(-1, d, d)
 
 
 def fd_errors(engine, A: np.ndarray) -> np.ndarray:
@@ -187,6 +221,7 @@ def compute_tradeoff_task(task: Task, out_dir: Path) -> TaskResult:
         "generation_s": gen_s,
         "n_particles": rve.n_particles,
         "rve": str(rve_file),
+        "timing_threads": TIMING_THREADS,
     }
     with make_engine("native", rve) as eng:
         values, A = fixed_strain_values(eng)

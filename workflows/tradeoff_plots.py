@@ -14,6 +14,7 @@ TIME_SERIES = (
     ("native_tangent_s", "native P+A, one GP", "C0", "s"),
     ("native_batch_tangent_s", "native P+A per GP, batch of 64", "C0", "v"),
     ("native_fd_tangent_s", "native FD tangent (8 P), one GP", "C0", "x"),
+    ("native_batch_fd_tangent_s", "native FD tangent per GP, batch of 64", "C0", "+"),
     ("lammps_tangent_s", "LAMMPS P+A, one GP", "C3", "s"),
     ("lammps_batch_tangent_s", "LAMMPS P+A per GP, batch of 64", "C3", "v"),
     ("lammps_fd_tangent_s", "LAMMPS FD tangent (8 P), one GP", "C3", "x"),

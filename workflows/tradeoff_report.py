@@ -34,6 +34,8 @@ TIMINGS = (
     "lammps_fd_tangent_s",
     "lammps_batch_stress_s",
     "lammps_batch_tangent_s",
+    "native_batch_fd_tangent_s",
+    "lammps_batch_fd_tangent_s",
 )
 LABELS = {
     "s11": "σ11",
@@ -126,8 +128,9 @@ def cost_table(rows: list[dict]) -> str:
         "native P+A per GP, batch 64 [ms]",
         "LAMMPS P+A, 1 GP [ms]",
         "LAMMPS P+A per GP, batch 64 [ms]",
-        "FD/analytic time native",
-        "FD/analytic time LAMMPS",
+        "FD/analytic time: native 1 GP",
+        "native batch",
+        "LAMMPS 1 GP",
         f"FD error (h={FD_HEADLINE:g}) median / max",
     ]
     body = [
@@ -141,6 +144,7 @@ def cost_table(rows: list[dict]) -> str:
             _ms(r, "lammps_tangent_s"),
             _ms(r, "lammps_batch_tangent_s"),
             _ratio(r, "native_fd_tangent_s", "native_tangent_s"),
+            _ratio(r, "native_batch_fd_tangent_s", "native_batch_tangent_s"),
             _ratio(r, "lammps_fd_tangent_s", "lammps_tangent_s"),
             f"{r['fd_error_median']:.1e} / {r['fd_error_max']:.1e}",
         ]
@@ -173,7 +177,7 @@ def markdown_table(rows: list[dict]) -> str:
         "Spread over seeds, std/|mean| (sample std), at F11 = 0.95 "
         "(σ12: simple shear F12 = 0.05)\n\n"
         + spread_table(rows)
-        + "\nCost (wall time, best of repeats, median over seeds)\n\n"
+        + "\nCost (wall time on one core, best of repeats, median over seeds)\n\n"
         + cost_table(rows)
     )
 
