@@ -28,6 +28,7 @@ from workflows.slope_fields import (
 )
 from workflows.slope_output import write_all
 from workflows.slope_report import balance, flatten, mesh_area
+from workflows.slope_results import read_results
 from workflows.xdmf import tensor9
 
 EXPECTED = [
@@ -401,3 +402,25 @@ def test_label_offsets_push_close_labels_apart():
     off = label_offsets(xy, radius=3.0)
     assert off[0, 0] < 0 < off[1, 0]  # the close pair: one to the left, one to the right
     assert off[2].tolist() == [9.0, 9.0]  # the lone one keeps the default
+
+
+def test_results_h5_reads_back_into_the_same_run(written, run):
+    out, _, _ = written
+    back = read_results(out / "results.h5")
+    for name in ("nodes", "cells", "gauss_points"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(run, name))
+    assert back.boundary.keys() == run.boundary.keys()
+    for k in run.boundary:
+        np.testing.assert_array_equal(back.boundary[k], run.boundary[k])
+    assert back.footing.keys() == run.footing.keys()
+    for k in run.footing:
+        np.testing.assert_array_equal(back.footing[k], run.footing[k])
+    for name in ("rve_path", "kn", "rho", "gravity", "engine", "scene", "versions", "timings"):
+        assert getattr(back, name) == getattr(run, name), name
+    assert len(back.steps) == len(run.steps)
+    for a, b in zip(back.steps, run.steps, strict=True):
+        for name, value in b.__dict__.items():
+            if isinstance(value, np.ndarray):
+                np.testing.assert_array_equal(getattr(a, name), value)
+            else:
+                assert getattr(a, name) == (tuple(value) if name == "footing_motion" else value)

@@ -128,3 +128,24 @@ def write_all(out_dir, run, *, engine_factory=None, progress=None) -> dict:
     note(write_text(out / "report.md", report_markdown(run, points, output_time)))
     note(write_text(out / "run.json", run_json(run, points, output_time)))
     return {"files": files, "output_time": output_time, "points": points}
+
+
+def main(argv=None) -> int:
+    """``python -m workflows.slope_output RESULTS_H5 OUT_DIR``: redraw every output
+    from a ``results.h5`` (contact networks from the native engine)."""
+    import argparse
+
+    from workflows.slope_results import read_results
+
+    p = argparse.ArgumentParser(prog="python -m workflows.slope_output", description=main.__doc__)
+    p.add_argument("results", help="results.h5 of a slope run")
+    p.add_argument("out", help="output folder")
+    args = p.parse_args(argv)
+    if not Path(args.results).is_file():
+        p.error(f"{args.results}: no such file")
+    write_all(args.out, read_results(args.results), progress=print)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

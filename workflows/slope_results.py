@@ -37,7 +37,7 @@ def _json_default(obj):
 
 def to_json(obj) -> str:
     """JSON text of a dict that may hold numpy values."""
-    return json.dumps(obj, default=_json_default, sort_keys=True)
+    return json.dumps(obj, default=_json_default)
 
 
 def _root_attrs(f, run) -> None:
@@ -88,3 +88,54 @@ def write_results(path, run):
         for step in run.steps:
             _write_step(steps.create_group(str(step.index)), step)
     return path
+
+
+def _read_step(g):
+    from workflows.slope_data import StepData
+
+    dev = float(g["crosscheck_deviation"][()])
+    return StepData(
+        index=int(g.attrs["index"]),
+        load_factor=float(g["load_factor"][()]),
+        displacement=g["displacement"][()],
+        reactions=g["reactions"][()],
+        external=g["external"][()],
+        energy_norm=[float(e) for e in g["energy_norm"][()]],
+        footing_motion=tuple(float(v) for v in g["footing"][()]),
+        F=g["F"][()],
+        P=g["P"][()],
+        contacts=g["contacts"][()],
+        crosscheck_deviation=None if np.isnan(dev) else dev,
+        cuts=int(g["cuts"][()]),
+        wall_time=float(g["wall_time"][()]),
+    )
+
+
+def read_results(path):
+    """Read ``results.h5`` back into a :class:`~workflows.slope_data.SlopeRun`
+    (e.g. to redraw the outputs without rerunning the solver)."""
+    import h5py
+
+    from workflows.slope_data import SlopeRun
+
+    with h5py.File(path, "r") as f:
+        a = f.attrs
+        footing = {k[len("footing_") :]: a[k] for k in a if k.startswith("footing_")}
+        footing = {k: (float(v) if np.ndim(v) == 0 else np.asarray(v)) for k, v in footing.items()}
+        steps = sorted((_read_step(g) for g in f["steps"].values()), key=lambda s: s.index)
+        return SlopeRun(
+            nodes=f["mesh/nodes"][()],
+            cells=f["mesh/cells"][()],
+            gauss_points=f["mesh/gauss_points"][()],
+            boundary={k: v[()] for k, v in f["mesh/boundary"].items()},
+            footing=footing,
+            rve_path=str(a["rve_path"]),
+            kn=float(a["kn"]),
+            rho=float(a["rho"]),
+            gravity=float(a["gravity"]),
+            engine=str(a["engine"]),
+            scene=json.loads(a["scene"]),
+            versions=json.loads(a["versions"]),
+            timings=json.loads(a["timings"]),
+            steps=steps,
+        )
