@@ -26,6 +26,7 @@ from workflows.slope_fields import (
     shape_functions,
     von_mises_gauss,
 )
+from workflows.slope_output import main as slope_output_main
 from workflows.slope_output import write_all
 from workflows.slope_report import balance, flatten, mesh_area
 from workflows.slope_results import read_results
@@ -424,3 +425,16 @@ def test_results_h5_reads_back_into_the_same_run(written, run):
                 np.testing.assert_array_equal(getattr(a, name), value)
             else:
                 assert getattr(a, name) == (tuple(value) if name == "footing_motion" else value)
+
+
+def test_redraw_from_results_h5_gives_the_same_report(written, tmp_path):
+    out, _, _ = written
+    assert slope_output_main([str(out / "results.h5"), str(tmp_path)]) == 0
+
+    def strip(text):
+        return [line for line in text.splitlines() if not line.startswith("| output [s]")]
+
+    assert strip((tmp_path / "report.md").read_text()) == strip((out / "report.md").read_text())
+    with pytest.raises(SystemExit) as exc:
+        slope_output_main([str(tmp_path / "missing.h5"), str(tmp_path)])
+    assert exc.value.code == 2
