@@ -10,7 +10,7 @@ from coupler.errors import InputError, LammpsError
 from coupler.micro import make_engine
 from coupler.micro.contact_order import canonical_contacts
 from coupler.micro.crosscheck import battery, crosscheck, relative_deviation
-from coupler.micro.lammps import LammpsEngine
+from coupler.micro.lammps import LammpsEngine, neighbour_binning
 from coupler.micro.native import NativeEngine
 from coupler.rve import RVE, example_rve_path, load_rve
 
@@ -254,6 +254,16 @@ def test_self_image_contacts_in_tiny_cell_match_native(dimension):
         assert np.any(cs.i == cs.j)  # the cell really has self-image contacts
         same_contacts(cs, lammps.contacts(np.eye(dimension)))
         assert_same_response(lammps.evaluate(F), native.evaluate(F))
+
+
+def test_polydisperse_rve_bins_by_size_and_agrees_with_native():
+    rng = np.random.default_rng(3)
+    H = np.diag([1.0, 1.2])
+    rve = RVE(rng.random((60, 2)) @ H.T, rng.uniform(0.02, 0.12, 60), H, kn=7.0)
+    assert neighbour_binning(rve.radii)["neigh_style"] == "multi"
+    with NativeEngine(rve) as native, LammpsEngine(rve) as lammps:
+        rows = crosscheck(native, lammps)
+    assert max(r.worst() for r in rows) <= 1e-10
 
 
 def test_3d_battery_agrees_with_native():

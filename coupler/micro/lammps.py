@@ -69,6 +69,29 @@ _STYLE_GLOBAL, _STYLE_LOCAL = 0, 2
 _TYPE_VECTOR, _TYPE_ARRAY = 1, 2
 
 
+#: size ratio above which the neighbour lists bin by particle size ("neighbor multi")
+MULTI_SIZE_RATIO = 2.0
+#: number of size collections of "neighbor multi"
+SIZE_COLLECTIONS = 3
+
+
+def neighbour_binning(radii: np.ndarray) -> dict:
+    """Template parameters of the neighbour binning (``rve_setup.lmp``).
+
+    Plain binning uses bins for the largest pair; with a wide size
+    distribution most bins then hold many small particles.  Above
+    ``MULTI_SIZE_RATIO`` the particles are binned in ``SIZE_COLLECTIONS``
+    collections by diameter (quantiles; the last bound covers the largest).
+    """
+    diameters = 2.0 * np.asarray(radii)
+    if diameters.max() < MULTI_SIZE_RATIO * diameters.min():
+        return {"neigh_style": "bin", "neigh_collections": ""}
+    q = np.quantile(diameters, np.arange(1, SIZE_COLLECTIONS) / SIZE_COLLECTIONS)
+    bounds = np.unique(np.append(q, diameters.max() * (1.0 + 1e-9)))
+    text = " ".join([f"collection/interval {len(bounds)}"] + [repr(float(b)) for b in bounds])
+    return {"neigh_style": "multi", "neigh_collections": text}
+
+
 class LammpsEngine:
     """The LAMMPS engine (module docstring); implements ``MicroEngine``.
 
@@ -132,6 +155,7 @@ class LammpsEngine:
                     skin=float(SKIN_FRACTION * 2.0 * rve.radii.max()),
                     neigh_one=self._neigh_one,
                     neigh_page=max(100000, 20 * self._neigh_one),
+                    **neighbour_binning(rve.radii),
                 )
                 run_commands(lmp, setup)
             if lmp.extract_atom_datatype("id") != 0:  # LAMMPS_INT: 32-bit tagint
