@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from coupler.micro.lammps_box import lammps_boxes, pairwise_reduction
+from coupler.micro.lammps_box import lammps_boxes, pairwise_reduction, qr_2d
+from coupler.tensors import qr_positive
 
 
 def shear(gamma, i, j, d=2):
@@ -84,3 +85,13 @@ def test_each_box_depends_on_its_own_F_only():
         assert np.array_equal(one.h[0], b.h[m])
         assert np.array_equal(one.rotation[0], b.rotation[m])
         assert np.array_equal(one.cell_map[0], b.cell_map[m])
+
+
+def test_closed_form_2d_qr_matches_lapack():
+    C = random_F(200, 2, seed=11) @ np.array([[1.0, 0.4], [0.0, 0.7]])
+    Q, h = qr_2d(C)
+    Qr, hr = qr_positive(C)
+    assert np.allclose(Q, Qr, rtol=0, atol=1e-14)
+    assert np.allclose(h, hr, rtol=0, atol=1e-14)
+    assert np.allclose(Q @ h, C, rtol=0, atol=1e-14)
+    assert np.all(h[:, 1, 0] == 0.0) and np.all(np.diagonal(h, axis1=1, axis2=2) > 0)

@@ -174,7 +174,7 @@ class LammpsEngine:
             lmp.close()
 
     def close(self) -> None:
-        """Close the LAMMPS instance (idempotent)."""
+        """Close the LAMMPS instance (idempotent); a later evaluation starts a fresh one."""
         self._discard()
 
     def __enter__(self):

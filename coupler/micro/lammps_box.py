@@ -84,26 +84,25 @@ def pairwise_reduction(C: np.ndarray) -> np.ndarray:
     """
     m, d = C.shape[0], C.shape[1]
     M = np.tile(np.eye(d, dtype=np.int64), (m, 1, 1))
+    B = C.copy()  # C M, updated with M; it only steers the reduction
     for _ in range(500):
         changed = False
         for p in range(d):
             for q in range(d):
                 if p == q:
                     continue
-                B = C @ M
                 bp, bq = B[:, :, p], B[:, :, q]
                 t = np.einsum("mi,mi->m", bp, bq) / np.einsum("mi,mi->m", bp, bp)
                 mu = np.where(np.abs(t) > _HALF, np.rint(t), 0.0)
                 if mu.any():
                     M[:, :, q] -= mu.astype(np.int64)[:, None] * M[:, :, p]
+                    B[:, :, q] -= mu[:, None] * bp
                     changed = True
         if not changed:
             break
     else:  # pragma: no cover - every step shortens a vector
         raise RuntimeError("lattice reduction did not terminate")
-    det = np.rint(np.linalg.det(M)).astype(np.int64)
-    M[:, :, d - 1] *= det[:, None]  # det is +-1; make it +1
-    return M
+    return M  # column operations keep det M = 1
 
 
 def _integer_inverse(M: np.ndarray) -> np.ndarray:
@@ -132,8 +131,35 @@ def lammps_boxes(F: np.ndarray, H: np.ndarray) -> LammpsBoxes:
     """
     C = F @ H
     M = pairwise_reduction(C)
-    Q, h = qr_positive(C @ M)
-    return LammpsBoxes(Q, _settle_ties(np.triu(h)), M, _integer_inverse(M))
+    CM = C @ M
+    if C.shape[1] == 2:
+        Q, h = qr_2d(CM)
+    else:
+        Q, h = qr_positive(CM)
+        h = np.triu(h)
+    return LammpsBoxes(Q, _settle_ties(h), M, _integer_inverse(M))
+
+
+def qr_2d(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`coupler.tensors.qr_positive` of 2x2 matrices with det > 0, in closed form.
+
+    One Givens rotation: ``Q = [[c, -s], [s, c]]`` takes the first column onto
+    x; ``h = Q^T C`` is upper triangular with ``h_00 = |c_1| > 0`` and
+    ``h_11 = det C / h_00 > 0``.  Much faster than LAPACK for a batch of 2x2.
+    """
+    a = np.hypot(C[:, 0, 0], C[:, 1, 0])
+    c = C[:, 0, 0] / a
+    s = C[:, 1, 0] / a
+    Q = np.empty_like(C)
+    Q[:, 0, 0] = c
+    Q[:, 0, 1] = -s
+    Q[:, 1, 0] = s
+    Q[:, 1, 1] = c
+    h = np.zeros_like(C)
+    h[:, 0, 0] = a
+    h[:, 0, 1] = c * C[:, 0, 1] + s * C[:, 1, 1]
+    h[:, 1, 1] = c * C[:, 1, 1] - s * C[:, 0, 1]
+    return Q, h
 
 
 def _settle_ties(h: np.ndarray) -> np.ndarray:
