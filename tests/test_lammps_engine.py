@@ -263,7 +263,12 @@ def test_polydisperse_rve_bins_by_size_and_agrees_with_native():
     assert neighbour_binning(rve.radii)["neigh_style"] == "multi"
     with NativeEngine(rve) as native, LammpsEngine(rve) as lammps:
         rows = crosscheck(native, lammps)
+        first = lammps.evaluate(F_SHEARED)
+        lammps.evaluate(np.array([[1.0, 0.0], [3.7, 1.0]]))
+        last = lammps.evaluate(F_SHEARED)
     assert max(r.worst() for r in rows) <= 1e-10
+    assert np.array_equal(first.first_piola, last.first_piola)
+    assert np.array_equal(first.tangent, last.tangent)
 
 
 def test_3d_battery_agrees_with_native():
