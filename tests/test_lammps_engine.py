@@ -11,6 +11,7 @@ from coupler.micro import make_engine
 from coupler.micro.contact_order import canonical_contacts
 from coupler.micro.crosscheck import battery, crosscheck, relative_deviation
 from coupler.micro.lammps import LammpsEngine, neighbour_binning
+from coupler.micro.lammps_neighbours import neighbour_pairs
 from coupler.micro.native import NativeEngine
 from coupler.rve import RVE, example_rve_path, load_rve
 
@@ -276,3 +277,15 @@ def test_3d_battery_agrees_with_native():
     with NativeEngine(rve) as native, LammpsEngine(rve) as lammps:
         rows = crosscheck(native, lammps)
     assert max(r.worst() for r in rows) <= 1e-10
+
+
+def test_compiled_neighbour_list_reader_matches_the_lammps_python_api(engines):
+    lammps = engines[1]
+    lammps.evaluate(np.array([[1.0, 0.0], [2.2, 1.0]]))
+    lmp, idx = lammps._lmp, lammps._list_index
+    i, j = neighbour_pairs(lmp, idx)
+    nl = lmp.numpy.get_neighlist(idx)
+    ref = [nl.get(k) for k in range(lmp.get_neighlist_size(idx))]
+    assert np.array_equal(i, np.concatenate([np.full(len(js), ia) for ia, js in ref]))
+    assert np.array_equal(j, np.concatenate([js for _, js in ref]))
+    assert np.any(j >= lammps.rve.n_particles)  # ghosts are included
