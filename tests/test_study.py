@@ -291,3 +291,12 @@ def test_sbatch_script_runs_the_array_element_it_is_given(tmp_path, sets_dir):
     finished, _ = tasks.split_finished(out, task_list)
     assert finished == [task_list[5]]
     assert f"task 5/{len(task_list)}" in r.stderr
+
+
+def test_cli_tradeoff_rejects_bad_sizes_and_seeds(tmp_path, capsys):
+    base = ["rve", "study", "--out", str(tmp_path), "--tradeoff"]
+    assert main([*base, "--sizes", "70,x"]) == 2
+    assert main([*base, "--sizes", "0,70"]) == 2
+    assert main([*base, "--seeds", "1"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 3 and all(line.startswith("twoscale: error:") for line in err)

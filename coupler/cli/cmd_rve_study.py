@@ -58,7 +58,8 @@ def register(groups) -> None:
     mode.add_argument(
         "--tradeoff",
         action="store_true",
-        help="measure stress/tangent spread vs cost for sizes 70..2800",
+        help="measure stress/tangent spread vs cost for sizes 70..2800 "
+        "(times the native engine, and LAMMPS where installed; --engine is ignored)",
     )
     p.add_argument(
         "--sizes",
@@ -162,6 +163,8 @@ def _run_tradeoff(args) -> int:
             raise InputError(
                 f"--sizes must be comma-separated integers, got {args.sizes!r}"
             ) from None
+    if min(sizes) < 2:
+        raise InputError(f"--sizes must be >= 2 particles each, got {args.sizes!r}")
     if args.seeds < 2:
         raise InputError(f"--seeds must be >= 2 (a spread needs two RVEs), got {args.seeds}")
     run_tradeoff(Path(args.out), sizes=sizes, seeds=args.seeds, generator=args.generator)
