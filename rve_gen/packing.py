@@ -251,8 +251,10 @@ def _place_one(grid, positions, radii, k, rng, max_batches=1000):
 def compress_to_pressure(packer: _Packer, p0: float, say: Callable[[str], None]) -> int:
     """Shrink the cell step by step until the relaxed pressure is within tolerance of p0.
 
-    Loose relaxations (global force norm below ``1e-4 p r_mean``) while
-    searching, then tight ones (``1e-9 p r_mean``, which brings the
+    Loose relaxations (global force norm below ``1e-4 p r_mean``, at most
+    ``SEARCH_ITERATIONS`` FIRE iterations: near jamming the soft modes relax
+    very slowly and the search needs only the sign and rough size of p - p0)
+    while searching, then tight ones (``1e-9 p r_mean``, which brings the
     force-balance residual below ``RESIDUAL_TOL``) once the pressure is within
     tolerance.  Returns the number of relaxations.
     """
@@ -318,6 +320,7 @@ class _Packer:
     TIMESTEP = 0.05  #: initial FIRE time step / sqrt(m / kn)
     DMAX = 0.01  #: largest move of a disc in one FIRE step / smallest radius
     LOOSE = 1e4  #: relative force tolerance of the search relaxations / RESIDUAL_TOL
+    SEARCH_ITERATIONS = 20000  #: FIRE iterations a search relaxation may take (final: 10x)
 
     def __init__(self, radii: np.ndarray, positions: np.ndarray, side: float, kn: float):
         from coupler.lammps_runtime import open_lammps, render_template, run_commands
@@ -359,7 +362,11 @@ class _Packer:
         tol = RESIDUAL_TOL * (0.1 if tight else self.LOOSE)
         self._run(
             self.lmp,
-            self._render("pack_relax", ftol=tol * p_ref * self._force_scale, max_iterations=200000),
+            self._render(
+                "pack_relax",
+                ftol=tol * p_ref * self._force_scale,
+                max_iterations=self.SEARCH_ITERATIONS * (10 if tight else 1),
+            ),
         )
         return self.pressure()
 

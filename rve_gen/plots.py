@@ -152,7 +152,9 @@ def draw_density(ax, normals: np.ndarray, angles_deg=ANGLES_DEG, *, rmax: float 
     ax.grid(alpha=0.3)
 
 
-def plot_rve_sets(entries: list[dict], path, *, highlight: str | None = None) -> Path:
+def plot_rve_sets(
+    entries: list[dict], path, *, highlight: str | None = None, dpi: int = 160
+) -> Path:
     """Fig. 3: rows of RVEs (to scale, in their periodic cells) with their density roses.
 
     Parameters
@@ -220,4 +222,4 @@ def plot_rve_sets(entries: list[dict], path, *, highlight: str | None = None) ->
         ha="center",
         fontsize=7,
     )
-    return save_figure(fig, path, dpi=160)
+    return save_figure(fig, path, dpi=dpi)
