@@ -18,6 +18,7 @@ TIME_SERIES = (
     ("lammps_tangent_s", "LAMMPS P+A, one GP", "C3", "s"),
     ("lammps_batch_tangent_s", "LAMMPS P+A per GP, batch of 64", "C3", "v"),
     ("lammps_fd_tangent_s", "LAMMPS FD tangent (8 P), one GP", "C3", "x"),
+    ("lammps_batch_fd_tangent_s", "LAMMPS FD tangent per GP, batch of 64", "C3", "+"),
 )
 SPREAD_LABELS = {
     "s11": r"$\sigma_{11}$",
@@ -43,8 +44,16 @@ def _spread_panel(ax, rows):
             color=f"C{k}",
             label=SPREAD_LABELS[q],
         )
-    ref = 100 * rows[0]["spread_s11"] * np.sqrt(n[0] / n)
-    ax.plot(n, ref, color="0.5", lw=0.8, ls=":", label=r"$\propto N^{-1/2}$")
+    ax.plot(
+        n,
+        [100 * r["spread_rms"] for r in rows],
+        color="k",
+        lw=2.2,
+        marker="D",
+        label="RMS of the seven",
+    )
+    ref = 100 * rows[0]["spread_rms"] * np.sqrt(n[0] / n)
+    ax.plot(n, ref, color="0.5", lw=1.0, ls=":", label=r"$\propto N^{-1/2}$")
     ax.set(
         xscale="log",
         yscale="log",
@@ -66,45 +75,50 @@ def _time_panel(ax, rows):
         yscale="log",
         xlabel="particles per RVE N",
         ylabel="wall time [s]",
-        title=f"(b) cost (median over seeds; generator: {gen})",
+        title=f"(b) cost on one core (median over seeds; generator: {gen})",
     )
-    ax.legend(fontsize=7)
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo, hi * 1e3)  # room for the legend above the curves
+    ax.legend(fontsize=7, loc="upper left", ncol=2)
 
 
 def _trade_panel(ax, rows):
-    for key, label, marker in (
-        ("native_batch_tangent_s", "native, batched", "v"),
-        ("lammps_batch_tangent_s", "LAMMPS, batched", "s"),
+    for key, label, colour in (
+        ("native_batch_tangent_s", "native", "C0"),
+        ("lammps_batch_tangent_s", "LAMMPS", "C3"),
     ):
         if not all(key in r for r in rows):
             continue
         t = [r[key] for r in rows]
-        for q, colour in (("s11", "C0"), ("A1111", "C3"), ("s12_shear", "C2")):
+        for q, ls, marker, what in (
+            ("spread_rms", "-", "D", "RMS of the seven"),
+            ("spread_s12_shear", ":", "o", SPREAD_LABELS["s12_shear"]),
+        ):
             ax.plot(
                 t,
-                [100 * r[f"spread_{q}"] for r in rows],
+                [100 * r[q] for r in rows],
                 marker=marker,
                 color=colour,
-                ls="-" if key.startswith("native") else "--",
-                label=f"{SPREAD_LABELS[q]}, {label}",
+                ls=ls,
+                label=f"{label}: {what}",
             )
         for r, x in zip(rows, t, strict=True):
             ax.annotate(
                 f"N={r['size']}",
-                (x, 100 * r["spread_s11"]),
-                fontsize=6,
-                xytext=(3, 3),
+                (x, 100 * r["spread_rms"]),
+                fontsize=7,
+                xytext=(4, 4),
                 textcoords="offset points",
             )
     ax.set(
         xscale="log",
         yscale="log",
-        xlabel="time per Gauss point, P + A [s]",
+        xlabel="time per Gauss point in a batch of 64, P + A, one core [s]",
         ylabel="spread [%]",
         title="(c) accuracy bought per Gauss-point cost",
     )
     _plain_log_ticks(ax)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="center")
 
 
 def _fd_panel(ax, rows, out_dir, finished):
@@ -139,11 +153,14 @@ def _fd_panel(ax, rows, out_dir, finished):
 
 
 def _plain_log_ticks(ax):
-    """Readable ticks on short log ranges: no overlapping minor labels."""
-    from matplotlib.ticker import LogFormatterSciNotation, NullFormatter
+    """Readable log ticks: y labelled at 1, 2, 5 x 10^k (a short range), x at decades only."""
+    from matplotlib.ticker import FuncFormatter, LogFormatterSciNotation, LogLocator, NullFormatter
 
+    ax.yaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_major_locator(LogLocator(base=10.0))
+    ax.xaxis.set_major_formatter(LogFormatterSciNotation())
     for axis in (ax.xaxis, ax.yaxis):
-        axis.set_major_formatter(LogFormatterSciNotation())
         axis.set_minor_formatter(NullFormatter())
 
 

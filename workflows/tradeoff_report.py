@@ -75,6 +75,8 @@ def size_rows(out_dir, finished: list[Task]) -> list[dict]:
             vals = np.array([r.attrs[q] for r in rs])
             row[f"mean_{q}"] = float(vals.mean())
             row[f"spread_{q}"] = spread(vals)
+        # one steadier number per size: 5 RVEs give each spread only to about +-35 %
+        row["spread_rms"] = float(np.sqrt(np.mean([row[f"spread_{q}"] ** 2 for q in QUANTITIES])))
         for key in TIMINGS:
             if key in rs[0].attrs:
                 row[key] = float(np.median([r.attrs[key] for r in rs]))
@@ -155,15 +157,18 @@ def cost_table(rows: list[dict]) -> str:
 
 def spread_table(rows: list[dict]) -> str:
     """Spread (std/|mean|, %) of the stress and the moduli per RVE size, and their means."""
-    head = ["N", "RVEs"] + [f"{LABELS[q]} [%]" for q in QUANTITIES]
+    head = ["N", "RVEs"] + [f"{LABELS[q]} [%]" for q in QUANTITIES] + ["RMS of the 7 [%]"]
     body = [
-        [str(r["size"]), str(r["rves"])] + [f"{100 * r[f'spread_{q}']:.2g}" for q in QUANTITIES]
+        [str(r["size"]), str(r["rves"])]
+        + [f"{100 * r[f'spread_{q}']:.2g}" for q in QUANTITIES]
+        + [f"{100 * r['spread_rms']:.2g}"]
         for r in rows
     ]
     means = (
         [
             ["mean, largest N", str(rows[-1]["rves"])]
             + [f"{rows[-1][f'mean_{q}']:.4g} Pa" for q in QUANTITIES]
+            + [""]
         ]
         if rows
         else []
