@@ -1,11 +1,12 @@
-"""Periodic jammed disc packings at a prescribed confining pressure, made with LAMMPS.
+"""Periodic jammed disc (3D: sphere) packings at a prescribed confining pressure, by LAMMPS.
 
 Protocol (``docs/generation.md`` has the reasoning and the timings):
 
 1. Radii from a sieve curve (:mod:`rve_gen.psd`, mass/area distribution).
 2. Random non-overlapping insertion, largest grain first, into a square
-   periodic cell of side ``L0 = sqrt(Σ π r² / φ_insert)`` (φ_insert = 0.4):
-   the cell is scaled to hold the N primary particles.
+   (3D: cubic) periodic cell of side ``L0 = (Σ π r² / φ_insert)^(1/2)``
+   (3D: ``(Σ 4/3 π r³ / φ_insert)^(1/3)``), φ_insert = 0.4 (3D: 0.25): the cell is
+   scaled to hold the N primary particles.
 3. Compression in LAMMPS: the cell is shrunk affinely (``change_box ...
    remap``) and the discs are relaxed at fixed cell by damped dynamics
    (FIRE, forces only) after every step, until the pressure is within
@@ -30,11 +31,14 @@ about 0.2 % of the radius: small enough for the "rigid grain, soft contact"
 regime the paper's contact law describes, large enough that the packing is
 clearly jammed (z well above 3, contacts not lost to round-off), and well
 below the stresses of the slope scene (10²-10³ kN/m), so P(I) does not
-dominate the macro response.
+dominate the macro response.  3D (kn in N/m, p in Pa):
+``ε/r ≈ 4π p r / (z φ kn)``, and the default ``p0 = 1e-3 kn / r_mean`` gives
+overlaps of ~0.3 % of the radius.
 """
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
 
@@ -46,7 +50,9 @@ from rve_gen.psd import QUARTZ_SAND, SieveCurve, sample_radii
 
 DEFAULT_KN = 2.8e7  #: contact stiffness of the paper [N/m²]
 P0_OVER_KN = 1e-3  #: default confining pressure p0 = P0_OVER_KN * kn (module docstring)
-INSERT_PACKING_FRACTION = 0.4  #: solid fraction of the random insertion
+#: solid fraction of the random insertion, by dimension (random sequential addition
+#: saturates near 0.55 for discs and 0.38 for spheres)
+INSERT_PACKING_FRACTION = {2: 0.4, 3: 0.25}
 PRESSURE_TOL = 1e-3  #: relative tolerance |p - p0| / p0 of the final state
 RESIDUAL_TOL = 1e-8  #: force-balance residual max_i |Σ f| / mean |f_c| (analyse_packing)
 PRESSURE_MATCH_TOL = 1e-9  #: relative agreement of LAMMPS and THEORY (9) pressures
@@ -55,9 +61,31 @@ MAX_STEPS = 200  #: compression steps before giving up
 INSERT_BATCH = 64  #: candidate centres drawn per particle and attempt
 
 
-def default_p0(kn: float) -> float:
-    """Default confining pressure ``P0_OVER_KN * kn`` [N/m] (module docstring)."""
-    return P0_OVER_KN * kn
+def default_p0(kn: float, dimension: int = 2, mean_radius: float | None = None) -> float:
+    """Default confining pressure (module docstring).
+
+    2D: ``P0_OVER_KN * kn`` [N/m].  3D: ``P0_OVER_KN * kn / r_mean`` [Pa] (kn in
+    N/m), which gives relative overlaps of the same order (``ε/r ≈ 4π p r/(z φ kn)``).
+    """
+    if dimension == 2:
+        return P0_OVER_KN * kn
+    return P0_OVER_KN * kn / mean_radius
+
+
+def _unit(dimension: int) -> str:
+    return "N/m" if dimension == 2 else "Pa"
+
+
+def _stiffness_scale(kn: float, radii: np.ndarray, dimension: int) -> float:
+    """Pressure per unit relative overlap, up to a constant: kn (2D) or kn / r_mean (3D)."""
+    return kn if dimension == 2 else kn / float(radii.mean())
+
+
+def solid_volume(radii: np.ndarray, dimension: int) -> float:
+    """Σ π r² (2D) or Σ 4/3 π r³ (3D) [m^d]."""
+    if dimension == 2:
+        return float(np.pi * np.sum(radii**2))
+    return float(4.0 / 3.0 * np.pi * np.sum(radii**3))
 
 
 def generate_rve(
@@ -70,7 +98,7 @@ def generate_rve(
     dimension: int = 2,
     progress: Callable[[str], None] | None = None,
 ) -> RVE:
-    """A jammed periodic RVE of ``n_particles`` discs at confining pressure ``p0``.
+    """A jammed periodic RVE of ``n_particles`` discs (3D: spheres) at confining pressure ``p0``.
 
     Parameters
     ----------
@@ -79,13 +107,13 @@ def generate_rve(
     seed : int
         Seed of the radii and the insertion; the same seed gives the same RVE, bitwise.
     p0 : float, optional
-        Confining pressure [N/m in 2D]; default :func:`default_p0`.
+        Confining pressure [2D: N/m, 3D: Pa]; default :func:`default_p0`.
     psd : SieveCurve, optional
         Grain size distribution; default :data:`rve_gen.psd.QUARTZ_SAND`.
     kn : float
-        Normal contact stiffness [N/m²] (THEORY (6)).
+        Normal contact stiffness [2D: N/m², 3D: N/m] (THEORY (6)).
     dimension : int
-        Only 2 (discs) is implemented.
+        2 (discs, the paper's case) or 3 (spheres in a cubic cell).
     progress : callable, optional
         Called with one-line progress messages.
 
@@ -100,14 +128,20 @@ def generate_rve(
         out of the file so that the same seed gives the same bytes.
     """
     _check_arguments(n_particles, seed, p0, kn, dimension)
-    p0 = default_p0(kn) if p0 is None else float(p0)
     psd = QUARTZ_SAND if psd is None else psd
     say = progress or (lambda msg: None)
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
     radii = sample_radii(psd, n_particles, rng, dimension)
-    side, positions = insert_random(radii, rng)
-    say(f"inserted {n_particles} discs in a {side * 1e3:.4g} mm cell")
+    p0 = default_p0(kn, dimension, float(radii.mean())) if p0 is None else float(p0)
+    p_max = 0.1 * _stiffness_scale(kn, radii, dimension)
+    if not p0 < p_max:
+        raise InputError(
+            f"p0 = {p0:.6g} is too large for kn = {kn:.6g}: keep it below "
+            f"{p_max:.4g} (overlaps of ~20 % of the radius)"
+        )
+    side, positions = insert_random(radii, rng, dimension=dimension)
+    say(f"inserted {n_particles} particles in a {side * 1e3:.4g} mm cell")
     with _Packer(radii, positions, side, kn) as packer:
         steps = compress_to_pressure(packer, p0, say)
         rve_positions, cell = packer.wrapped_state()
@@ -133,7 +167,7 @@ def generate_rve(
         "time_taken_s": time.perf_counter() - start,
     }
     say(
-        f"done: p = {p_lammps:.6g} N/m, z = {info['coordination_number']:.3f}, "
+        f"done: p = {p_lammps:.6g} {_unit(dimension)}, z = {info['coordination_number']:.3f}, "
         f"{info['rattlers']} rattlers, {meta['time_taken_s']:.2f} s"
     )
     return RVE(rve.positions, radii, cell, kn, meta)
@@ -152,19 +186,16 @@ def save_generated(rve: RVE, path):
 
 
 def _check_arguments(n, seed, p0, kn, dimension) -> None:
-    if dimension != 2:
-        raise InputError(f"only 2D packings (discs) are implemented, got dimension {dimension}")
+    if dimension not in (2, 3):
+        raise InputError(f"dimension must be 2 (discs) or 3 (spheres), got {dimension!r}")
     if not isinstance(n, int | np.integer) or n < 2:
         raise InputError(f"number of particles must be an integer >= 2, got {n!r}")
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise InputError(f"seed must be a non-negative integer, got {seed!r}")
     if not (np.isfinite(kn) and kn > 0):
         raise InputError(f"kn must be a positive finite number, got {kn!r}")
-    if p0 is not None and not (np.isfinite(p0) and 0 < p0 < 0.1 * kn):
-        raise InputError(
-            f"p0 must be positive and below 0.1 kn = {0.1 * kn:.4g} N/m "
-            f"(overlaps of ~20 % of the radius), got {p0!r}"
-        )
+    if p0 is not None and not (np.isfinite(p0) and p0 > 0):
+        raise InputError(f"p0 must be a positive finite number, got {p0!r}")
 
 
 def _check_result(info: dict, p_lammps: float, p0: float) -> None:
@@ -173,7 +204,7 @@ def _check_result(info: dict, p_lammps: float, p0: float) -> None:
             f"pressure from LAMMPS ({p_lammps!r}) and THEORY (9) ({info['pressure']!r}) disagree"
         )
     if abs(p_lammps - p0) > PRESSURE_TOL * p0:
-        raise ConvergenceError(f"packing ended at p = {p_lammps:.6g}, not p0 = {p0:.6g} N/m")
+        raise ConvergenceError(f"packing ended at p = {p_lammps:.6g}, not p0 = {p0:.6g}")
     if info["residual"] > RESIDUAL_TOL:
         raise ConvergenceError(
             f"force-balance residual {info['residual']:.3g} above {RESIDUAL_TOL:g}"
@@ -181,42 +212,61 @@ def _check_result(info: dict, p_lammps: float, p0: float) -> None:
 
 
 def insert_random(
-    radii: np.ndarray, rng: np.random.Generator, packing_fraction: float = INSERT_PACKING_FRACTION
+    radii: np.ndarray,
+    rng: np.random.Generator,
+    packing_fraction: float | None = None,
+    dimension: int = 2,
 ):
-    """Random non-overlapping centres in a periodic square cell, largest disc first.
+    """Random non-overlapping centres in a periodic square (3D: cubic) cell, largest first.
+
+    Parameters
+    ----------
+    packing_fraction : float, optional
+        Default ``INSERT_PACKING_FRACTION[dimension]``.
+    dimension : int
+        2 (discs) or 3 (spheres).
 
     Returns
     -------
     side : float
-        Cell side ``sqrt(Σ π r² / packing_fraction)`` [m].
-    positions : ndarray (N, 2)
-        Centres in ``[0, side)²`` [m], in the order of ``radii``.
+        Cell side ``(solid_volume / packing_fraction)^(1/d)`` [m].
+    positions : ndarray (N, d)
+        Centres in ``[0, side)^d`` [m], in the order of ``radii``.
     """
-    side = float(np.sqrt(np.pi * np.sum(radii**2) / packing_fraction))
+    if packing_fraction is None:
+        packing_fraction = INSERT_PACKING_FRACTION[dimension]
+    side = _side(radii, packing_fraction, dimension)
     if 2.0 * radii.max() > 0.5 * side:
         raise InputError(
             f"{len(radii)} particles are too few for this grain size "
             f"distribution: the largest grain spans over half the cell"
         )
-    grid = _BinGrid(side, 2.0 * float(radii.max()))
-    positions = np.zeros((len(radii), 2))
+    grid = _BinGrid(side, 2.0 * float(radii.max()), dimension)
+    positions = np.zeros((len(radii), dimension))
     for k in np.argsort(-radii, kind="stable"):
         positions[k] = _place_one(grid, positions, radii, k, rng)
         grid.add(k, positions[k])
     return side, positions
 
 
+def _side(radii: np.ndarray, packing_fraction: float, dimension: int) -> float:
+    """Side of the square/cubic cell holding the particles at the given solid fraction [m]."""
+    v = solid_volume(radii, dimension) / packing_fraction
+    return float(np.sqrt(v) if dimension == 2 else np.cbrt(v))
+
+
 class _BinGrid:
-    """Square bins of side >= the largest contact distance: overlaps lie in the 3x3 block."""
+    """Bins of side >= the largest contact distance: overlaps lie in the 3^d block around."""
 
-    def __init__(self, side: float, reach: float):
-        self.side = side
+    def __init__(self, side: float, reach: float, dimension: int):
+        self.side, self.dimension = side, dimension
         self.nb = max(1, int(side // reach))
-        self.bins: dict[tuple[int, int], list[int]] = {}
+        self.bins: dict[tuple[int, ...], list[int]] = {}
+        self.offsets = list(itertools.product((-1, 0, 1), repeat=dimension))
 
-    def _bin(self, x) -> tuple[int, int]:
+    def _bin(self, x) -> tuple[int, ...]:
         b = np.minimum((x / self.side * self.nb).astype(int), self.nb - 1)
-        return int(b[0]), int(b[1])
+        return tuple(int(v) for v in b)
 
     def add(self, k: int, x) -> None:
         self.bins.setdefault(self._bin(x), []).append(k)
@@ -224,11 +274,10 @@ class _BinGrid:
     def near(self, x) -> list[int]:
         if self.nb < 3:
             return [k for ks in self.bins.values() for k in ks]
-        bx, by = self._bin(x)
+        b = self._bin(x)
         out = []
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                out += self.bins.get(((bx + dx) % self.nb, (by + dy) % self.nb), [])
+        for off in self.offsets:
+            out += self.bins.get(tuple((v + o) % self.nb for v, o in zip(b, off, strict=True)), [])
         return out
 
 
@@ -236,7 +285,7 @@ def _place_one(grid, positions, radii, k, rng, max_batches=1000):
     """First of batches of INSERT_BATCH uniform trial centres that overlaps no placed disc."""
     side = grid.side
     for _ in range(max_batches):
-        for trial in rng.random((INSERT_BATCH, 2)) * side:
+        for trial in rng.random((INSERT_BATCH, grid.dimension)) * side:
             near = grid.near(trial)
             d = positions[near] - trial
             d -= side * np.round(d / side)
@@ -264,7 +313,10 @@ def compress_to_pressure(packer: _Packer, p0: float, say: Callable[[str], None])
     for step in range(1, MAX_STEPS + 1):
         p = packer.relax(tight=tight)
         phi = packer.packing_fraction()
-        say(f"step {step}: packing fraction {phi:.5f}, pressure {p:.6g} N/m (p0 {p0:.6g})")
+        say(
+            f"step {step}: packing fraction {phi:.5f}, pressure {p:.6g} "
+            f"{_unit(packer.d)} (p0 {p0:.6g})"
+        )
         if abs(p - p0) <= PRESSURE_TOL * p0:
             if tight:
                 return step
@@ -275,8 +327,8 @@ def compress_to_pressure(packer: _Packer, p0: float, say: Callable[[str], None])
             jammed.append((phi, p))
         else:
             jammed.clear()  # unjammed: earlier jammed states say nothing about the new one
-        packer.resize(_next_fraction(phi, p, p0, packer.kn, jammed, below, above))
-    raise ConvergenceError(f"no packing at p0 = {p0:.6g} N/m after {MAX_STEPS} compression steps")
+        packer.resize(_next_fraction(phi, p, p0, packer.jammed_slope, jammed, below, above))
+    raise ConvergenceError(f"no packing at p0 = {p0:.6g} after {MAX_STEPS} compression steps")
 
 
 def _update_bracket(phi, p, p0, below, above):
@@ -290,18 +342,19 @@ def _update_bracket(phi, p, p0, below, above):
     return (None if below is not None and phi <= below else below), phi
 
 
-def _next_fraction(phi, p, p0, kn, jammed, below, above) -> float:
+def _next_fraction(phi, p, p0, slope, jammed, below, above) -> float:
     """Next packing fraction: growth below jamming, secant (or linear model) above.
 
     Linear model of a jammed harmonic packing (module docstring):
-    ``dp/dφ ≈ z kn / (2π) ≈ 0.53 kn / φ`` (z ≈ 4, φ ≈ 0.84), used until two jammed
-    points exist.
+    ``dp/dφ ≈ slope / φ`` with ``slope = 0.53 kn`` in 2D (``z kn / 2π``, z ≈ 4,
+    φ ≈ 0.84) and ``0.2 kn / r_mean`` in 3D (``z kn / 6π r``, z ≈ 6, φ ≈ 0.64),
+    used until two jammed points exist.
     """
     if len(jammed) >= 2 and jammed[-1][0] != jammed[-2][0]:
         (f1, q1), (f2, q2) = jammed[-2], jammed[-1]
         new = f2 + (p0 - q2) * (f2 - f1) / (q2 - q1) if q2 != q1 else f2
     elif jammed:
-        new = phi + (p0 - p) * phi / (0.53 * kn)
+        new = phi + (p0 - p) * phi / slope
     else:
         new = phi * UNJAMMED_GROWTH
     lo = below if below is not None else phi / UNJAMMED_GROWTH
@@ -327,38 +380,58 @@ class _Packer:
 
         self._render, self._run = render_template, run_commands
         self.kn, self.radii, self.side = float(kn), radii, float(side)
+        self.d = d = positions.shape[1]
+        scale = _stiffness_scale(self.kn, radii, d)
+        self.jammed_slope = (0.53 if d == 2 else 0.2) * scale  # _next_fraction
+        self._p_floor = 1e-6 * scale
         self.lmp = open_lammps()
         self.version = int(self.lmp.version())
         r_mean = float(radii.mean())
-        self._run(
-            self.lmp, self._render("pack_setup", side=self.side, kn=self.kn, skin=0.25 * r_mean)
+        z_range = (-0.5, 0.5) if d == 2 else (0.0, self.side)
+        setup = self._render(
+            "pack_setup",
+            side=self.side,
+            kn=self.kn,
+            skin=0.25 * r_mean,
+            dimension=d,
+            zlo=z_range[0],
+            zhi=z_range[1],
         )
+        self._run(self.lmp, setup)
         n = len(radii)
         x3 = np.zeros((n, 3))
-        x3[:, :2] = positions
+        x3[:, :d] = positions
         self.lmp.create_atoms(n, list(range(1, n + 1)), [1] * n, x3.ravel().tolist())
         self.lmp.numpy.extract_atom("radius")[:n] = radii
-        # equal masses: one contact time scale for all discs, so small grains do not
-        # limit the time step of the (fictitious) relaxation dynamics
-        mass = self.MASS_DENSITY * np.pi * r_mean**2
+        # equal masses: one contact time scale for all particles, so small grains do
+        # not limit the time step of the (fictitious) relaxation dynamics
+        if d == 2:
+            mass = self.MASS_DENSITY * np.pi * r_mean**2
+        else:
+            mass = self.MASS_DENSITY * (4.0 / 3.0) * np.pi * r_mean**3
         self.lmp.numpy.extract_atom("rmass")[:n] = mass
         t_contact = float(np.sqrt(mass / self.kn))
+        if d == 2:
+            self._run(self.lmp, self._render("pack_enforce2d"))
         self._run(
             self.lmp,
             self._render(
-                "pack_integrate", timestep=0.05 * t_contact, dmax=0.01 * float(radii.min())
+                "pack_integrate",
+                timestep=self.TIMESTEP * t_contact,
+                dmax=self.DMAX * float(radii.min()),
             ),
         )
-        self._force_scale = float(radii.mean())  # times p: a typical contact force [N]
+        # times p: a typical contact force [2D: N/m = force per thickness, 3D: N]
+        self._force_scale = r_mean ** (d - 1)
 
     def relax(self, *, tight: bool) -> float:
-        """Relax at fixed cell (FIRE); return the virial pressure [N/m].
+        """Relax at fixed cell (FIRE); return the virial pressure (:meth:`pressure`).
 
         Stops when the 2-norm of the global force vector is below
-        ``tol * p * r_mean`` (``p r_mean`` ~ a mean contact force), with
+        ``tol * p * r_mean^(d-1)`` (~ a mean contact force), with
         ``tol = 0.1 RESIDUAL_TOL`` (tight) or ``LOOSE * RESIDUAL_TOL``.
         """
-        p_ref = max(self.pressure(), 1e-6 * self.kn)
+        p_ref = max(self.pressure(), self._p_floor)
         tol = RESIDUAL_TOL * (0.1 if tight else self.LOOSE)
         self._run(
             self.lmp,
@@ -371,32 +444,34 @@ class _Packer:
         return self.pressure()
 
     def pressure(self) -> float:
-        """Virial pressure (p_xx + p_yy) / 2 of the current positions [N/m]."""
+        """Virial pressure ``tr(p) / d`` of the current positions [2D: N/m, 3D: Pa]."""
         from lammps import LMP_STYLE_GLOBAL, LMP_TYPE_VECTOR
 
         self._run(self.lmp, self._render("pack_evaluate"))
         p = self.lmp.numpy.extract_compute("p", LMP_STYLE_GLOBAL, LMP_TYPE_VECTOR)
-        return float(0.5 * (p[0] + p[1]))
+        return float(np.mean(p[: self.d]))
 
     def packing_fraction(self) -> float:
-        return float(np.pi * np.sum(self.radii**2) / self.side**2)
+        return float(solid_volume(self.radii, self.d) / self.side**self.d)
 
     def resize(self, packing_fraction: float) -> None:
         """Affine isotropic resize to the given packing fraction."""
-        self.side = float(np.sqrt(np.pi * np.sum(self.radii**2) / packing_fraction))
-        self._run(self.lmp, self._render("pack_resize", side=self.side))
+        self.side = _side(self.radii, packing_fraction, self.d)
+        self._run(self.lmp, self._render(f"pack_resize_{self.d}d", side=self.side))
 
     def wrapped_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Centres wrapped into the cell (written back to LAMMPS) and the cell H [m]."""
+        d = self.d
         boxlo, boxhi = self.lmp.extract_box()[:2]
-        L = np.array(boxhi[:2]) - np.array(boxlo[:2])
+        lo = np.array(boxlo[:d])
+        L = np.array(boxhi[:d]) - lo
         n = len(self.radii)
         x = self.lmp.numpy.extract_atom("x")[:n]
         ids = self.lmp.numpy.extract_atom("id")[:n]
         order = np.argsort(ids)
-        X = np.mod(x[order, :2] - np.array(boxlo[:2]), L)
+        X = np.mod(x[order, :d] - lo, L)
         X[X >= L] = 0.0
-        x[order, :2] = X + np.array(boxlo[:2])
+        x[order, :d] = X + lo
         return X, np.diag(L)
 
     def close(self) -> None:
@@ -425,7 +500,7 @@ def analyse_packing(rve: RVE, *, load_bearing: float = 1e-6) -> dict:
     Returns
     -------
     dict
-        ``pressure`` = -tr P(I) / d with P from THEORY (9) (native engine) [N/m];
+        ``pressure`` = -tr P(I) / d with P from THEORY (9) (native engine) [2D: N/m, 3D: Pa];
         ``contacts`` (THEORY (4), ε >= 0); ``residual`` = max_i |Σ_c f| / mean_c |f_c|
         (force balance of every particle, self-image contacts cancel);
         ``rattler_mask`` (N,) bool: particles left with fewer than d + 1

@@ -19,6 +19,7 @@ from rve_gen.packing import (
     rattler_mask,
     save_generated,
 )
+from rve_gen.psd import SieveCurve
 
 N = 60
 
@@ -129,7 +130,7 @@ def test_rattlers_are_removed_iteratively():
         ({"n_particles": 10, "seed": 0, "p0": -1.0}, "p0"),
         ({"n_particles": 10, "seed": 0, "p0": 1e7}, "p0"),
         ({"n_particles": 10, "seed": 0, "kn": 0.0}, "kn"),
-        ({"n_particles": 10, "seed": 0, "dimension": 3}, "2D"),
+        ({"n_particles": 10, "seed": 0, "dimension": 4}, "dimension must be 2"),
     ],
 )
 def test_bad_arguments_are_one_line_input_errors(kwargs, words):
@@ -146,4 +147,21 @@ def test_insertion_does_not_overlap():
     d -= side * np.round(d / side)
     dist = np.linalg.norm(d, axis=2) + np.diag(np.full(200, np.inf))
     assert np.all(dist > r[:, None] + r[None, :])
-    assert np.pi * np.sum(r * r) / side**2 == pytest.approx(packing.INSERT_PACKING_FRACTION)
+    assert np.pi * np.sum(r * r) / side**2 == pytest.approx(packing.INSERT_PACKING_FRACTION[2])
+
+
+@pytest.mark.lammps
+def test_three_dimensional_sphere_packing_is_jammed_and_consistent():
+    # a narrow curve lets a small cell hold the grains (keeps the test fast)
+    narrow = SieveCurve("narrow", [0.3, 0.425], [0.0, 100.0])
+    rve = generate_rve(40, seed=5, dimension=3, psd=narrow)
+    meta = rve.metadata
+    assert rve.dimension == 3 and rve.cell.shape == (3, 3)
+    assert meta["p0"] == pytest.approx(packing.P0_OVER_KN * rve.kn / rve.radii.mean())
+    info = analyse_packing(rve)
+    assert abs(info["pressure"] - meta["p0"]) <= PRESSURE_TOL * meta["p0"]
+    assert info["pressure"] == pytest.approx(meta["pressure_lammps"], rel=1e-9, abs=0.0)
+    assert info["residual"] <= RESIDUAL_TOL
+    assert info["coordination_number"] >= 4.0  # d + 1; isostatic is 2d = 6
+    frac = np.linalg.solve(rve.cell, rve.positions.T).T
+    assert np.all((frac >= 0.0) & (frac < 1.0))

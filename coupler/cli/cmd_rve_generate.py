@@ -41,6 +41,13 @@ def register(groups) -> None:
         help="sieve curve: lines 'aperture_mm,passing_percent' "
         "(default: built-in ASTM C778 graded quartz sand)",
     )
+    p.add_argument(
+        "--dimension",
+        type=int,
+        choices=(2, 3),
+        default=2,
+        help="2: discs (the paper's case, default); 3: spheres in a cubic cell",
+    )
     p.add_argument("-o", "--output", required=True, metavar="RVE.h5", help="output file")
     p.set_defaults(run=run)
 
@@ -62,6 +69,7 @@ def run(args) -> int:
         p0=args.p0,
         psd=psd,
         kn=DEFAULT_KN if args.kn is None else args.kn,
+        dimension=args.dimension,
         progress=lambda msg: print(msg, file=sys.stderr, flush=True),
     )
     path = save_generated(rve, args.output)
