@@ -133,13 +133,7 @@ def generate_rve(
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
     radii = sample_radii(psd, n_particles, rng, dimension)
-    p0 = default_p0(kn, dimension, float(radii.mean())) if p0 is None else float(p0)
-    p_max = 0.1 * _stiffness_scale(kn, radii, dimension)
-    if not p0 < p_max:
-        raise InputError(
-            f"p0 = {p0:.6g} is too large for kn = {kn:.6g}: keep it below "
-            f"{p_max:.4g} (overlaps of ~20 % of the radius)"
-        )
+    p0 = _resolve_p0(p0, kn, radii, dimension)
     side, positions = insert_random(radii, rng, dimension=dimension)
     say(f"inserted {n_particles} particles in a {side * 1e3:.4g} mm cell")
     with _Packer(radii, positions, side, kn) as packer:
@@ -196,6 +190,18 @@ def _check_arguments(n, seed, p0, kn, dimension) -> None:
         raise InputError(f"kn must be a positive finite number, got {kn!r}")
     if p0 is not None and not (np.isfinite(p0) and p0 > 0):
         raise InputError(f"p0 must be a positive finite number, got {p0!r}")
+
+
+def _resolve_p0(p0, kn: float, radii: np.ndarray, dimension: int) -> float:
+    """The default p0 if none is given; refuse one that would overlap grains by ~20 %."""
+    p0 = default_p0(kn, dimension, float(radii.mean())) if p0 is None else float(p0)
+    p_max = 0.1 * _stiffness_scale(kn, radii, dimension)
+    if not p0 < p_max:
+        raise InputError(
+            f"p0 = {p0:.6g} is too large for kn = {kn:.6g}: keep it below "
+            f"{p_max:.4g} (overlaps of ~20 % of the radius)"
+        )
+    return p0
 
 
 def _check_result(info: dict, p_lammps: float, p0: float) -> None:
