@@ -53,6 +53,7 @@ def _cached(path: Path, n: int, seed: int) -> RVE | None:
         m.get("generator") == "rve_gen.packing"
         and m.get("seed") == seed
         and rve.n_particles == n
+        and rve.dimension == 2
         and m.get("psd_name") == QUARTZ_SAND.name
         and np.array_equal(m.get("psd_passing_percent"), QUARTZ_SAND.passing_percent)
         and rve.kn == DEFAULT_KN
