@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 import time
 
@@ -25,14 +26,14 @@ from workflows.slope import run_slope
 PHASES = ("micro", "assembly", "solve", "crosscheck", "output")
 
 
-def bench(engine: str, rve: str, steps: int) -> dict:
+def bench(engine: str, rve: str, steps: int, progress=None) -> dict:
     """One full run; returns the timings, iteration counts and final footing motion."""
     scene = load_scene(
         None, {"material.rve": rve, "loading.footing_steps": steps, "solver.engine": engine}
     )
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        run = run_slope(scene, out_dir=out, progress=lambda line: None)
+        run = run_slope(scene, out_dir=out, progress=progress or (lambda line: None))
         wall = time.perf_counter() - t0
     iterations = sum(len(s.energy_norm) for s in run.steps)
     row = {k: run.timings.get(k, 0.0) for k in PHASES}
@@ -52,8 +53,10 @@ def main(argv=None) -> None:
     p.add_argument("--rve", default="default")
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--json", default=None, help="also write the rows to this file")
+    p.add_argument("--progress", action="store_true", help="progress lines on stderr")
     args = p.parse_args(argv)
-    rows = [bench(e, args.rve, args.steps) for e in args.engines]
+    progress = (lambda line: print(line, file=sys.stderr, flush=True)) if args.progress else None
+    rows = [bench(e, args.rve, args.steps, progress) for e in args.engines]
     print("| engine | micro | assembly | solve | cross-check | output | total [s] | iterations |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:

@@ -6,6 +6,16 @@ Use :func:`make_engine` to get one; every engine implements
 
 from __future__ import annotations
 
+import os
+
+# numba's OpenMP workers (native engine) busy-wait after each parallel region;
+# in a process that also runs LAMMPS (the slope driver cross-checks every load
+# step with the other engine) they starved LAMMPS of the CPU: 8 Gauss points
+# took 0.2-1.3 s instead of 15 ms on 2 cores.  Passive waiting removes that and
+# costs the native kernel nothing measurable.  It must be set before an OpenMP
+# runtime loads, hence here, before either engine module is imported.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from coupler.errors import InputError
 from coupler.micro.engine import ContactSet, MicroEngine, MicroResponse
 from coupler.rve import RVE
