@@ -100,13 +100,14 @@ def _step_data(system: MacroSystem, index: int, res: IncrementResult, wall: floa
     )
 
 
-def _progress_line(step: StepData, n_steps: int) -> str:
+def _progress_line(step: StepData, n_steps: int, damped: int) -> str:
     F = step.F.reshape(-1, 2, 2)
     ux, uy, th = step.footing_motion
     xc = "-" if step.crosscheck_deviation is None else f"{step.crosscheck_deviation:.1e}"
     return (
         f"step {step.index:2d}/{n_steps}  load {step.load_factor:5.3f}  "
         f"it {len(step.energy_norm):2d}  e {step.energy_norm[-1]:.1e}  cuts {step.cuts}  "
+        f"damped {damped}  "
         f"footing u=({ux:+.3f}, {uy:+.3f}) m theta={np.degrees(th):+.2f} deg  "
         f"sigma_min {smallest_singular_value(F).min():.3f}  "
         f"open {int(np.sum(step.contacts == 0))}  xcheck {xc}  {step.wall_time:.1f} s"
@@ -133,7 +134,7 @@ def solve_steps(system: MacroSystem, scene: Scene, other, progress, run: SlopeRu
             )
         step.wall_time = time.perf_counter() - t0
         run.steps.append(step)
-        progress(_progress_line(step, n))
+        progress(_progress_line(step, n, sum(a < 1.0 for a in res.alphas)))
 
 
 def _new_run(scene: Scene, sm: SlopeMesh, system: MacroSystem, name: str) -> SlopeRun:
