@@ -137,3 +137,15 @@ def test_one_batched_engine_call_per_newton_iteration():
     assert all(r.alphas == [1.0] * (len(r.energy_norm) - 1) for r in results)
     n_gauss = 4 * len(system.gg.cells)
     assert engine.batches == [(n_gauss, True)] * (iterations + 1)  # + the reference state
+
+
+def test_macro_solver_never_imports_lammps():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, coupler.macro.slope, coupler.macro.newton; "
+        "sys.exit(any(m == 'lammps' or m.startswith(('lammps.', 'coupler.micro.lammps'))"
+        " for m in sys.modules))"
+    )
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
