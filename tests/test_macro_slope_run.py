@@ -107,3 +107,24 @@ def test_both_engines_give_the_same_slope(tmp_path):
         assert np.allclose(a.footing_motion, b.footing_motion, rtol=1e-9, atol=1e-12)
         assert len(a.energy_norm) == len(b.energy_norm)
         assert a.crosscheck_deviation < 1e-10 and b.crosscheck_deviation < 1e-10
+
+
+def test_crosscheck_deviation_measures_the_relative_difference_of_P():
+    from macro_small import native_engine
+
+    from coupler.micro.engine import MicroResponse
+    from workflows.slope import crosscheck_deviation
+
+    engine = native_engine()
+
+    class Off:  # the same law, P scaled by 1 + 1e-3
+        def evaluate(self, F, *, tangent=True):
+            r = engine.evaluate(F, tangent=False)
+            return MicroResponse(r.energy, r.first_piola * (1 + 1e-3), None, r.contacts)
+
+    rng = np.random.default_rng(5)
+    F = np.eye(2) + 0.01 * rng.standard_normal((10, 4, 2, 2))
+    P = engine.evaluate(F.reshape(-1, 2, 2), tangent=False).first_piola.reshape(F.shape)
+    assert crosscheck_deviation(engine, F, P, sample=6, seed=1) < 1e-14
+    dev = crosscheck_deviation(Off(), F, P, sample=6, seed=1)
+    assert 0.5e-3 < dev <= 1.0001e-3
