@@ -10,7 +10,7 @@ import functools
 import re
 from importlib import resources
 
-from coupler.errors import InputError, LammpsError
+from coupler.errors import LammpsError
 
 _PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
 
@@ -37,20 +37,10 @@ def render_template(name: str, **params) -> str:
     """Text of ``lammps_inputs/<name>.lmp`` with every ``{{key}}`` replaced.
 
     Floats are written with ``repr`` (round-trip exact).  A missing or unused
-    parameter is an error, so templates and callers cannot drift apart.
+    parameter is a programming error (``ValueError``), so templates and callers
+    cannot drift apart.
     """
-    text = resources.files("lammps_inputs").joinpath(f"{name}.lmp").read_text()
-    needed = set(_PLACEHOLDER.findall(text))
-    missing = needed - params.keys()
-    unused = params.keys() - needed
-    if missing or unused:
-        raise InputError(f"template {name}.lmp: missing {sorted(missing)}, unused {sorted(unused)}")
-
-    def sub(m):
-        v = params[m.group(1)]
-        return repr(float(v)) if isinstance(v, float) else str(v)
-
-    return _PLACEHOLDER.sub(sub, text)
+    return load_template(name).render(**params)
 
 
 def run_commands(lmp, text: str) -> None:
@@ -110,7 +100,7 @@ class Template:
         if keys != self.placeholders:
             missing = sorted(self.placeholders - keys)
             unused = sorted(keys - self.placeholders)
-            raise InputError(f"template {self.name}.lmp: missing {missing}, unused {unused}")
+            raise ValueError(f"template {self.name}.lmp: missing {missing}, unused {unused}")
         return {k: repr(float(v)) if isinstance(v, float) else str(v) for k, v in params.items()}
 
     def render(self, **params) -> str:

@@ -94,3 +94,17 @@ def test_bad_file_exits_2_with_one_line(tmp_path):
 def test_unknown_engine_and_missing_F_exit_2():
     assert run_cli("rve", "eval", EXAMPLE, "--F", "1,0,0,1", "--engine", "x").returncode == 2
     assert run_cli("rve", "eval", EXAMPLE).returncode == 2
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["rve", "generate", "--particles", "10", "--seed", "1", "-o", "/proc/no/x.h5"],
+        ["rve", "sets", "--out", "/proc/no"],
+        ["slope", "--engine", "native", "--out", "/proc/no"],
+    ],
+)
+def test_unwritable_output_fails_at_once_with_one_line_exit_2(args):
+    res = run_cli(*args)
+    assert res.returncode == 2 and not res.stdout
+    assert res.stderr.count("\n") == 1 and "/proc/no" in res.stderr

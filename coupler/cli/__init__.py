@@ -50,6 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         sys.stderr.write(f"twoscale: error: {exc}\n")
         return 2
+    except OSError as exc:  # an output path that cannot be written, a full disk, ...
+        where = f"{exc.filename}: " if exc.filename else ""
+        sys.stderr.write(f"twoscale: error: {where}{exc.strerror or exc}\n")
+        return 2
     except TwoscaleError as exc:
         sys.stderr.write(f"twoscale: failed: {exc}\n")
         return 1

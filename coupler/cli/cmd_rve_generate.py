@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import sys
 
-from coupler.cli.common import print_json
+from coupler.cli.common import print_json, writable_file
 from coupler.errors import InputError
 
 
@@ -62,6 +62,7 @@ def run(args) -> int:
             raise InputError(f"--{name} must be a positive finite number, got {v}")
     if not args.output.endswith((".h5", ".hdf5")):
         raise InputError(f"-o {args.output}: the RVE file must end in .h5 or .hdf5")
+    writable_file(args.output)
     psd = load_sieve_curve(args.psd) if args.psd else None
     rve = generate_rve(
         args.particles,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from coupler.cli.common import print_json
+from coupler.cli.common import print_json, writable_dir
 
 
 def register(groups) -> None:
@@ -45,6 +45,7 @@ def run(args) -> int:
         raise InputError(f"--sizes must be comma-separated integers, got {args.sizes!r}") from None
     if any(n < 2 for n in sizes) or args.per_size < 1:
         raise InputError("--sizes must be >= 2 particles each and --per-size >= 1")
+    writable_dir(args.out)
     summary = build_paper_sets(
         args.out,
         sizes=sizes,

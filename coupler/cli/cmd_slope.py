@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from coupler.cli.common import writable_dir
 from coupler.micro import ENGINES
 
 
@@ -55,6 +56,8 @@ def run(args) -> int:
     if args.rve is not None:
         overrides["material.rve"] = args.rve
     scene = load_scene(args.scene, overrides)
+    if args.out is not None:
+        writable_dir(args.out)
     run_ = run_slope(scene, out_dir=args.out, progress=lambda line: print(line, flush=True))
     t = run_.timings
     print("timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()), flush=True)

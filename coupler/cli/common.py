@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -45,3 +47,29 @@ def read_rve_argument(path: str) -> RVE:
 
 def print_json(obj) -> None:
     print(json.dumps(obj))
+
+
+def writable_dir(path: str) -> Path:
+    """Create the output folder ``path`` now, so a bad path fails before any work."""
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out {path}: cannot create the folder ({exc.strerror})") from None
+    if not os.access(p, os.W_OK):
+        raise InputError(f"--out {path}: folder is not writable")
+    return p
+
+
+def writable_file(path: str, flag: str = "-o") -> Path:
+    """Check that the output file ``path`` can be written (its folder is made if missing)."""
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{flag} {path}: is a folder, not a file")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{flag} {path}: cannot create its folder ({exc.strerror})") from None
+    if not os.access(p.parent, os.W_OK):
+        raise InputError(f"{flag} {path}: folder is not writable")
+    return p
