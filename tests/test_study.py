@@ -48,7 +48,7 @@ def _count_calls(task: Task, calls: list) -> TaskResult:
 
 
 def test_load_paths_span_the_documented_range():
-    for name, end in (("compression_11", 0.9), ("compression_22", 0.9)):
+    for name, end in (("compression_11", 0.8), ("compression_22", 0.8)):
         x, F = study.LOAD_CASES[name].path(10)
         i = study.LOAD_CASES[name].component[0]
         assert x[0] == 1.0 and x[-1] == pytest.approx(end) and len(x) == 11
@@ -58,7 +58,7 @@ def test_load_paths_span_the_documented_range():
     for name, (i, J) in (("shear_12", (0, 1)), ("shear_21", (1, 0))):
         x, F = study.LOAD_CASES[name].path(10)
         expected = np.eye(2)
-        expected[i, J] = 0.1
+        expected[i, J] = 0.2
         np.testing.assert_allclose(F[-1], expected)
         np.testing.assert_allclose(np.linalg.det(F), 1.0)  # simple shear is isochoric
 

@@ -14,19 +14,21 @@ The paper's text gives no range.  Adopted here, each in ``n`` equal
 increments (default 50):
 
 * ``compression_11`` / ``compression_22``: ``F11`` (``F22``) from 1 down
-  to 0.90, the other components those of I: uniaxial (laterally confined)
-  compression to 10 % nominal strain;
-* ``shear_12`` / ``shear_21``: ``F12`` (``F21``) = gamma from 0 to 0.10:
-  simple shear to gamma = 0.1 (principal stretches 1 +- 0.05).
+  to 0.80, the other components those of I: uniaxial (laterally confined)
+  compression to 20 % nominal strain;
+* ``shear_12`` / ``shear_21``: ``F12`` (``F21``) = gamma from 0 to 0.20:
+  simple shear to gamma = 0.2 (principal stretches about 1 +- 0.1).
 
-Why 10 %: the Gauss points of the slope benchmark stay within a few
-per cent strain, so the range covers them with margin; and under the
-affine (Taylor) map the overlaps grow linearly with the strain, so at 10 %
-the largest overlaps are already about 5-10 % of a radius, the end of
-the small-overlap regime in which a linear (harmonic) contact spring is a
-fair model of a grain contact.  Compression and shear reach the same
-largest principal strain magnitude (0.10 vs 0.05 +- second order), so the
-two figures compare like with like.
+Why 0.2: in the slope benchmark (700-disc RVE, last load step) the largest
+component of ``F - I`` at a Gauss point has median 0.05 and 99th
+percentile 0.18 over the 1520 Gauss points; a driven component up to 0.2
+covers all but the few points under the footing edge.  Both kinds of
+case drive one component of ``F - I`` to the same 0.2.  Under the affine
+(Taylor) map, overlaps grow linearly with the strain: at 20 % a contact
+along the loading direction overlaps by 20 % of its radius sum, far
+beyond the small overlaps of a real grain contact; that is a limit of the
+Taylor model (no particle relaxation) which these curves show, not a
+reason to stop short of the strains the macro solver asks for.
 
 Signs: the Cauchy stress is tension-positive; compression gives sigma < 0.
 Units: 2D, per unit thickness: sigma in Pa (= N/m^2).
@@ -105,10 +107,10 @@ class LoadCase:
 LOAD_CASES = {
     c.name: c
     for c in (
-        LoadCase("compression_11", "uniaxial compression in 11", (0, 0), 1.0, 0.90),
-        LoadCase("compression_22", "uniaxial compression in 22", (1, 1), 1.0, 0.90),
-        LoadCase("shear_12", "simple shear in 12", (0, 1), 0.0, 0.10),
-        LoadCase("shear_21", "simple shear in 21", (1, 0), 0.0, 0.10),
+        LoadCase("compression_11", "uniaxial compression in 11", (0, 0), 1.0, 0.80),
+        LoadCase("compression_22", "uniaxial compression in 22", (1, 1), 1.0, 0.80),
+        LoadCase("shear_12", "simple shear in 12", (0, 1), 0.0, 0.20),
+        LoadCase("shear_21", "simple shear in 21", (1, 0), 0.0, 0.20),
     )
 }
 FIGURES = {

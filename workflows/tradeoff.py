@@ -8,7 +8,7 @@ job-array runner (:mod:`workflows.tasks`):
    (``rve_gen.packing.generate_rve``) or, where that is not installed, the
    quick ``rve_gen.jammed.jammed_packing`` (recorded as ``generator``);
 2. evaluates it at a fixed strain: uniaxial compression ``F11 = 0.95``
-   (the middle of the study's range) for sigma11, sigma22 and the tangent
+   (about the median Gauss-point strain of the slope) for sigma11, sigma22 and the tangent
    moduli A1111, A2222, A1122, A1212 (THEORY (10), A[i,J,k,L] = dP_iJ/dF_kL),
    and simple shear ``F12 = 0.05`` for sigma12;
 3. times one Gauss point with each engine (stress only, stress + tangent;

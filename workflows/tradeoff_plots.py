@@ -118,7 +118,7 @@ def _trade_panel(ax, rows):
         title="(c) accuracy bought per Gauss-point cost",
     )
     _plain_log_ticks(ax)
-    ax.legend(fontsize=7, loc="center")
+    ax.legend(fontsize=7, loc="upper right")
 
 
 def _fd_panel(ax, rows, out_dir, finished):

@@ -28,7 +28,7 @@ def register(groups) -> None:
     p = groups["rve"].add_parser(
         "study", help="compression/shear study of the RVE sets (Figs. 4-5); job-array tasks"
     )
-    p.add_argument("--out", default="rve_study", help="output folder (default: rve_study)")
+    p.add_argument("--out", default="out/rve_study", help="output folder (default: out/rve_study)")
     p.add_argument(
         "--sets",
         default=None,
