@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from coupler.atomic import write_text
 from coupler.errors import InputError
 from coupler.rve import RVE, _validate
 from coupler.tensors import qr_positive
@@ -53,12 +53,7 @@ def write_lammps_data(rve: RVE, path: str | os.PathLike) -> Path:
     for k in range(rve.n_particles):
         x = X[k] + [0.0] * (3 - d)
         lines.append(f"{k + 1} 1 {diam[k]!r} 1.0 {x[0]!r} {x[1]!r} {x[2]!r}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    with os.fdopen(fd, "w") as f:
-        f.write("\n".join(lines) + "\n")
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
-    return path
+    return write_text(path, "\n".join(lines) + "\n")
 
 
 _HEADER = {

@@ -19,7 +19,6 @@ band are kept as they are (the physics is periodic either way).
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -203,24 +202,17 @@ def save_rve(rve: RVE, path: str | os.PathLike) -> Path:
     """
     import h5py
 
+    from coupler.atomic import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        # track_order and fixed timestamps off: identical inputs give identical bytes
-        with h5py.File(tmp, "w", track_order=True) as f:
-            for name in ("positions", "radii", "cell"):
-                f.create_dataset(name, data=getattr(rve, name), track_times=False)
-            f.attrs["kn"] = rve.kn
-            f.attrs["dimension"] = rve.dimension
-            for k, v in rve.metadata.items():
-                f.attrs[k] = v
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    # track_order and fixed timestamps off: identical inputs give identical bytes
+    with atomic_path(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+        for name in ("positions", "radii", "cell"):
+            f.create_dataset(name, data=getattr(rve, name), track_times=False)
+        f.attrs["kn"] = rve.kn
+        f.attrs["dimension"] = rve.dimension
+        for k, v in rve.metadata.items():
+            f.attrs[k] = v
     return path
 
 

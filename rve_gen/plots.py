@@ -7,11 +7,11 @@ written atomically (temporary file, then rename).
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from coupler import atomic
 from coupler.rve import RVE
 from rve_gen.fabric import ANGLES_DEG, density
 from rve_gen.psd import SieveCurve, sample_passing
@@ -31,19 +31,7 @@ def _pyplot():
 
 def save_figure(fig, path: str | os.PathLike, dpi: int = 200) -> Path:
     """Write a figure atomically (PNG unless the suffix says otherwise)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight", metadata={"Software": None})
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    _pyplot().close(fig)
-    return path
+    return atomic.save_figure(fig, path, dpi=dpi, metadata={"Software": None})
 
 
 def plot_sieve_curve(curve: SieveCurve, samples: dict[str, np.ndarray], path) -> Path:

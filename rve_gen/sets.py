@@ -13,14 +13,13 @@ becomes the default RVE of the macro runs (:func:`install_default_rve`).
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from coupler.atomic import write_json
 from coupler.errors import InputError
 from coupler.rve import RVE, default_rve_path, load_rve, save_rve
 from rve_gen.fabric import anisotropy, nonuniformity, nonuniformity_per_angle, rve_normals
@@ -115,7 +114,7 @@ def build_paper_sets(
         "default_rve": default["file"],
         "figures": [fig2.name, fig3.name],
     }
-    _write_json(summary, out / "sets.json")
+    write_json(out / "sets.json", summary)
     return summary
 
 
@@ -163,15 +162,6 @@ def _one_rve(out: Path, n: int, k: int, say) -> tuple[dict, dict]:
         "nonuniformity": rec["nonuniformity"],
     }
     return rec, entry
-
-
-def _write_json(obj, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2)
-        f.write("\n")
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
 
 
 def install_default_rve(sets_dir, target=None) -> Path:

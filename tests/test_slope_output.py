@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from slope_output_fixture import AREA, GAUSS, engine_factory, small_run
 
+from coupler.atomic import atomic_path, write_text
 from coupler.errors import InputError
 from workflows import slope_tables
 from workflows.figures_slope import colour_limit, label_offsets, magnification
-from workflows.outfiles import atomic_path, write_text
 from workflows.rve_plot import cell_polygon, disc_copies, force_segments
 from workflows.slope_data import StepData
 from workflows.slope_fields import (

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from coupler.atomic import save_figure, write_text
 from coupler.errors import InputError
 from workflows import figures_slope, slope_tables
-from workflows.outfiles import save_figure, write_text
 from workflows.slope_fields import points_of_interest, von_mises_gauss
 from workflows.slope_report import report_markdown, run_json
 from workflows.slope_results import write_results

@@ -23,7 +23,7 @@ import json
 
 import numpy as np
 
-from workflows.outfiles import atomic_path
+from coupler.atomic import atomic_path
 from workflows.slope_fields import von_mises_gauss
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workflows.outfiles import atomic_path, write_text
+from coupler.atomic import atomic_path, write_text
 from workflows.slope_fields import cauchy, gauss_displacement, von_mises_gauss
 
 HEAVY = "slope.h5"
