@@ -20,30 +20,10 @@ import json
 import time
 
 import numpy as np
+from bench_micro import make_rve, slope_like_batch
 
 from coupler.micro import make_engine
 from coupler.micro.lammps_kernels import place_affine_at
-
-
-def make_rve(n: int):
-    """The 700-particle generator RVE when available, else a jammed packing."""
-    try:
-        from rve_gen.packing import generate_rve
-    except ImportError:
-        from rve_gen.jammed import jammed_packing
-
-        return jammed_packing(n, seed=1, kn=2.8e7, side=np.sqrt(n) * 1e-3)
-    return generate_rve(n, seed=1)
-
-
-def slope_like_batch(m: int, seed: int = 0) -> np.ndarray:
-    """F = R (I + G), G ~ N(0, 0.02^2), rotations up to 5 degrees (as bench_micro.py)."""
-    rng = np.random.default_rng(seed)
-    F = np.eye(2) + 0.02 * rng.standard_normal((m, 2, 2))
-    th = np.radians(rng.uniform(-5, 5, m))
-    c, s = np.cos(th), np.sin(th)
-    R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-    return np.einsum("mij,mjk->mik", R, F)
 
 
 def bare_loop(engine, F):
@@ -86,14 +66,9 @@ def best_of(fns: dict, trials: int) -> dict:
     return best
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--particles", type=int, default=700)
-    p.add_argument("--batch", type=int, default=40)
-    p.add_argument("--trials", type=int, default=15)
-    a = p.parse_args(argv)
-    rve = make_rve(a.particles)
-    F = slope_like_batch(a.batch)
+def overhead_row(rve, batch: int = 40, trials: int = 15) -> dict:
+    """The ``overhead_ratio`` row for one RVE (module docstring)."""
+    F = slope_like_batch(batch)
     with make_engine("lammps", rve) as lmp_engine, make_engine("native", rve) as native:
         t = best_of(
             {
@@ -102,25 +77,30 @@ def main(argv=None):
                 "stress": lambda: lmp_engine.evaluate(F, tangent=False),
                 "native": lambda: native.evaluate(F, tangent=True),
             },
-            a.trials,
+            trials,
         )
-    per = {k: 1e6 * v / a.batch for k, v in t.items()}
-    print(
-        json.dumps(
-            {
-                "engine": "lammps",
-                "particles": rve.n_particles,
-                "batch": a.batch,
-                "overhead_ratio": per["tangent"] / per["bare"],
-                "overhead_ratio_stress": per["stress"] / per["bare"],
-                "us_per_eval_bare": per["bare"],
-                "us_per_eval_tangent": per["tangent"],
-                "us_per_eval_stress": per["stress"],
-                "us_per_eval_native": per["native"],
-                "native_speedup": per["tangent"] / per["native"],
-            }
-        )
-    )
+    per = {k: 1e6 * v / batch for k, v in t.items()}
+    return {
+        "engine": "lammps",
+        "particles": rve.n_particles,
+        "batch": batch,
+        "overhead_ratio": per["tangent"] / per["bare"],
+        "overhead_ratio_stress": per["stress"] / per["bare"],
+        "us_per_eval_bare": per["bare"],
+        "us_per_eval_tangent": per["tangent"],
+        "us_per_eval_stress": per["stress"],
+        "us_per_eval_native": per["native"],
+        "native_speedup": per["tangent"] / per["native"],
+    }
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--particles", type=int, default=700)
+    p.add_argument("--batch", type=int, default=40)
+    p.add_argument("--trials", type=int, default=15)
+    a = p.parse_args(argv)
+    print(json.dumps(overhead_row(make_rve(a.particles), a.batch, a.trials)))
 
 
 if __name__ == "__main__":

@@ -5,7 +5,10 @@
 
 Keys: engine, dimension, particles, batch, us_per_gp_stress, us_per_gp_tangent
 (microseconds per Gauss point, best of ``--repeats``), plus candidates (the
-native engine's candidate-list length) and contacts_per_particle.
+native engine's candidate-list length) and contacts_per_particle.  With the
+LAMMPS engine, each size also gets the ``overhead_ratio`` row of
+``bench_lammps.py`` (engine time per evaluation over a bare loop of the same
+LAMMPS commands, same run) and the native/LAMMPS speed ratio.
 
 RVEs: the LAMMPS generator (``rve_gen.packing.generate_rve``) when it is
 available, else the jammed packings of ``rve_gen.jammed``; both give dense
@@ -65,7 +68,7 @@ def bench(engine_name, rve, batch, repeats):
     with make_engine(engine_name, rve) as engine:
         t_s = best_time(lambda: engine.evaluate(F, tangent=False), repeats)
         t_a = best_time(lambda: engine.evaluate(F, tangent=True), repeats)
-        res = engine.evaluate(F[:1], tangent=False)
+        res = engine.evaluate(np.eye(rve.dimension), tangent=False)  # contacts at F = I
         row = {
             "engine": engine_name,
             "dimension": rve.dimension,
@@ -95,6 +98,10 @@ def main(argv=None):
             for batch in (int(b) for b in a.batches.split(",")):
                 reps = a.repeats if engine == "native" or batch == 1 else max(1, a.repeats // 5)
                 print(json.dumps(bench(engine, rve, batch, reps)), flush=True)
+            if engine == "lammps":
+                from bench_lammps import overhead_row
+
+                print(json.dumps(overhead_row(rve, batch=40, trials=a.repeats)), flush=True)
 
 
 if __name__ == "__main__":
