@@ -138,8 +138,11 @@ def run(args) -> int:
         tasks = _tasks(args, build=True)
         if args.prepare:
             print(len(tasks))
-        for k, t in enumerate(tasks if args.list_tasks else ()):
-            print(k, t.key)
+        try:
+            for k, t in enumerate(tasks if args.list_tasks else ()):
+                print(k, t.key, flush=True)
+        except BrokenPipeError:  # "| head": the reader has what it wanted
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     in_array = args.task is not None or os.environ.get("SLURM_ARRAY_TASK_ID") not in (None, "")
     tasks = _tasks(args, build=not in_array)
