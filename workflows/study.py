@@ -46,20 +46,19 @@ from pathlib import Path
 
 import numpy as np
 
+from coupler.atomic import atomic_write, write_json
 from coupler.errors import InputError
 from coupler.rve import load_rve
 from coupler.tensors import cauchy_from_first_piola
 from workflows.tasks import (
     Task,
     TaskResult,
-    atomic_write,
     read_result_h5,
     read_task_list,
     result_path,
     run_task,
     split_finished,
     versions,
-    write_json,
     write_task_list,
 )
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workflows.tasks import atomic_write
+from coupler.atomic import atomic_write
 
 STYLES = {
     "s11": ("-", r"$\sigma_{11}$"),

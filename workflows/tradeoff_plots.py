@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from workflows.tasks import atomic_write, read_result_h5, result_path
+from coupler.atomic import atomic_write
+from workflows.tasks import read_result_h5, result_path
 from workflows.tradeoff import FD_STEPS, QUANTITIES
 
 TIME_SERIES = (

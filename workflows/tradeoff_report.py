@@ -10,14 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
+from coupler.atomic import atomic_write, write_json
 from workflows.tasks import (
     Task,
-    atomic_write,
     read_result_h5,
     result_path,
     split_finished,
     versions,
-    write_json,
 )
 from workflows.tradeoff import FD_HEADLINE, FD_STEPS, QUANTITIES
 
