@@ -75,6 +75,15 @@ def command_lines(text: str) -> list[str]:
     return out
 
 
+def _format_pattern(command: str) -> str:
+    """``command`` as a ``str.format`` pattern: literal braces escaped, ``{{key}}`` -> ``{key}``."""
+    parts = _PLACEHOLDER.split(command)  # literal, key, literal, key, ..., literal
+    return "".join(
+        "{" + p + "}" if k % 2 else p.replace("{", "{{").replace("}", "}}")
+        for k, p in enumerate(parts)
+    )
+
+
 @functools.cache
 def load_template(name: str) -> Template:
     """The parsed template ``lammps_inputs/<name>.lmp`` (read once per process)."""
@@ -94,6 +103,7 @@ class Template:
         self.text = text
         self.placeholders = frozenset(_PLACEHOLDER.findall(text))
         self._commands = command_lines(text)
+        self._formats = [_format_pattern(c) for c in self._commands]
 
     def _values(self, params) -> dict:
         keys = params.keys()
@@ -111,5 +121,4 @@ class Template:
     def render_commands(self, **params) -> list[str]:
         """The rendered commands (as :func:`command_lines` of :meth:`render`)."""
         values = self._values(params)
-        sub = _PLACEHOLDER.sub
-        return [sub(lambda m: values[m.group(1)], c) for c in self._commands]
+        return [f.format_map(values) for f in self._formats]
