@@ -86,6 +86,13 @@ def test_crosscheck_cli_exits_nonzero_above_tolerance(capsys):
     assert "FAILED" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("tol", ["0", "-1e-10", "nan", "inf"])
+def test_crosscheck_cli_rejects_a_tolerance_that_is_not_positive_finite(capsys, tol):
+    assert main(["rve", "crosscheck", str(example_rve_path()), f"--tolerance={tol}"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--tolerance must be a positive finite number" in err
+
+
 def test_eval_cli_with_lammps_engine_matches_native(capsys):
     path = str(example_rve_path())
     out = {}

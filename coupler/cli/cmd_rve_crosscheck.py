@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 from coupler.cli.common import print_json
+from coupler.errors import InputError
 from coupler.micro import make_engine
 from coupler.micro.crosscheck import crosscheck, format_table, relative_deviation
 from coupler.rve import load_rve
@@ -27,6 +30,8 @@ def register(groups) -> None:
 
 
 def run(args) -> int:
+    if not (math.isfinite(args.tolerance) and args.tolerance > 0):
+        raise InputError(f"--tolerance must be a positive finite number, got {args.tolerance}")
     rve = load_rve(args.rve)
     with make_engine("native", rve) as native, make_engine("lammps", rve) as lammps:
         rows = crosscheck(native, lammps)
