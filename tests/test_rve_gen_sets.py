@@ -105,6 +105,25 @@ def test_generate_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, words
     assert rc == 2 and words in err and err.count("\n") == 1
 
 
+def test_generate_cli_caps_the_particle_number(tmp_path, capsys, monkeypatch):
+    import rve_gen.packing
+    from coupler.cli.cmd_rve_generate import MAX_PARTICLES
+
+    class Started(Exception):
+        pass
+
+    def started(*args, **kwargs):
+        raise Started
+
+    monkeypatch.setattr(rve_gen.packing, "generate_rve", started)  # never hours of packing
+    argv = ["rve", "generate", "--seed", "0", "-o", str(tmp_path / "r.h5"), "--particles"]
+    assert main([*argv, str(MAX_PARTICLES + 1)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--particles" in err and f"<= {MAX_PARTICLES}" in err
+    with pytest.raises(Started):  # the cap itself is accepted
+        main([*argv, str(MAX_PARTICLES)])
+
+
 def test_generate_cli_rejects_a_bad_curve_naming_the_line(tmp_path, capsys):
     csv = tmp_path / "c.csv"
     csv.write_text("0.1,0\n0.3,120\n1,100\n")

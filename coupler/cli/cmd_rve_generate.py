@@ -8,12 +8,24 @@ import sys
 from coupler.cli.common import print_json, writable_file
 from coupler.errors import InputError
 
+MAX_PARTICLES = 100_000
+"""Largest ``--particles`` accepted.  Generation time grows faster than N (the FIRE
+relaxations near jamming slow down with size): ~30 s CPU at 2800 discs
+(docs/generation.md, section 5), so 1e5 is already hours; larger N is most likely a typo."""
+
 
 def register(groups) -> None:
     p = groups["rve"].add_parser(
         "generate", help="pack N discs in LAMMPS at confining pressure p0 -> RVE file (HDF5)"
     )
-    p.add_argument("--particles", type=int, required=True, metavar="N", help="number of discs")
+    p.add_argument(
+        "--particles",
+        type=int,
+        required=True,
+        metavar="N",
+        help=f"number of discs, 2..{MAX_PARTICLES} (generation time grows faster than N: "
+        f"~30 s at 2800, hours near the cap)",
+    )
     p.add_argument(
         "--seed",
         type=int,
@@ -56,6 +68,11 @@ def run(args) -> int:
     from rve_gen.packing import DEFAULT_KN, generate_rve, save_generated
     from rve_gen.psd import load_sieve_curve
 
+    if not 2 <= args.particles <= MAX_PARTICLES:
+        raise InputError(
+            f"--particles must be an integer >= 2 and <= {MAX_PARTICLES} "
+            f"(generation time grows faster than N), got {args.particles}"
+        )
     for name in ("p0", "kn"):
         v = getattr(args, name)
         if v is not None and not (math.isfinite(v) and v > 0):
