@@ -300,3 +300,74 @@ def test_cli_tradeoff_rejects_bad_sizes_and_seeds(tmp_path, capsys):
     assert main([*base, "--seeds", "1"]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 3 and all(line.startswith("twoscale: error:") for line in err)
+
+
+@pytest.mark.parametrize(
+    "flag, value", [("--sizes", "70,350"), ("--seeds", "3"), ("--generator", "jammed")]
+)
+def test_cli_tradeoff_options_without_tradeoff_are_an_error(
+    tmp_path, sets_dir, capsys, flag, value
+):
+    argv = ["rve", "study", "--out", str(tmp_path / "s"), "--sets", str(sets_dir)]
+    assert main([*argv, "--list-tasks", flag, value]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and flag in err and "--tradeoff" in err
+    assert not (tmp_path / "s").exists()
+
+
+@pytest.fixture
+def sets_builds(monkeypatch) -> list:
+    """Replace the paper's sets generator by a quick one; record where it builds."""
+    import rve_gen.sets
+
+    calls = []
+
+    def build(d, progress=None):
+        calls.append(Path(d))
+        Path(d).mkdir(parents=True, exist_ok=True)
+        save_rve(jammed_packing(SIZES[0], seed=0, kn=2.8e7), Path(d) / f"n{SIZES[0]}_0.h5")
+
+    monkeypatch.setattr(rve_gen.sets, "build_paper_sets", build)
+    return calls
+
+
+def test_cli_explicit_sets_must_exist_and_is_never_built(tmp_path, capsys, sets_builds):
+    out = tmp_path / "s"
+    typo = tmp_path / "stes"
+    assert main(["rve", "study", "--out", str(out), "--sets", str(typo), "--prepare"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--sets {typo}: no such folder" in err
+    assert "omit --sets" in err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["rve", "study", "--out", str(out), "--sets", str(empty), "--prepare"]) == 2
+    assert "no RVE files" in capsys.readouterr().err
+    assert sets_builds == [] and not typo.exists() and not any(empty.iterdir())
+
+
+def test_cli_prepare_builds_the_default_sets(tmp_path, capsys, sets_builds):
+    out = tmp_path / "s"
+    assert main(["rve", "study", "--out", str(out), "--prepare"]) == 0
+    assert sets_builds == [out / "sets"]
+    assert capsys.readouterr().out.strip() == str(len(study.LOAD_CASES))
+
+
+def test_cli_print_sbatch_is_the_packaged_script(capsys):
+    from importlib.resources import files
+
+    assert main(["rve", "study", "--print-sbatch"]) == 0
+    printed = capsys.readouterr().out
+    assert printed == (Path(__file__).parents[1] / "workflows" / "study.sbatch").read_text()
+    assert printed == files("workflows").joinpath("study.sbatch").read_text()
+    assert printed.startswith("#!/bin/bash") and "exec twoscale rve study" in printed
+
+
+def test_cli_print_sbatch_works_outside_the_source_tree(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "coupler.cli", "rve", "study", "--print-sbatch"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == (Path(__file__).parents[1] / "workflows" / "study.sbatch").read_text()

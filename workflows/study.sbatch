@@ -2,8 +2,9 @@
 # The RVE study (Figs. 4-5) as a SLURM job array: one array element per
 # (RVE file, load case) task.  Run from a prepared study folder OUT:
 #
+#   twoscale rve study --print-sbatch > study.sbatch     # this script (package data)
 #   N=$(twoscale rve study --out "$OUT" --prepare)       # sets + OUT/tasks.json, prints N
-#   jid=$(sbatch --parsable --array=0-$((N-1)) --export=ALL,OUT="$OUT" workflows/study.sbatch)
+#   jid=$(sbatch --parsable --array=0-$((N-1)) --export=ALL,OUT="$OUT" study.sbatch)
 #   sbatch --dependency=afterany:$jid --export=ALL,OUT="$OUT" \
 #          --wrap 'twoscale rve study --out "$OUT" --merge'
 #

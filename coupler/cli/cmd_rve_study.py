@@ -8,20 +8,25 @@ Modes (one per call)::
     twoscale rve study --out DIR --task K        run task K only (or $SLURM_ARRAY_TASK_ID)
     twoscale rve study --out DIR --merge         figures and data from the finished tasks
     twoscale rve study --out DIR --tradeoff      measure the speed/accuracy trade
+    twoscale rve study --print-sbatch            print the SLURM array script (package data)
 
-The RVE sets come from ``--sets DIR`` (files ``n{N}_{k}.h5``); by default
-``DIR/sets`` under ``--out``, built with the paper's sets generator when
-absent (only by the serial run and ``--prepare``: array tasks never build).
+The RVE sets come from ``--sets DIR`` (files ``n{N}_{k}.h5``), which must
+exist and is never written to; by default ``DIR/sets`` under ``--out``,
+built with the paper's sets generator when absent (only by the serial run
+and ``--prepare``: array tasks never build).
 """
 
 from __future__ import annotations
 
 import os
 import sys
+from importlib.resources import files
 from pathlib import Path
 
 from coupler.cli.common import add_engine_argument
 from coupler.errors import InputError
+
+TRADEOFF_ONLY = ("sizes", "seeds", "generator")  # options that only --tradeoff reads
 
 
 def register(groups) -> None:
@@ -32,7 +37,7 @@ def register(groups) -> None:
     p.add_argument(
         "--sets",
         default=None,
-        help="folder of RVE files n<N>_<k>.h5 (default: OUT/sets, built if absent)",
+        help="existing folder of RVE files n<N>_<k>.h5 (default: OUT/sets, built if absent)",
     )
     add_engine_argument(p)
     p.add_argument(
@@ -61,16 +66,21 @@ def register(groups) -> None:
         help="measure stress/tangent spread vs cost for sizes 70..2800 "
         "(times the native engine, and LAMMPS where installed; --engine is ignored)",
     )
+    mode.add_argument(
+        "--print-sbatch",
+        action="store_true",
+        help="print the SLURM job-array script (workflows/study.sbatch) to stdout",
+    )
     p.add_argument(
         "--sizes",
         default=None,
         help="--tradeoff: comma-separated RVE sizes (default: 70,350,700,1400,2800)",
     )
-    p.add_argument("--seeds", type=int, default=5, help="--tradeoff: RVEs per size (default: 5)")
+    p.add_argument("--seeds", type=int, default=None, help="--tradeoff: RVEs per size (default: 5)")
     p.add_argument(
         "--generator",
         choices=("auto", "lammps", "jammed"),
-        default="auto",
+        default=None,
         help="--tradeoff: RVE generator (default: auto = LAMMPS where installed)",
     )
     p.set_defaults(run=run)
@@ -97,6 +107,18 @@ def _ensure_sets(sets_dir: Path) -> None:
     build_paper_sets(sets_dir, progress=lambda *a: print(*a, file=sys.stderr, flush=True))
 
 
+def _sbatch_script() -> str:
+    """The text of the SLURM array script ``workflows/study.sbatch`` (package data)."""
+    try:
+        return files("workflows").joinpath("study.sbatch").read_text()
+    except NotADirectoryError:
+        # an editable install made when workflows/ had no __init__.py maps it as a
+        # namespace package whose multiplexed path includes a non-folder path hook
+        import workflows.study
+
+        return Path(workflows.study.__file__).with_name("study.sbatch").read_text()
+
+
 def _tasks(args, *, build: bool):
     """The frozen task list of ``--out``.
 
@@ -106,6 +128,11 @@ def _tasks(args, *, build: bool):
     from workflows.study import DEFAULT_INCREMENTS, prepare
     from workflows.tasks import TASK_LIST, read_task_list
 
+    if args.sets is not None and not Path(args.sets).is_dir():
+        raise InputError(
+            f"--sets {args.sets}: no such folder; omit --sets to build the sets in "
+            f"{Path(args.out) / 'sets'}"
+        )
     out = Path(args.out)
     listed = (out / TASK_LIST).is_file()
     if not build:
@@ -118,7 +145,7 @@ def _tasks(args, *, build: bool):
     inc = args.increments
     if inc is None:
         inc = read_task_list(out)[1].get("increments") if listed else DEFAULT_INCREMENTS
-    if not listed:
+    if not listed and args.sets is None:
         _ensure_sets(_sets_dir(args))
     sets_dir = _sets_dir(args)
     if listed and args.sets is None:
@@ -127,8 +154,14 @@ def _tasks(args, *, build: bool):
 
 
 def run(args) -> int:
+    if args.print_sbatch:
+        sys.stdout.write(_sbatch_script())
+        return 0
     if args.tradeoff:
         return _run_tradeoff(args)
+    for name in TRADEOFF_ONLY:
+        if getattr(args, name) is not None:
+            raise InputError(f"--{name} applies to --tradeoff only")
     from workflows.study import merge, run_tasks
     from workflows.tasks import task_index
 
@@ -156,7 +189,7 @@ def run(args) -> int:
 
 
 def _run_tradeoff(args) -> int:
-    from workflows.tradeoff import DEFAULT_SIZES, run_tradeoff
+    from workflows.tradeoff import DEFAULT_SEEDS, DEFAULT_SIZES, run_tradeoff
 
     sizes = DEFAULT_SIZES
     if args.sizes:
@@ -168,7 +201,9 @@ def _run_tradeoff(args) -> int:
             ) from None
     if min(sizes) < 2:
         raise InputError(f"--sizes must be >= 2 particles each, got {args.sizes!r}")
-    if args.seeds < 2:
-        raise InputError(f"--seeds must be >= 2 (a spread needs two RVEs), got {args.seeds}")
-    run_tradeoff(Path(args.out), sizes=sizes, seeds=args.seeds, generator=args.generator)
+    seeds = DEFAULT_SEEDS if args.seeds is None else args.seeds
+    if seeds < 2:
+        raise InputError(f"--seeds must be >= 2 (a spread needs two RVEs), got {seeds}")
+    generator = args.generator or "auto"
+    run_tradeoff(Path(args.out), sizes=sizes, seeds=seeds, generator=generator)
     return 0
