@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import os
 import sys
-from importlib.resources import files
 from pathlib import Path
 
 from coupler.cli.common import add_engine_argument
@@ -109,14 +108,9 @@ def _ensure_sets(sets_dir: Path) -> None:
 
 def _sbatch_script() -> str:
     """The text of the SLURM array script ``workflows/study.sbatch`` (package data)."""
-    try:
-        return files("workflows").joinpath("study.sbatch").read_text()
-    except NotADirectoryError:
-        # an editable install made when workflows/ had no __init__.py maps it as a
-        # namespace package whose multiplexed path includes a non-folder path hook
-        import workflows.study
+    import workflows.study
 
-        return Path(workflows.study.__file__).with_name("study.sbatch").read_text()
+    return Path(workflows.study.__file__).with_name("study.sbatch").read_text()
 
 
 def _tasks(args, *, build: bool):
