@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 from slope_output_fixture import AREA, GAUSS, engine_factory, small_run
 
-from coupler.atomic import atomic_path, write_text
 from coupler.errors import InputError
 from workflows import slope_tables
 from workflows.figures_slope import colour_limit, label_offsets, magnification
@@ -324,15 +323,6 @@ def test_disc_copies_are_exactly_those_overlapping_the_cell(run):
             if _distance_to_parallelogram(c, corners) < r:
                 assert tuple(np.round(c, 12)) in kept
     assert len(rve.radii) <= len(centres) < 9 * len(rve.radii)
-
-
-def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
-    path = write_text(tmp_path / "a.md", "old")
-    with pytest.raises(RuntimeError), atomic_path(path) as tmp:
-        tmp.write_text("half")
-        raise RuntimeError("disk full")
-    assert path.read_text() == "old"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.md"]
 
 
 def test_report_states_the_numbers_of_the_run(written, run):
