@@ -194,17 +194,21 @@ class LammpsEngine:
             raise
 
     # -- LAMMPS side of one F ----------------------------------------------
-    def _run(self, h: np.ndarray, cell_map_inverse: np.ndarray) -> None:
-        """Box h, affine positions from the reference ones, then ``run 0 post no``."""
-        lmp = self._lmp
+    def _box_commands(self, h: np.ndarray) -> list[str]:
+        """The rendered box template for the upper-triangular box h."""
         box = {"lx": float(h[0, 0]), "ly": float(h[1, 1]), "xy": float(h[0, 1])}
         if self.rve.dimension == 3:
             box.update(lz=float(h[2, 2]), xz=float(h[0, 2]), yz=float(h[1, 2]))
-        run_command_list(lmp, self._box.render_commands(**box))
+        return self._box.render_commands(**box)
+
+    def _run(self, box_commands: list[str], h: np.ndarray, cell_map_inverse: np.ndarray) -> None:
+        """Box h, affine positions from the reference ones, then ``run 0 post no``."""
+        lmp = self._lmp
+        run_command_list(lmp, box_commands)
         ptr = self._pointers
         place_affine_at(
             self._fractional,
-            cell_map_inverse.astype(float),
+            cell_map_inverse,
             h,
             self.rve.n_particles,
             ptr.atom(b"x"),
@@ -213,6 +217,11 @@ class LammpsEngine:
         run_command_list(lmp, self._run_commands)
         if self._list_index is None:
             self._list_index = lmp.find_pair_neighlist("granular")
+
+    def _run_single(self, boxes: LammpsBoxes) -> None:
+        """``_run`` for a batch of one F."""
+        h = boxes.h[0]
+        self._run(self._box_commands(h), h, boxes.cell_map_inverse[0].astype(float))
 
     def _pressure(self) -> np.ndarray:
         """(a): the virial pressure ``[xx, yy, zz, xy, xz, yz]`` [Pa; 2D: N/m]."""
@@ -289,15 +298,18 @@ class LammpsEngine:
         count = np.empty(M, dtype=np.int64)
         Ppair = np.empty((M, d, d)) if self.debug else None
 
-        def one(m):
-            self._run(boxes.h[m], boxes.cell_map_inverse[m])
-            p6[m] = self._pressure()
-            W[m], count[m] = self._contact_sums(Fp_inverse[m], tangent, Pn[m], A[m])
-            if self.debug:
-                Ppair[m] = self._pair_first_piola(Fp[m])
+        commands = [self._box_commands(h) for h in boxes.h]
+        cell_maps = boxes.cell_map_inverse.astype(float)
 
-        for m in range(M):
-            self._guarded(one, m)
+        def all_F():
+            for m in range(M):
+                self._run(commands[m], boxes.h[m], cell_maps[m])
+                p6[m] = self._pressure()
+                W[m], count[m] = self._contact_sums(Fp_inverse[m], tangent, Pn[m], A[m])
+                if self.debug:
+                    Ppair[m] = self._pair_first_piola(Fp[m])
+
+        self._guarded(all_F)
         scale = self.rve.kn / self.rve.volume
         P = self._virial_first_piola(Fp, p6, boxes)
         if self.debug:
@@ -327,7 +339,7 @@ class LammpsEngine:
             raise ValueError("first_piola_sources() takes a single F")
 
         def sources():
-            self._run(boxes.h[0], boxes.cell_map_inverse[0])
+            self._run_single(boxes)
             return self._pressure(), self._pair_first_piola(Fp[0])
 
         p6, Pp = self._guarded(sources)
@@ -341,7 +353,7 @@ class LammpsEngine:
             raise ValueError("contacts() takes a single F")
 
         def pair_data():
-            self._run(boxes.h[0], boxes.cell_map_inverse[0])
+            self._run_single(boxes)
             return self._pair_contacts(Fp[0])
 
         cs = self._guarded(pair_data)
