@@ -26,37 +26,24 @@ from numba.extending import intrinsic
 NEIGHMASK = 0x1FFFFFFF
 
 
-@intrinsic
-def _int32_pointer(typingctx, address):
-    """Reinterpret an integer address as an ``int32*`` (for ``numba.carray``)."""
-    sig = types.CPointer(types.int32)(types.intp)
+def _pointer_cast(target):
+    """An intrinsic reinterpreting an integer address as a ``target*`` (for ``numba.carray``)."""
 
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int32)))
+    @intrinsic
+    def cast(typingctx, address):
+        sig = types.CPointer(target)(types.intp)
 
-    return sig, codegen
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(target)))
 
+        return sig, codegen
 
-@intrinsic
-def _float64_pointer(typingctx, address):
-    """Reinterpret an integer address as a ``double*``."""
-    sig = types.CPointer(types.float64)(types.intp)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
-
-    return sig, codegen
+    return cast
 
 
-@intrinsic
-def _intp_pointer(typingctx, address):
-    """Reinterpret an integer address as a pointer to a pointer-sized integer."""
-    sig = types.CPointer(types.intp)(types.intp)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.intp)))
-
-    return sig, codegen
+_int32_pointer = _pointer_cast(types.int32)  # int*
+_float64_pointer = _pointer_cast(types.float64)  # double*
+_intp_pointer = _pointer_cast(types.intp)  # a pointer-sized integer, e.g. double** entries
 
 
 @njit(cache=True)
