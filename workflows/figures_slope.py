@@ -98,8 +98,8 @@ def draw_footing(ax, run, xy: np.ndarray, s: float, *, arrow: bool = True) -> No
         )
 
 
-def _dimension(ax, x0, x1, y, text, s) -> None:
-    """A horizontal dimension line from x0 to x1 at height y, labelled."""
+def _dimension_arrow(ax, x0, x1, y) -> None:
+    """A horizontal double-headed dimension arrow from x0 to x1 at height y."""
     ax.add_patch(
         FancyArrowPatch(
             (x0, y),
@@ -112,6 +112,11 @@ def _dimension(ax, x0, x1, y, text, s) -> None:
             shrinkB=0,
         )
     )
+
+
+def _dimension(ax, x0, x1, y, text, s) -> None:
+    """A horizontal dimension line from x0 to x1 at height y, labelled."""
+    _dimension_arrow(ax, x0, x1, y)
     ax.text(0.5 * (x0 + x1), y + 0.4 * s, text, ha="center", va="bottom", fontsize=8)
 
 
@@ -121,18 +126,7 @@ def _footing_annotations(ax, run, top: float, s: float) -> None:
     _dimension(ax, f["x0"], f["x1"], top + 9 * s, f"footing width {f['x1'] - f['x0']:.2f} m", s)
     cx, lx, y = float(f["centre"][0]), float(f["load_x"]), top + 3.5 * s
     ax.plot([cx, cx], [top, top + 7.5 * s], ls="--", lw=0.8, color="black")
-    ax.add_patch(
-        FancyArrowPatch(
-            (cx, y),
-            (lx, y),
-            arrowstyle="<|-|>",
-            mutation_scale=8,
-            lw=0.8,
-            color="black",
-            shrinkA=0,
-            shrinkB=0,
-        )
-    )
+    _dimension_arrow(ax, cx, lx, y)
     ax.text(min(cx, lx) - 0.5 * s, y, f"e = {lx - cx:.3f} m", ha="right", va="center", fontsize=8)
     ax.text(
         lx + 0.6 * s,
