@@ -113,39 +113,44 @@ def _attributes(grid, prefix: str, center: str, shapes: dict) -> None:
         _data_item(attr, key, shape, integer=integer)
 
 
-def _mesh_grid(parent, step, shapes) -> None:
-    grid = ET.SubElement(parent, "Grid", Name=f"mesh_{step.index}", GridType="Uniform")
+def _grid(parent, name, step, shapes, topology, connectivity, per_element, geometry):
+    """A uniform grid of one step: topology from ``connectivity``, XY points from ``geometry``."""
+    grid = ET.SubElement(parent, "Grid", Name=f"{name}_{step.index}", GridType="Uniform")
     ET.SubElement(grid, "Time", Value=str(step.index))
-    ET.SubElement(grid, "Information", Name="load_factor", Value=repr(float(step.load_factor)))
-    cells = shapes["/mesh/cells"][0]
+    conn = shapes[connectivity][0]
     topo = ET.SubElement(
         grid,
         "Topology",
-        TopologyType="Quadrilateral",
-        NumberOfElements=str(cells[0]),
-        NodesPerElement="4",
+        TopologyType=topology,
+        NumberOfElements=str(conn[0]),
+        NodesPerElement=str(per_element),
     )
-    _data_item(topo, "/mesh/cells", cells, integer=True)
+    _data_item(topo, connectivity, conn, integer=True)
     geo = ET.SubElement(grid, "Geometry", GeometryType="XY")
-    _data_item(geo, "/mesh/nodes", shapes["/mesh/nodes"][0])
+    _data_item(geo, geometry, shapes[geometry][0])
+    return grid
+
+
+def _mesh_grid(parent, step, shapes) -> None:
+    grid = _grid(parent, "mesh", step, shapes, "Quadrilateral", "/mesh/cells", 4, "/mesh/nodes")
+    # the Information element follows Time, as before
+    info = ET.Element("Information", Name="load_factor", Value=repr(float(step.load_factor)))
+    grid.insert(1, info)
     _attributes(grid, f"/steps/{step.index}/point/", "Node", shapes)
     _attributes(grid, f"/steps/{step.index}/cell/", "Cell", shapes)
 
 
 def _gauss_grid(parent, step, shapes) -> None:
-    grid = ET.SubElement(parent, "Grid", Name=f"gauss_points_{step.index}", GridType="Uniform")
-    ET.SubElement(grid, "Time", Value=str(step.index))
-    conn = shapes["/gauss/connectivity"][0]
-    topo = ET.SubElement(
-        grid,
-        "Topology",
-        TopologyType="Polyvertex",
-        NumberOfElements=str(conn[0]),
-        NodesPerElement="1",
+    grid = _grid(
+        parent,
+        "gauss_points",
+        step,
+        shapes,
+        "Polyvertex",
+        "/gauss/connectivity",
+        1,
+        "/gauss/points",
     )
-    _data_item(topo, "/gauss/connectivity", conn, integer=True)
-    geo = ET.SubElement(grid, "Geometry", GeometryType="XY")
-    _data_item(geo, "/gauss/points", shapes["/gauss/points"][0])
     _attributes(grid, f"/steps/{step.index}/gauss/", "Node", shapes)
 
 
