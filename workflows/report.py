@@ -126,7 +126,45 @@ def status_lines(run) -> list[str]:
         )
     else:
         kept += "; the failed step is not"
-    return [line, "", kept + ".", ""]
+    return [line, "", kept + ".", "", *limit_search_lines(f)]
+
+
+def limit_search_lines(f: dict, values=None) -> list[str]:
+    """The limit-load search of a failure record (``failure.limit_search``): the bracket
+    [converged, failed] of each moving factor and one table row per bisection trial
+    (none without a search).  ``values(name, a, b)`` may add what the factors mean
+    (the slope: the footing force)."""
+    s = f.get("limit_search")
+    if s is None:
+        return []
+    a, b = s["converged"], s["failed"]
+    parts = []
+    for n in s["moving"]:
+        extra = "" if values is None else values(n, a.get(n, 0.0), b.get(n, 0.0))
+        parts.append(f"{n} load factor in [{a.get(n, 0.0):.8g}, {b.get(n, 0.0):.8g}]{extra}")
+    trials = s["trials"]
+    done = sum(t["converged"] for t in trials)
+    lines = [
+        f"**Limit load (bisection of the load factor):** {'; '.join(parts)}: width "
+        f"{s['width']:.3g} (tolerance {s['tolerance']:.3g}). The lower end converged, the "
+        f"upper end failed, each tried in one Newton attempt from the last converged "
+        f"(committed) state; {len(trials)} trial{'s' if len(trials) != 1 else ''}, "
+        f"{done} converged.",
+        "",
+    ]
+    if trials:
+        lines += ["| trial | " + " | ".join(s["moving"]) + " | result |", "|---:|"]
+        lines[-1] += "---:|" * len(s["moving"]) + "---|"
+        for k, t in enumerate(trials, 1):
+            got = (
+                f"converged ({t['iterations']} iterations)"
+                if t["converged"]
+                else f"failed: {t['reason']}"
+            )
+            row = [str(k), *(f"{t['load'].get(n, 0.0):.8g}" for n in s["moving"]), got]
+            lines.append("| " + " | ".join(row) + " |")
+        lines.append("")
+    return lines
 
 
 def steps_table(run) -> list[str]:

@@ -38,6 +38,7 @@ import numpy as np
 from coupler import parallel
 from coupler.atomic import remove_leftovers
 from coupler.errors import ConvergenceError, InadmissibleState, InputError, LammpsError
+from coupler.macro.limit_load import bisect_limit
 from coupler.macro.newton import IncrementResult, LoadNotReached, solve_increment
 from coupler.macro.problem import MacroProblem
 from coupler.macro.system import MacroSystem
@@ -240,7 +241,13 @@ def solve_steps(
             continue
         t0 = time.perf_counter()
         # the last step's closing evaluation needs no tangent: nothing starts from it
-        res = solve_increment(system, state, load, settings.newton, tangent_after=index < last)
+        try:
+            res = solve_increment(system, state, load, settings.newton, tangent_after=index < last)
+        except LoadNotReached as exc:
+            if settings.limit_load_tolerance is None:
+                raise
+            tol = settings.limit_load_tolerance
+            raise bisect_limit(system, state, exc, settings.newton, tol, progress) from exc
         state = res.state
         step = step_data(system, index, res, factor, 0.0)
         damped = sum(a < 1.0 for a in res.alphas)
@@ -308,7 +315,10 @@ def failure_record(exc: Exception, step: int, last_step: int, stage: str | None 
     ``target`` / ``last_converged`` (every load factor: the last converged
     factors are the run's limit-load estimate), ``moving`` (the factors the step
     changes), ``cuts``, ``reason`` and ``message``; ``limit_state_step`` when the
-    state at the last converged load is written as that (marked) step.
+    state at the last converged load is written as that (marked) step; ``limit_search``
+    (``coupler.macro.limit_load.search_record``: the bracket [converged, failed] and its
+    trials) when the run searched the limit load by bisection (``last_converged`` is
+    then the bracket's converged end).
     """
     rec = {"step": int(step), "last_step": int(last_step), "message": str(exc)}
     if stage is not None:
@@ -321,6 +331,8 @@ def failure_record(exc: Exception, step: int, last_step: int, stage: str | None 
             cuts=int(exc.cuts),
             reason=exc.reason,
         )
+    if getattr(exc, "search", None) is not None:  # the limit-load search by bisection
+        rec["limit_search"] = exc.search
     return rec
 
 
@@ -340,7 +352,9 @@ def run_problem(
     where and why (:func:`failure_record`), the steps done so far are still
     written (the reports say FAILED at the top), then the ConvergenceError
     (a :class:`~coupler.macro.newton.LoadNotReached`) propagates with the run
-    as its ``run`` attribute.
+    as its ``run`` attribute.  With ``settings.limit_load_tolerance`` the failed step's
+    limit load is first bracketed by bisection (:mod:`coupler.macro.limit_load`; the
+    error is then a ``LimitLoadBracketed``, the limit state the bracket's converged end).
 
     With ``out_dir`` a checkpoint is written beside it after every converged step
     (``workflows.checkpoint.running_checkpoint_path``; it moves into the folder

@@ -45,6 +45,9 @@ class RunSettings:
         the first factor of the last stage.
     outputs : tuple of str or None
         The files to write (None: every file the scene's writers know).
+    limit_load_tolerance : float or None
+        When a load step fails: bisect its load factor until the bracket [converged,
+        failed] is at most this wide [-] (coupler/macro/limit_load.py); None: no search.
     """
 
     kind: str
@@ -60,3 +63,4 @@ class RunSettings:
     source: str = "python"
     progress_factor: str | None = None
     outputs: tuple | None = None
+    limit_load_tolerance: float | None = None

@@ -157,11 +157,17 @@ class LoadNotReached(ConvergenceError):
         ``reached`` is where the step started.
     moving : list of str
         The factors the step changes (those the message names).
+    failed : LoadState or None
+        The load of the last failed attempt, tried from the committed state at
+        ``reached``: with ``reached`` it brackets the limit load of this path
+        (``coupler.macro.limit_load`` narrows the bracket by bisection).
     """
 
-    def __init__(self, target, reached, cuts: int, reason: str, limit=None, moving=None):
+    def __init__(
+        self, target, reached, cuts: int, reason: str, limit=None, moving=None, failed=None
+    ):
         self.target, self.reached, self.cuts, self.reason = target, reached, cuts, reason
-        self.limit = limit
+        self.limit, self.failed = limit, failed
         self.moving = list(moving) if moving else list(target)
         super().__init__(
             f"{describe_load(target, self.moving)} not reached after {cuts} cuts "
@@ -200,7 +206,7 @@ def solve_increment(
             attempts.append(history)
             system.discard()  # a path-dependent engine: the next try starts from w_n again
             if cuts >= settings.max_cuts:
-                raise LoadNotReached(target, start, cuts, str(exc), limit, moving) from exc
+                raise LoadNotReached(target, start, cuts, str(exc), limit, moving, goal) from exc
             cuts += 1
             goal = start.towards(goal, 0.5)
             continue

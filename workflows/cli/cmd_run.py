@@ -15,7 +15,7 @@ import tomllib
 
 from coupler.errors import InputError
 from coupler.micro import ENGINES, KINEMATICS
-from workflows.cli.common import writable_parent
+from workflows.cli.common import add_limit_load_argument, writable_parent
 
 
 def register(groups) -> None:
@@ -43,6 +43,7 @@ def register(groups) -> None:
         default=[],
         help="override a dotted key of the scene (value as TOML; repeatable)",
     )
+    add_limit_load_argument(p)
     p.add_argument(
         "--restart",
         action="store_true",
@@ -70,12 +71,16 @@ def parse_set(items: list[str]) -> dict:
 
 def scene_overrides(args, kind) -> dict:
     """The scene keys the command line sets: ``--set`` items, then ``--engine`` and
-    ``--kinematics`` (each scene type names its own kinematics key)."""
+    ``--kinematics`` and ``--limit-load`` (each scene type names its own keys)."""
     overrides = parse_set(args.set)
     if args.engine is not None:
         overrides["solver.engine"] = args.engine
     if args.kinematics is not None:
         overrides[kind.kinematics_key] = args.kinematics
+    if getattr(args, "limit_load", None) is not None:
+        if kind.limit_load_key is None:
+            raise InputError(f"--limit-load: the {kind.name} scene has no limit-load search")
+        overrides[kind.limit_load_key] = args.limit_load
     return overrides
 
 

@@ -6,7 +6,7 @@ import sys
 
 from coupler.errors import InputError
 from coupler.micro import ENGINES, KINEMATICS
-from workflows.cli.common import integer, writable_parent
+from workflows.cli.common import add_limit_load_argument, integer, writable_parent
 
 NOT_SAVED = (
     "slope: no --out given: nothing is saved (add --out DIR for the figures, tables, "
@@ -57,6 +57,7 @@ def register(groups) -> None:
         default=None,
         help='RVE: "default", "example" or a file (default: the scene\'s)',
     )
+    add_limit_load_argument(p)
     p.add_argument(
         "--restart",
         action="store_true",
@@ -102,6 +103,8 @@ def print_sbatch(args) -> int:
         options += ["--engine", args.engine]
     if args.steps is not None:
         options += ["--steps", str(args.steps)]
+    if args.limit_load is not None:
+        options += ["--limit-load", repr(args.limit_load)]
     if args.rve is not None:
         rve = args.rve if args.rve in ("default", "example") else str(Path(args.rve).absolute())
         options += ["--rve", rve]
@@ -121,6 +124,8 @@ def _overrides(args) -> dict:
         overrides["loading.footing_steps"] = args.steps
     if args.rve is not None:
         overrides["material.rve"] = args.rve
+    if args.limit_load is not None:
+        overrides["solver.limit_load_tolerance"] = args.limit_load
     return overrides
 
 

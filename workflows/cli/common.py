@@ -36,6 +36,32 @@ def number(text: str) -> float:
     return float(text)
 
 
+def limit_load_tolerance(text: str) -> float:
+    """argparse type of ``--limit-load TOL``: a load-factor bracket width in [1e-12, 1)."""
+    from coupler.macro.limit_load import MIN_TOLERANCE
+
+    value = number(text)
+    if not MIN_TOLERANCE <= value < 1.0:
+        raise argparse.ArgumentTypeError(
+            f"must be a load-factor bracket width from {MIN_TOLERANCE:g} to below 1, got {text}"
+        )
+    return value
+
+
+def add_limit_load_argument(p) -> None:
+    """``--limit-load TOL`` (``twoscale slope``, ``twoscale run``)."""
+    p.add_argument(
+        "--limit-load",
+        metavar="TOL",
+        type=limit_load_tolerance,
+        default=None,
+        help="when a load step fails, bracket its limit load factor between the last "
+        "converged and the failing one and bisect it (each trial from the last converged "
+        "state) until the bracket is at most TOL wide, e.g. 1e-3; the bracket goes into "
+        "report.md and run.json (scene key solver.limit_load_tolerance; default: no search)",
+    )
+
+
 def integer(text: str) -> int:
     """argparse type: a plain decimal integer (``1_0`` and ``1.0`` refused)."""
     if _INT.fullmatch(text) is None:

@@ -47,6 +47,9 @@ class SceneType:
     kinematics_key : str
         The scene key holding the RVE kinematics ("affine" or "relaxed"), which
         ``twoscale run --kinematics`` sets.
+    limit_load_key : str or None
+        The scene key holding the tolerance of the limit-load search by bisection,
+        which ``twoscale run --limit-load`` sets (None: the scene has none).
     """
 
     name: str
@@ -56,6 +59,7 @@ class SceneType:
     cli_run: str
     help: str = ""
     kinematics_key: str = "solver.kinematics"
+    limit_load_key: str | None = None
 
 
 def _attr(target: str):
@@ -72,6 +76,7 @@ SCENES = {
         "workflows.scenes.slope:cli_run",
         "the paper's slope with an eccentric strip footing (twoscale slope's scene)",
         kinematics_key="engine.kinematics",
+        limit_load_key="solver.limit_load_tolerance",
     ),
     "biaxial": SceneType(
         "biaxial",

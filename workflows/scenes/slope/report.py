@@ -15,7 +15,7 @@ from coupler.micro.registry import partner
 from coupler.reference import citation_line
 from coupler.tensors import smallest_singular_value
 from workflows.fields import von_mises_gauss
-from workflows.report import flatten, kv_table, provenance_rows
+from workflows.report import flatten, kv_table, limit_search_lines, provenance_rows
 from workflows.results import to_json
 from workflows.scenes.slope import tables as slope_tables
 from workflows.scenes.slope.points import footing_numbers
@@ -371,7 +371,12 @@ def status_lines(run) -> list[str]:
         )
     else:
         kept.append("; the failed step is not")
-    return ["".join(line), "", "".join(kept) + ".", ""]
+    force = float(run.footing["force"])
+
+    def footing_force(name, a, b):
+        return f" (a footing force of {a * force:.6g} to {b * force:.6g} N/m)" * (name == "footing")
+
+    return ["".join(line), "", "".join(kept) + ".", "", *limit_search_lines(f, footing_force)]
 
 
 def report_markdown(run, points, output_time: float) -> str:

@@ -4,7 +4,9 @@ An optional ``scene = "slope"`` key names the scene type (``twoscale run FILE``)
 The ``[engine]`` table passes options to the engine (those of its entry in
 :mod:`coupler.micro.registry`: ``neigh_one`` for LAMMPS, ``kernel`` for the
 native engine, ...) and may name it (``name``, the same as ``solver.engine``)
-and its ``kinematics`` ("affine", the default, or "relaxed").
+and its ``kinematics`` ("affine", the default, or "relaxed").  The optional
+``solver.limit_load_tolerance`` (absent: 0, no search) asks for a limit-load search by
+bisection when a load step fails (coupler/macro/limit_load.py).
 
 Every section and key is optional (the defaults are those of
 ``workflows/scenes/slope/slope.toml``, i.e. docs/theory.md §6); unknown sections or keys, wrong
@@ -21,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from coupler.errors import InputError
+from coupler.macro.limit_load import MIN_TOLERANCE
 from coupler.macro.newton import NewtonSettings
 from coupler.micro import ENGINES, registry
 from coupler.rve import load_rve, resolve_rve
@@ -60,7 +63,13 @@ SCHEMA = {
     "material": {"rve": _STR, "kn": _NUMBER, "rho": _NUMBER, "gravity": _NUMBER},
     "footing": {"x0": _NUMBER, "x1": _NUMBER, "load_x": _NUMBER, "force": _NUMBER},
     "loading": {"footing_steps": _INT},
-    "solver": {"engine": _STR, "tolerance": _NUMBER, "max_iterations": _INT, "max_cuts": _INT},
+    "solver": {
+        "engine": _STR,
+        "tolerance": _NUMBER,
+        "max_iterations": _INT,
+        "max_cuts": _INT,
+        "limit_load_tolerance": _NUMBER,  # optional: absent from DEFAULTS (no search)
+    },
     "crosscheck": {"sample": _INT, "seed": _INT},
     "engine": {"name": _STR, "kinematics": _STR},  # and the engine's own options
 }
@@ -129,7 +138,14 @@ class Scene:
             data=self.data,
             source=self.source,
             progress_factor="footing",
+            limit_load_tolerance=self.limit_load_tolerance,
         )
+
+    @property
+    def limit_load_tolerance(self) -> float | None:
+        """``solver.limit_load_tolerance`` when a search is asked for (> 0), else None."""
+        tol = self.data["solver"].get("limit_load_tolerance", 0.0)
+        return float(tol) if tol > 0 else None
 
 
 def load_scene(path: str | Path | None = None, overrides: dict | None = None) -> Scene:
@@ -268,6 +284,16 @@ def _check_engine(data: dict, src: str) -> None:
         raise InputError(msg if msg.startswith(src) else f"{src}: [engine]: {msg}") from None
 
 
+def _check_limit_load(data: dict, src: str) -> None:
+    """``solver.limit_load_tolerance``: 0 (no search) or a bracket width in [1e-12, 1)."""
+    tol = data["solver"].get("limit_load_tolerance")
+    if tol is not None and tol != 0 and not MIN_TOLERANCE <= tol < 1.0:
+        raise InputError(
+            f"{src}: solver.limit_load_tolerance: must be 0 (no limit-load search) or a "
+            f"load-factor bracket width from {MIN_TOLERANCE:g} to below 1, got {tol!r}"
+        )
+
+
 def _build(data: dict, src: str) -> Scene:
     _positive(
         data,
@@ -295,6 +321,7 @@ def _build(data: dict, src: str) -> Scene:
             f"got {data['solver']['engine']!r}"
         )
     _check_engine(data, src)
+    _check_limit_load(data, src)
     g, f = data["geometry"], data["footing"]
     for section, keys in (("geometry", g), ("footing", ("x0", "x1", "load_x"))):
         for key in keys:
