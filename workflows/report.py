@@ -120,9 +120,14 @@ def status_lines(run) -> list[str]:
         line += f": {f['message']}."
     kept = "The converged steps below and in every file of this folder"
     if "limit_state_step" in f:
+        what = (
+            "largest converged load of the limit-load search"
+            if "limit_search" in f
+            else "last converged sub-increment"
+        )
         kept += (
-            f"; so is step {f['limit_state_step']}, the failed step's last converged "
-            "sub-increment (not its target): the state at the limit-load estimate"
+            f"; so is step {f['limit_state_step']}, the failed step's {what} "
+            "(not its target): the state at the limit-load estimate"
         )
     else:
         kept += "; the failed step is not"
@@ -159,7 +164,7 @@ def limit_search_lines(f: dict, values=None) -> list[str]:
             got = (
                 f"converged ({t['iterations']} iterations)"
                 if t["converged"]
-                else f"failed: {t['reason']}"
+                else f"failed: {t['reason']}".replace("|", "\\|")  # a table cell
             )
             row = [str(k), *(f"{t['load'].get(n, 0.0):.8g}" for n in s["moving"]), got]
             lines.append("| " + " | ".join(row) + " |")

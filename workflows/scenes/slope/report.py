@@ -317,6 +317,13 @@ def _step_range(n: int) -> str:
     return "step 0 is" if n == 1 else f"steps 0-{n - 1} are"  # n >= 1: gravity converged
 
 
+def _kept_load(f: dict) -> str:
+    """What the limit-state step is: a cut sub-increment or the search's converged end."""
+    if "limit_search" in f:
+        return "largest converged load of the limit-load search, the lower end of its bracket,"
+    return "last converged sub-increment"
+
+
 def status_lines(run) -> list[str]:
     """The first lines of ``report.md``: whether the run reached full load, and if not
     at which load it stopped, the last converged load factor and why."""
@@ -359,14 +366,14 @@ def status_lines(run) -> list[str]:
     if "limit_state_step" in f and f["last_converged"].get("gravity", 1.0) < 1.0:
         kept.append(
             f"; step {f['limit_state_step']} below and in every file of this folder is the "
-            f"gravity step's last converged sub-increment (gravity factor "
+            f"gravity step's {_kept_load(f)} (gravity factor "
             f"{f['last_converged'].get('gravity', 1.0):.6g}, not its target): the state at the "
             "limit-load estimate of the dead load, drawn in the figures"
         )
     elif "limit_state_step" in f:
         kept.append(
-            f"; so is step {f['limit_state_step']}, the failed step's last converged "
-            f"sub-increment (footing factor {f['last_converged']['footing']:.6g}, not its "
+            f"; so is step {f['limit_state_step']}, the failed step's {_kept_load(f)} "
+            f"(footing factor {f['last_converged']['footing']:.6g}, not its "
             "target): the state at the limit-load estimate, drawn in the figures"
         )
     else:
