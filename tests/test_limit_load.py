@@ -252,18 +252,46 @@ def test_the_key_is_off_unless_given_and_zero_is_off(tmp_path):
     assert on.settings.limit_load_tolerance == 1e-3
 
 
-def test_twoscale_run_sets_the_scene_key_and_refuses_scenes_without_it(tmp_path, capsys):
+def test_twoscale_run_sets_the_scene_key_and_refuses_scene_types_without_it():
+    from coupler.errors import InputError
     from workflows import scenes
     from workflows.cli import build_parser
     from workflows.cli.cmd_run import scene_overrides
 
-    args = build_parser().parse_args(["run", "slope", "--limit-load", "1e-3"])
-    kind, path = scenes.resolve("slope")
-    scene = scenes.load(kind, path, scene_overrides(args, kind))
-    assert scene.settings.limit_load_tolerance == 1e-3
-    assert main(["run", "footing", "--limit-load", "1e-3"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "footing scene has no limit-load search" in err
+    for name in ("slope", "footing", "biaxial"):
+        args = build_parser().parse_args(["run", name, "--limit-load", "1e-3"])
+        kind, path = scenes.resolve(name)
+        scene = scenes.load(kind, path, scene_overrides(args, kind))
+        assert scene.settings.limit_load_tolerance == 1e-3
+        assert scenes.load(kind, path).settings.limit_load_tolerance is None
+    bare = scenes.SceneType("bare", "x", "x:y", "x:y", "x:y")  # a type without the key
+    with pytest.raises(InputError, match="bare scene has no limit-load search"):
+        scene_overrides(args, bare)
+
+
+FOOTING = ["--set", "footing.control=force", "--set", "footing.force=3e7"]
+FOOTING += ["--set", "loading.steps=2", "--set", "mesh.rows=3"]
+FOOTING += ["--set", "mesh.side_columns=2", "--set", "mesh.footing_columns=2"]
+
+
+def test_footing_bearing_capacity_bracket_holds_the_limit(tmp_path, capsys):
+    """``twoscale run footing`` under force control past its bearing capacity with
+    ``--limit-load 1e-3``: exit 1 with the bracket; the same scene with the force at the
+    bracket's lower end converges, at its upper end it fails even with 12 cuts."""
+    out = tmp_path / "out"
+    code = main(["run", "footing", *FOOTING, "--limit-load", "1e-3", "--out", str(out)])
+    std = capsys.readouterr()
+    assert code == 1 and "limit-load search by bisection" in std.err
+    f = json.loads((out / "run.json").read_text())["failure"]
+    s = f["limit_search"]
+    a, b = s["converged"]["load"], s["failed"]["load"]
+    assert 0.0 < a < b < 1.0 and b - a <= 1e-3 and f["last_converged"]["load"] == a
+    report = (out / "report.md").read_text()
+    assert "**Status: FAILED**" in report and f"load factor load in [{a:.8g}, {b:.8g}]" in report
+    for factor, converges in ((a, True), (b, False)):
+        force = ["--set", f"footing.force={3e7 * factor!r}", "--set", "solver.max_cuts=12"]
+        assert main(["run", "footing", *FOOTING, *force]) == (0 if converges else 1)
+    capsys.readouterr()
 
 
 # -- MPI -------------------------------------------------------------------------------------
@@ -342,3 +370,11 @@ def test_relaxed_search_equals_a_replay_of_its_converged_trials_bitwise():
     for m in (0, M // 2, M - 1):
         a, b = eng.store.committed(m), eng2.store.committed(m)
         assert a["fluctuation"].tobytes() == b["fluctuation"].tobytes()
+
+
+@pytest.mark.parametrize("scene", ["footing", "biaxial"])
+@pytest.mark.parametrize("value", ["-1e-3", "1.5", '"a"'])
+def test_bad_limit_load_key_of_other_scenes_is_one_line_exit_2(capsys, scene, value):
+    assert main(["run", scene, "--set", f"solver.limit_load_tolerance={value}"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "solver.limit_load_tolerance" in err

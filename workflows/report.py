@@ -134,11 +134,12 @@ def status_lines(run) -> list[str]:
     return [line, "", kept + ".", "", *limit_search_lines(f)]
 
 
-def limit_search_lines(f: dict, values=None) -> list[str]:
+def limit_search_lines(f: dict, values=None, label=None) -> list[str]:
     """The limit-load search of a failure record (``failure.limit_search``): the bracket
     [converged, failed] of each moving factor and one table row per bisection trial
     (none without a search).  ``values(name, a, b)`` may add what the factors mean
-    (the slope: the footing force)."""
+    (the slope: the footing force); ``label(name)`` names a factor (default
+    ``"load factor <name>"``)."""
     s = f.get("limit_search")
     if s is None:
         return []
@@ -146,7 +147,8 @@ def limit_search_lines(f: dict, values=None) -> list[str]:
     parts = []
     for n in s["moving"]:
         extra = "" if values is None else values(n, a.get(n, 0.0), b.get(n, 0.0))
-        parts.append(f"{n} load factor in [{a.get(n, 0.0):.8g}, {b.get(n, 0.0):.8g}]{extra}")
+        name = f"load factor {n}" if label is None else label(n)
+        parts.append(f"{name} in [{a.get(n, 0.0):.8g}, {b.get(n, 0.0):.8g}]{extra}")
     trials = s["trials"]
     done = sum(t["converged"] for t in trials)
     lines = [

@@ -5,7 +5,8 @@ defaults as a TOML file; :func:`read_scene_file` merges a user's file over the
 defaults, applies overrides (the CLI's options) and checks every value's
 kind.  Kinds: ``"number"`` (finite int or float), ``"integer"``, ``"string"``,
 ``"boolean"``, a tuple of allowed strings, or ``("number", "rve")``-style
-tuples mixing "number" with allowed strings.  Unknown sections or keys and
+tuples mixing "number" with allowed strings.  A schema key the defaults leave out
+is optional (checked only when given).  Unknown sections or keys and
 wrong kinds are one-line :class:`~coupler.errors.InputError` s naming the key,
 e.g. ``scene my.toml: loading.steps: must be an integer, got 'a'``.
 """
@@ -59,8 +60,26 @@ def read_scene_file(path, schema: dict, defaults: dict, overrides: dict | None =
         data[section][name] = value
     for section, keys in schema.items():
         for key, kind in keys.items():
-            check_kind(data[section][key], kind, f"{src}: {section}.{key}")
+            if key in data[section]:  # a key the defaults leave out is optional
+                check_kind(data[section][key], kind, f"{src}: {section}.{key}")
     return data
+
+
+def limit_load_tolerance(data: dict, src: str) -> float | None:
+    """The optional ``solver.limit_load_tolerance``: None (left out or 0: no limit-load
+    search) or a load-factor bracket width in [1e-12, 1) (coupler/macro/limit_load.py);
+    one-line InputError otherwise."""
+    from coupler.macro.limit_load import MIN_TOLERANCE
+
+    tol = data["solver"].get("limit_load_tolerance")
+    if tol is None or tol == 0:
+        return None
+    if not MIN_TOLERANCE <= tol < 1.0:
+        raise InputError(
+            f"{src}: solver.limit_load_tolerance: must be 0 (no limit-load search) or a "
+            f"load-factor bracket width from {MIN_TOLERANCE:g} to below 1, got {tol!r}"
+        )
+    return float(tol)
 
 
 def _is_number(v) -> bool:

@@ -85,6 +85,7 @@ SCENES = {
         "workflows.scenes.biaxial.scene:DEFAULT_SCENE",
         "workflows.scenes.biaxial:cli_run",
         "a plane-strain specimen compressed by a platen under confining pressure",
+        limit_load_key="solver.limit_load_tolerance",
     ),
     "footing": SceneType(
         "footing",
@@ -93,6 +94,7 @@ SCENES = {
         "workflows.scenes.footing.scene:DEFAULT_SCENE",
         "workflows.scenes.footing:cli_run",
         "a rigid strip footing on level ground, settlement- or force-controlled",
+        limit_load_key="solver.limit_load_tolerance",
     ),
 }
 """Shipped scene types by name."""

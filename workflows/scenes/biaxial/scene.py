@@ -14,7 +14,15 @@ from coupler.macro.newton import NewtonSettings
 from coupler.macro.problem import MacroProblem
 from coupler.micro import ENGINES, KINEMATICS
 from coupler.rve import RVE, load_rve, resolve_rve
-from workflows.scene_file import INTEGER, NUMBER, STRING, lengths, positive, read_scene_file
+from workflows.scene_file import (
+    INTEGER,
+    NUMBER,
+    STRING,
+    lengths,
+    limit_load_tolerance,
+    positive,
+    read_scene_file,
+)
 from workflows.scenes.biaxial.problem import PLATEN, biaxial_problem
 from workflows.settings import RunSettings
 
@@ -32,6 +40,7 @@ SCHEMA = {
         "tolerance": NUMBER,
         "max_iterations": INTEGER,
         "max_cuts": INTEGER,
+        "limit_load_tolerance": NUMBER,  # optional (not in the defaults): no search
     },
 }
 MAX_ELEMENTS = 100_000  # as the slope's: beyond it a typo, not a specimen
@@ -62,6 +71,7 @@ class BiaxialScene:
             engine=self["solver.engine"],
             kinematics=self["solver.kinematics"],
             newton=self.newton,
+            limit_load_tolerance=limit_load_tolerance(self.data, self.source),
             data=self.data,
             source=self.source,
             progress_factor=PLATEN,
@@ -119,6 +129,7 @@ def load_scene(path=None, overrides: dict | None = None) -> BiaxialScene:
     lengths(data, src, "specimen.width", "specimen.height")
     if data["solver"]["max_cuts"] < 0:
         raise InputError(f"{src}: solver.max_cuts: must be >= 0")
+    limit_load_tolerance(data, src)
     try:
         rve_path = resolve_rve(data["material"]["rve"])
         rve = load_rve(rve_path, kn=data["material"]["kn"])

@@ -20,6 +20,7 @@ from workflows.scene_file import (
     NUMBER,
     STRING,
     lengths,
+    limit_load_tolerance,
     positive,
     read_scene_file,
 )
@@ -54,6 +55,7 @@ SCHEMA = {
         "tolerance": NUMBER,
         "max_iterations": INTEGER,
         "max_cuts": INTEGER,
+        "limit_load_tolerance": NUMBER,  # optional (not in the defaults): no search
     },
 }
 MAX_ELEMENTS = 100_000
@@ -86,6 +88,7 @@ class FootingScene:
             engine=self["solver.engine"],
             kinematics=self["solver.kinematics"],
             newton=self.newton,
+            limit_load_tolerance=limit_load_tolerance(self.data, self.source),
             data=self.data,
             source=self.source,
             progress_factor=factor,
@@ -162,6 +165,7 @@ def load_scene(path=None, overrides: dict | None = None) -> FootingScene:
     lengths(data, src, "ground.width", "ground.depth", "footing.width", "footing.settlement")
     if data["solver"]["max_cuts"] < 0:
         raise InputError(f"{src}: solver.max_cuts: must be >= 0")
+    limit_load_tolerance(data, src)
     try:
         rve_path = resolve_rve(data["material"]["rve"])
         rve = load_rve(rve_path, kn=data["material"]["kn"])

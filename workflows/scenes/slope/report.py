@@ -383,7 +383,13 @@ def status_lines(run) -> list[str]:
     def footing_force(name, a, b):
         return f" (a footing force of {a * force:.6g} to {b * force:.6g} N/m)" * (name == "footing")
 
-    return ["".join(line), "", "".join(kept) + ".", "", *limit_search_lines(f, footing_force)]
+    return [
+        "".join(line),
+        "",
+        "".join(kept) + ".",
+        "",
+        *limit_search_lines(f, footing_force, lambda n: f"{n} load factor"),
+    ]
 
 
 def report_markdown(run, points, output_time: float) -> str:

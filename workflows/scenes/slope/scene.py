@@ -23,10 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from coupler.errors import InputError
-from coupler.macro.limit_load import MIN_TOLERANCE
 from coupler.macro.newton import NewtonSettings
 from coupler.micro import ENGINES, registry
 from coupler.rve import load_rve, resolve_rve
+from workflows.scene_file import limit_load_tolerance
 from workflows.scenes.slope.mesh import SlopeDivisions, SlopeGeometry, check_geometry
 from workflows.settings import RunSettings
 
@@ -144,8 +144,7 @@ class Scene:
     @property
     def limit_load_tolerance(self) -> float | None:
         """``solver.limit_load_tolerance`` when a search is asked for (> 0), else None."""
-        tol = self.data["solver"].get("limit_load_tolerance", 0.0)
-        return float(tol) if tol > 0 else None
+        return limit_load_tolerance(self.data, self.source)
 
 
 def load_scene(path: str | Path | None = None, overrides: dict | None = None) -> Scene:
@@ -284,16 +283,6 @@ def _check_engine(data: dict, src: str) -> None:
         raise InputError(msg if msg.startswith(src) else f"{src}: [engine]: {msg}") from None
 
 
-def _check_limit_load(data: dict, src: str) -> None:
-    """``solver.limit_load_tolerance``: 0 (no search) or a bracket width in [1e-12, 1)."""
-    tol = data["solver"].get("limit_load_tolerance")
-    if tol is not None and tol != 0 and not MIN_TOLERANCE <= tol < 1.0:
-        raise InputError(
-            f"{src}: solver.limit_load_tolerance: must be 0 (no limit-load search) or a "
-            f"load-factor bracket width from {MIN_TOLERANCE:g} to below 1, got {tol!r}"
-        )
-
-
 def _build(data: dict, src: str) -> Scene:
     _positive(
         data,
@@ -321,7 +310,7 @@ def _build(data: dict, src: str) -> Scene:
             f"got {data['solver']['engine']!r}"
         )
     _check_engine(data, src)
-    _check_limit_load(data, src)
+    limit_load_tolerance(data, src)
     g, f = data["geometry"], data["footing"]
     for section, keys in (("geometry", g), ("footing", ("x0", "x1", "load_x"))):
         for key in keys:
