@@ -201,3 +201,27 @@ def test_a_stress_that_falls_in_a_jump_is_reached_on_the_branch_past_it():
     assert path.completed and path.jumps.tolist() == [0, 1] and law.committed == 1
     assert path.first_piola[1, 0, 0] == pytest.approx(1.5e4, rel=1e-12)
     assert path.F[1, 0, 0] == pytest.approx(1.0 + (1.5e4 - 2.0e4) / 1.0e6, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_relaxed_biaxial_path_slips_past_the_fold_at_four_percent(rve):
+    """The 70-disc example RVE, relaxed, 0.25 % steps (``twoscale rve biaxial example
+    --strain 0.05 --steps 20``): at 4 % axial strain the committed branch folds (the held
+    tangent of sigma_xx, sigma_xy in F_xx, F_xy has a negative determinant and no root
+    near the committed state, however small the sub-step), and the path stopped at the
+    step to 4.25 % (the jump-commit committed the last backtracking trial, on the same
+    branch, and retried the same sub-step).  Now it follows the slip (F_xy from -0.001 to
+    about +0.04, q/p from 0.16 to 0.02) to an equilibrium at the held stresses."""
+    with make_engine("native", rve, kinematics="relaxed") as engine:
+        P0 = engine.evaluate(np.eye(2), tangent=False).first_piola[0]
+        confining = -0.5 * float(np.trace(P0))
+        strains = np.linspace(0.0, 0.05, 21)[:18]
+        path = biaxial_path(engine, strains, confining)
+    assert path.completed, path.failure
+    assert path.jumps[:17].sum() == 0 and path.jumps[17] >= 1
+    assert path.F[17, 0, 1] - path.F[16, 0, 1] > 0.03  # the slip
+    sig = path.cauchy[17]
+    assert abs(sig[0, 0] + confining) <= 1e-12 * confining
+    assert abs(sig[0, 1]) <= 1e-12 * confining
+    q = biaxial_measures(path.F, path.cauchy).stress_ratio
+    assert q[16] > 0.15 and q[17] < 0.05

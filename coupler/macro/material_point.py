@@ -16,10 +16,14 @@ every converged sub-step of a cut increment, so each step relaxes from the
 state of the last one.  A step that does not converge is cut in halves (at
 most ``max_cuts`` times).  Where even the smallest sub-step finds no
 equilibrium near the committed state of a path-dependent engine, the held
-stress lies in a jump of the response (a rearrangement of the relaxed RVE:
-under stress control it is a slip event): the minimum the last trial reached
-is committed and the sub-step retried from it, at most ``max_jumps`` times per
-step, each counted in :attr:`MaterialPointPath.jumps`.  A step that still fails
+stress lies in a jump of the response or past a fold of the committed branch
+(a rearrangement of the relaxed RVE: under stress control it is a slip
+event): the driver follows the slip (``_slip``: the held components move down
+the out-of-balance stress at the fixed prescribed ones, the engine committed
+after every move, as a servo-controlled wall lets the packing slide) until the
+residual falls on a stable branch, and retries the sub-step from there, at
+most ``max_jumps`` times per step, each counted in
+:attr:`MaterialPointPath.jumps`.  A step that still fails
 ends the path: the converged steps are kept and
 :attr:`MaterialPointPath.failure` says where and why (a convergence failure,
 not a user error).
@@ -55,6 +59,11 @@ class PointSettings:
     max_cuts: int = 8
     backtracks: int = 10
     max_jumps: int = 4
+    #: a slip (``_slip``): at most this many moves of the held F components, each at most
+    #: ``slip_move`` in any component, handing back to Newton below ``slip_handover``
+    slip_moves: int = 500
+    slip_move: float = 2e-3
+    slip_handover: float = 1e-3
 
 
 @dataclass
@@ -272,9 +281,12 @@ def _cut_step(engine, F0, S0, F1, S1, held, measure, settings, hist, commit, *, 
             if cuts >= settings.max_cuts:
                 if commit is not None and jumps < settings.max_jumps:
                     # no equilibrium near the committed state: the held stress falls in a
-                    # jump of the relaxed response (a rearrangement).  Accept the minimum
-                    # the last trial found and go on from there (counted in ``jumps``).
-                    commit()
+                    # jump of the relaxed response (a rearrangement), or the branch of the
+                    # committed state folds (the held tangent softens to zero: a limit
+                    # point of the stress-controlled path).  Follow the slip the held
+                    # stress drives (``_slip``), committing as it goes, and retry the
+                    # sub-step from where it settles (counted in ``jumps``).
+                    F_conv = _slip(engine, F_conv, goal, held, S, measure, settings, commit, exc)
                     jumps += 1
                     continue
                 raise ConvergenceError(
@@ -289,6 +301,47 @@ def _cut_step(engine, F0, S0, F1, S1, held, measure, settings, hist, commit, *, 
         fractions.pop(0)
         done, F_conv = f, F
     return F, res, P, cuts, jumps
+
+
+def _slip(engine, F_start, goal, held, target, measure, settings, commit, cause):
+    """Follow a slip at fixed prescribed components: the overdamped motion of the held ones
+    under the out-of-balance stress, ``dF_h = -(S_h - S_h*) / |J|_2`` (at most
+    ``slip_move`` per component), committing the relaxed state after every move, until
+    the residual is below ``slip_handover`` of the stress scale and falling (a stable
+    branch; Newton finishes); returns F there.
+
+    Under stress control a branch that folds (the held tangent J softening through zero,
+    as the 70-disc example at 4 % axial strain: no root near the committed state, however
+    small the sub-step) cannot be followed by Newton: the physical system slips to an
+    equilibrium on another branch.  On a stable branch (J positive definite) the move is a
+    contraction; near the fold the residual grows until the packing rearranges.
+    """
+    rows = tuple(np.array(held).T)
+    F = goal.copy()
+    F[rows] = F_start[rows]
+    err_prev = 0.0  # the start is not settled: its residual defeated Newton
+    for _ in range(settings.slip_moves):
+        try:
+            res, P, S, J = _stress_and_jacobian(engine, F, held, measure)
+        except InadmissibleState as exc:
+            raise ConvergenceError(f"{cause}; the slip from there failed: {exc}") from None
+        commit()
+        r = S - target
+        scale = max(float(np.abs(target).max()), float(np.abs(P).max()))
+        err = float(np.abs(r).max()) / scale if scale > 0 else float(np.abs(r).max())
+        if err <= settings.slip_handover and err < err_prev:  # falling: a stable branch
+            return F
+        err_prev = err
+        k = float(np.linalg.norm(J, 2))
+        if not (np.isfinite(k) and k > 0.0):
+            raise ConvergenceError(f"{cause}; the slip from there met a singular tangent")
+        dF = -r / k
+        dF *= min(1.0, settings.slip_move / float(np.abs(dF).max(initial=0.0) or 1.0))
+        F[rows] += dF
+    raise ConvergenceError(
+        f"{cause}; the slip from there did not settle in {settings.slip_moves} moves "
+        f"(|r|/scale = {err:.3g})"
+    )
 
 
 def biaxial_path(
