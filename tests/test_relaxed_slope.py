@@ -48,6 +48,8 @@ engine = "native"
 kinematics = "relaxed"
 [crosscheck]
 sample = 0
+[output]
+states = ["gravity"]
 """
 )
 
@@ -207,7 +209,12 @@ def test_relaxed_slope_writes_states_and_rearrangements(relaxed_run):
     assert [s.index for s in run.steps] == [0, 1, 2]
     with h5py.File(out / "results.h5", "r") as f:
         assert "micro_state" in f["steps/002"]  # the last converged step
+        assert "micro_state" in f["steps/000"]  # named: states = ["gravity"]
         assert "micro_state" not in f["steps/001"]
+        # every field of the state, whatever its name (not only the fluctuation)
+        assert set(f["steps/000/micro_state"]) == set(f["steps/002/micro_state"]) == {
+            "fluctuation", "rattler", "contacts", "contacts@counts", "energy", "contact_digest"
+        }  # fmt: skip
         w = f["steps/002/micro_state/fluctuation"]
         assert w.shape == (17, 4, 70, 2) and w.attrs["units"] == "m"
         assert np.abs(w[()]).max() > 0.0
@@ -228,6 +235,18 @@ def test_relaxed_slope_writes_states_and_rearrangements(relaxed_run):
         r = relaxed_evaluate(run.rve, last.F.reshape(-1, 2, 2)[m], states[m], tangent=False)
         P = last.P.reshape(-1, 2, 2)[m]
         assert np.abs(r.first_piola - P).max() <= 1e-9 * np.abs(P).max()
+    # step 0's stored states are those committed after step 0 (not the last step's):
+    # they reproduce step 0's stress at step 0's F, and differ from step 2's
+    first = run.steps[0]
+    assert first.micro_state is not None and run.steps[1].micro_state is None
+    states0 = unstack_states(
+        {k: v if k in ragged else v.reshape(68, *v.shape[2:]) for k, v in first.micro_state.items()}
+    )
+    for m in (0, 33, 67):
+        r = relaxed_evaluate(run.rve, first.F.reshape(-1, 2, 2)[m], states0[m], tangent=False)
+        P = first.P.reshape(-1, 2, 2)[m]
+        assert np.abs(r.first_piola - P).max() <= 1e-9 * np.abs(P).max()
+        assert not states0[m].identical(states[m])
     report = (out / "report.md").read_text()
     assert "## Micro states and rearrangements (relaxed RVEs)" in report
     steps = json.loads((out / "run.json").read_text())["steps"]
@@ -253,8 +272,9 @@ def test_relaxed_restart_equals_uninterrupted_bitwise(relaxed_run, tmp_path):
     ckpt = read_checkpoint(restart_checkpoint_path(out))
     assert ckpt.step == 0 and ckpt.micro_state is not None
     assert ckpt.micro_state["fluctuation"].shape == (68, 70, 2)
+    assert ckpt.steps[0].micro_state is not None  # the named step 0, kept in the checkpoint
     run_slope(scene, out_dir=out, progress=lambda line: None, restart=ckpt)
-    assert differences(full / "results.h5", out / "results.h5") == []
+    assert differences(full / "results.h5", out / "results.h5") == []  # step 0's states too
     assert numeric_datasets(out / "results.h5") > 50
 
 
@@ -320,6 +340,7 @@ def test_relaxed_slope_on_two_ranks_equals_serial_bitwise(relaxed_run, tmp_path)
     assert numeric_datasets(out / "results.h5") > 50
     with h5py.File(out / "results.h5", "r") as f:
         assert "micro_state" in f["steps/002"]  # gathered from both ranks
+        assert "micro_state" in f["steps/000"]  # the named step's too
     ckpt = read_checkpoint(out / "checkpoint.h5")
     assert ckpt.micro_state is not None and len(ckpt.micro_state["energy"]) == 68
 
@@ -374,3 +395,55 @@ def test_distributed_relaxed_engine_moves_states_with_a_rebalance():
         before, after = out["bounds"]
         assert before != after  # the rebalance moved Gauss points between the ranks
         assert out["first"] and out["after_rebalance"] and out["states"] and out["third"]
+
+
+# -- von_mises.png's RVE panels: the committed states (issue 12 item 4) -------------------
+
+
+def _keys(rows) -> list:
+    return sorted(map(tuple, np.asarray(rows, dtype=np.int64).tolist()))
+
+
+@pytest.mark.slow
+def test_von_mises_panels_draw_the_committed_states_not_a_relaxation(relaxed_run, monkeypatch):
+    import coupler.micro.stateful as stateful
+    from workflows.scenes.slope.output import rve_panels
+    from workflows.scenes.slope.points import points_of_interest
+
+    scene, run, out = relaxed_run
+    assert (out / "von_mises.png").is_file()
+    step = run.steps[-1]
+    pois = points_of_interest(run, step)
+    built = []
+    real = stateful.relaxed_contact_set
+
+    def counting(rve, F, w):
+        built.append(F)
+        return real(rve, F, w)
+
+    def no_engine():
+        raise AssertionError("no engine (no relaxation) for a committed state's network")
+
+    monkeypatch.setattr(stateful, "relaxed_contact_set", counting)
+    rve, panels = rve_panels(run, step, pois, no_engine)
+    assert len(built) == 4  # the four points drawn, no other Gauss point's network
+    counts = step.micro_state["contacts@counts"].reshape(-1)
+    ends = np.cumsum(counts)
+    rows = step.micro_state["contacts"]
+    for p, panel in zip(pois, panels, strict=True):
+        m = 4 * p.element + p.gauss
+        committed = rows[ends[m] - counts[m] : ends[m]]  # the state's own contact set
+        cs = panel["contacts"]
+        assert _keys(np.column_stack([cs.i, cs.j, cs.image])) == _keys(committed)
+        assert panel["count"] == panel["count_run"] == len(committed)
+        # the discs sit at the committed relaxed positions F X + w
+        F = step.F[p.element, p.gauss]
+        w = step.micro_state["fluctuation"][p.element, p.gauss]
+        x = panel["rve"].positions @ F.T
+        np.testing.assert_allclose(x, rve.positions @ F.T + w, rtol=0, atol=1e-12 * rve.cell.max())
+        assert np.abs(w).max() > 0.0  # relaxed: not the affine positions
+        # forces kn eps along the current branch, eps = r_i + r_j - |l| >= 0
+        l = cs.current_branch
+        eps = rve.radii[cs.i] + rve.radii[cs.j] - np.linalg.norm(l, axis=1)
+        assert np.all(eps >= 0.0)
+        np.testing.assert_allclose(np.linalg.norm(cs.force, axis=1), rve.kn * eps, rtol=1e-12)

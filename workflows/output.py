@@ -180,13 +180,25 @@ def default_engine_factory(run):
     return lambda: make_engine("native", rve)
 
 
-def contact_networks(step, points, engine_factory) -> tuple:
+def contact_networks(step, points, engine_factory, rve=None) -> tuple:
     """Contact sets of the Gauss points ``points`` ((element, gauss) pairs) of a step:
     one engine, one F each; no other Gauss point's network is computed.
 
+    A step with committed micro states (relaxed kinematics: ``step.micro_state`` with
+    its ``fluctuation``) draws each point's committed network instead
+    (:func:`committed_networks`): no engine, no relaxation.  ``rve`` is the run's RVE
+    (with the run's kn; None: the engine's).
+
     Returns the RVE and, per point, a dict with "F", "contacts" (ContactSet),
-    "count" (contacts of the set) and "count_run" (StepData.contacts there).
+    "count" (contacts of the set) and "count_run" (StepData.contacts there); drawn
+    from a committed state also "rve" (the RVE with the relaxed centres pulled
+    back, ``X + F^-1 w``, so that ``F X'`` are the relaxed positions).
     """
+    if step.micro_state is not None and "fluctuation" in step.micro_state:
+        if rve is None:
+            with engine_factory() as engine:
+                rve = engine.rve
+        return rve, committed_networks(step, points, rve)
     panels = []
     with engine_factory() as engine:
         rve = engine.rve
@@ -202,6 +214,31 @@ def contact_networks(step, points, engine_factory) -> tuple:
                 }
             )
     return rve, panels
+
+
+def committed_networks(step, points, rve) -> list[dict]:
+    """The contact networks of the committed micro states of ``points`` ((element, gauss)
+    pairs) of ``step``: each point's contacts at its F and committed fluctuation w
+    (:func:`coupler.micro.stateful.relaxed_contact_set`, docs/theory.md (12)-(13)),
+    the state the run converged to, not a new relaxation; the panels of
+    :func:`contact_networks`."""
+    from coupler.micro.stateful import relaxed_contact_set
+
+    w = step.micro_state["fluctuation"]
+    panels = []
+    for element, gauss in points:
+        F = np.asarray(step.F[element, gauss], dtype=float)
+        drawn, cs = relaxed_contact_set(rve, F, w[element, gauss])
+        panels.append(
+            {
+                "F": F,
+                "contacts": cs,
+                "count": len(cs),
+                "count_run": int(step.contacts[element, gauss]),
+                "rve": drawn,
+            }
+        )
+    return panels
 
 
 def write_all(out_dir, run, *, engine_factory=None, progress=None, writer=None) -> dict:

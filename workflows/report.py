@@ -266,13 +266,22 @@ def generic_files(run) -> list[str]:
     ]
 
 
+def note_lines(run) -> list[str]:
+    """Lines under the status: what the scene asked for that the run could not write
+    (steps named in ``[output] states`` under affine kinematics, workflows/state_steps.py)."""
+    from workflows.state_steps import run_note
+
+    note = run_note(run)
+    return [] if note is None else [f"Note: {note} (docs/scenes.md).", ""]
+
+
 def report_markdown(run, output_time: float, title: str | None = None) -> str:
     """The text of a generic ``report.md``."""
     timings = dict(run.timings)
     timings.setdefault("output", output_time)
     title = title or f"Two-scale FE x DEM-RVE run: {run.kind}"
     lines = [
-        f"# {title}", "", *status_lines(run),
+        f"# {title}", "", *status_lines(run), *note_lines(run),
         "Plane strain, per unit thickness (stresses in Pa, forces in N/m; docs/theory.md, "
         "Units).", "",
         "## Reading", "", *_reading_text(run, reading(run)), "",

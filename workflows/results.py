@@ -37,10 +37,12 @@ Layout::
 
 Relaxed RVEs add per step: rearranged (ne, 4) bool (jumped to another minimum in the
 step, coupler/micro/rearrangements.py) and attr micro (JSON: the step's counts); on the
-last converged step micro_state/<field>: the committed state of every Gauss point
+last converged step and the steps the scene names (``[output] states``,
+workflows/state_steps.py) micro_state/<field>: the committed state of every Gauss point
 (fluctuation (ne, 4, N, d) [m], rattler (ne, 4, N), contact_digest (ne, 4, 16), energy
 (ne, 4) [Pa]; the contact set ``contacts`` as rows (sum C, 2 + d) with
-``contacts@counts`` (ne, 4): coupler/micro/state.stack_states).
+``contacts@counts`` (ne, 4): coupler/micro/state.stack_states; every field the state
+has, whatever its name).
 
 Every dataset carries its unit as the attribute ``units`` (docs/theory.md, Units;
 "1" for dimensionless data and counts; a body's motion: "m,m,rad" per component).

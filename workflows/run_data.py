@@ -70,7 +70,8 @@ class StepData:
     micro_state : dict of str -> ndarray or None
         The committed micro state of every Gauss point after this step, by field
         (``fluctuation`` (ne, 4, N, d) [m], ``rattler``, ...; ragged fields as rows
-        with ``<field>@counts``), on the last converged step of a relaxed run.
+        with ``<field>@counts``), on the last converged step of a relaxed run and on
+        the steps its scene names (``[output] states``, workflows/state_steps.py).
     load : dict of str -> float
         Every load factor of the step [-].
     body_loads : dict of str -> tuple of 3 floats

@@ -12,7 +12,9 @@ text through :class:`SceneHooks` (the slope: workflows/scenes/slope/run.py).
 
 After each converged step the engine's ``commit()`` is called when it has one
 (a path-dependent micro law keeps the converged state as the start of the next
-step; docs/theory.md §7), then the engine is rebalanced over the ranks and the
+step; docs/theory.md §7), then the engine is rebalanced over the ranks, the committed
+states of a step the scene names (``RunSettings.states``, workflows/state_steps.py;
+checked against the schedule before any work) gathered onto its record, and the
 checkpoint written.
 
 Cross-check: after each step a sample of Gauss points (the one with the
@@ -52,6 +54,7 @@ from coupler.rve import RVE, load_rve
 from coupler.tensors import smallest_singular_value
 from workflows.run_data import Run, StepData
 from workflows.settings import RunSettings
+from workflows.state_steps import state_steps, unwritten_note
 
 
 @dataclass
@@ -370,6 +373,7 @@ def run_problem(
     if comm is not None:  # ranks x threads <= cores on every node
         threads = parallel.threads_per_rank(comm)
         parallel.set_numba_threads(threads)
+    named = state_steps(settings.states, problem.stages, f"{settings.source}: output.states")
     rve = settings_rve(settings)
     failure, last = None, len(problem.load_steps()) - 1
     with contextlib.ExitStack() as stack:
@@ -388,6 +392,9 @@ def run_problem(
             f"{'' if settings.kinematics == 'affine' else f', {settings.kinematics} kinematics'}"
             f"{ranks}"
         )
+        note = unwritten_note(settings.states, is_stateful(eng))
+        if note is not None:
+            progress(note)
         start = None
         if restart is not None:
             from workflows.checkpoint import describe, resume
@@ -397,7 +404,7 @@ def run_problem(
             run.provenance["restart"] = {"step": restart.step, "ranks": restart.ranks}
         if restart is None and out_dir is not None and parallel.rank(comm) == 0:
             _drop_stale_checkpoint(out_dir, progress)
-        after = _checkpointing(eng, system, settings, run, out_dir, comm, last)
+        after = _checkpointing(eng, system, settings, run, out_dir, comm, last, named)
         try:
             solve_steps(
                 system, problem, settings, other, progress, run, start, after, hooks.describe
@@ -423,10 +430,12 @@ def run_problem(
     return run
 
 
-def _checkpointing(eng, system, settings, run, out_dir, comm, last: int):
+def _checkpointing(eng, system, settings, run, out_dir, comm, last: int, named=frozenset()):
     """After each converged step: the engine's commit (a path-dependent law keeps the
-    converged state), a rebalance of the ranks' blocks and, with ``out_dir``, the
-    checkpoint (rank 0; ``workflows/checkpoint.py``)."""
+    converged state), a rebalance of the ranks' blocks, the committed states of a step
+    in ``named`` (the scene's ``[output] states``) kept on its record, and, with
+    ``out_dir``, the checkpoint (rank 0; ``workflows/checkpoint.py``), which holds
+    those steps with their states, so a restarted run writes them as they were."""
     from workflows.checkpoint import running_checkpoint_path, write_checkpoint
 
     commit = getattr(eng, "commit", None)
@@ -436,6 +445,8 @@ def _checkpointing(eng, system, settings, run, out_dir, comm, last: int):
             commit()
         if hasattr(eng, "rebalance"):
             eng.rebalance()
+        if step.index in named and is_stateful(eng):  # every rank: gathered under MPI
+            step.micro_state = micro_states(eng, step.contacts.shape)
         if out_dir is None:
             return
         states = None

@@ -4,9 +4,10 @@ A scene package declares ``SCHEMA`` (section -> key -> kind) and ships its
 defaults as a TOML file; :func:`read_scene_file` merges a user's file over the
 defaults, applies overrides (the CLI's options) and checks every value's
 kind.  Kinds: ``"number"`` (finite int or float), ``"integer"``, ``"string"``,
-``"boolean"``, a tuple of allowed strings, or ``("number", "rve")``-style
-tuples mixing "number" with allowed strings.  A schema key the defaults leave out
-is optional (checked only when given).  Unknown sections or keys and
+``"boolean"``, ``"steps"`` (a list of load-step names, workflows/state_steps.py),
+a tuple of allowed strings, or ``("number", "rve")``-style tuples mixing "number"
+with allowed strings.  A schema key the defaults leave out is optional (checked
+only when given).  Unknown sections or keys and
 wrong kinds are one-line :class:`~coupler.errors.InputError` s naming the key,
 e.g. ``scene my.toml: loading.steps: must be an integer, got 'a'``.
 """
@@ -20,7 +21,7 @@ from pathlib import Path
 
 from coupler.errors import InputError
 
-NUMBER, INTEGER, STRING, BOOLEAN = "number", "integer", "string", "boolean"
+NUMBER, INTEGER, STRING, BOOLEAN, STEPS = "number", "integer", "string", "boolean", "steps"
 
 
 def read_toml(path: Path, src: str) -> dict:
@@ -93,6 +94,11 @@ def _is_number(v) -> bool:
 
 def check_kind(v, kind, where: str) -> None:
     """One-line InputError unless ``v`` is of ``kind`` (module docstring)."""
+    if kind == STEPS:
+        from workflows.state_steps import check_names
+
+        check_names(v, where)
+        return
     if isinstance(kind, tuple):
         if v in kind and isinstance(v, str):
             return

@@ -48,6 +48,9 @@ class RunSettings:
     limit_load_tolerance : float or None
         When a load step fails: bisect its load factor until the bracket [converged,
         failed] is at most this wide [-] (coupler/macro/limit_load.py); None: no search.
+    states : tuple of int or str
+        The load steps whose committed micro states go into results.h5 besides the
+        last converged one (a scene's ``[output] states``, workflows/state_steps.py).
     """
 
     kind: str
@@ -64,3 +67,4 @@ class RunSettings:
     progress_factor: str | None = None
     outputs: tuple | None = None
     limit_load_tolerance: float | None = None
+    states: tuple = ("last",)

@@ -17,6 +17,7 @@ from coupler.rve import RVE, load_rve, resolve_rve
 from workflows.scene_file import (
     INTEGER,
     NUMBER,
+    STEPS,
     STRING,
     lengths,
     limit_load_tolerance,
@@ -25,6 +26,7 @@ from workflows.scene_file import (
 )
 from workflows.scenes.biaxial.problem import PLATEN, biaxial_problem
 from workflows.settings import RunSettings
+from workflows.state_steps import check_states
 
 DEFAULT_SCENE = Path(__file__).with_name("biaxial.toml")
 DEFAULTS = tomllib.loads(DEFAULT_SCENE.read_text())
@@ -42,6 +44,7 @@ SCHEMA = {
         "max_cuts": INTEGER,
         "limit_load_tolerance": NUMBER,  # optional (not in the defaults): no search
     },
+    "output": {"states": STEPS},
 }
 MAX_ELEMENTS = 100_000  # as the slope's: beyond it a typo, not a specimen
 
@@ -74,6 +77,7 @@ class BiaxialScene:
             limit_load_tolerance=limit_load_tolerance(self.data, self.source),
             data=self.data,
             source=self.source,
+            states=tuple(self["output.states"]),
             progress_factor=PLATEN,
         )
 
@@ -141,5 +145,6 @@ def load_scene(path=None, overrides: dict | None = None) -> BiaxialScene:
     newton = NewtonSettings(tolerance=float(s["tolerance"]), max_iterations=s["max_iterations"],
                             max_cuts=s["max_cuts"])  # fmt: skip
     scene = BiaxialScene(src, data, rve_path, newton)
-    scene.mesh()  # a bad mesh file fails now, before any work
+    problem = scene.problem(scene.mesh())  # a bad mesh file fails now, before any work
+    check_states(data, src, problem.stages)
     return scene

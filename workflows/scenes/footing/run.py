@@ -19,6 +19,7 @@ from coupler.errors import ConvergenceError
 from workflows.output import check_out_folder
 from workflows.runner import SceneHooks, run_problem, settings_rve, write_outputs
 from workflows.scenes.footing.problem import BODY, LOAD, footing_pole, through
+from workflows.state_steps import DEFAULT
 
 
 def describe_footing(step) -> str:
@@ -116,7 +117,10 @@ def run_footing(scene, *, out_dir=None, progress=print, outputs=None):
         progress("force control through the reactions:")
         check_scene = scene.with_force(top)
         problem = check_scene.problem(mesh, "force", through(LOAD, curve.force[1:] / top))
-        check_settings = dataclasses.replace(check_scene.settings, progress_factor=LOAD)
+        # the check's schedule has other steps; its results are not written
+        check_settings = dataclasses.replace(
+            check_scene.settings, progress_factor=LOAD, states=DEFAULT
+        )
         check, _ = _solve(problem, check_settings, progress)
         curve.check_motion = _motion(check)
         curve.check_failure = check.failure

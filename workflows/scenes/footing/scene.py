@@ -18,6 +18,7 @@ from workflows.scene_file import (
     BOOLEAN,
     INTEGER,
     NUMBER,
+    STEPS,
     STRING,
     lengths,
     limit_load_tolerance,
@@ -27,6 +28,7 @@ from workflows.scene_file import (
 from workflows.scenes.footing.mesh import ground_mesh
 from workflows.scenes.footing.problem import CONTROLS, LOAD, SETTLEMENT, footing_problem
 from workflows.settings import RunSettings
+from workflows.state_steps import check_states
 
 DEFAULT_SCENE = Path(__file__).with_name("footing.toml")
 DEFAULTS = tomllib.loads(DEFAULT_SCENE.read_text())
@@ -57,6 +59,7 @@ SCHEMA = {
         "max_cuts": INTEGER,
         "limit_load_tolerance": NUMBER,  # optional (not in the defaults): no search
     },
+    "output": {"states": STEPS},
 }
 MAX_ELEMENTS = 100_000
 NEEDED_SETS = ("bottom", "left", "right", "footing")
@@ -91,6 +94,7 @@ class FootingScene:
             limit_load_tolerance=limit_load_tolerance(self.data, self.source),
             data=self.data,
             source=self.source,
+            states=tuple(self["output.states"]),
             progress_factor=factor,
         )
 
@@ -177,5 +181,6 @@ def load_scene(path=None, overrides: dict | None = None) -> FootingScene:
     newton = NewtonSettings(tolerance=float(s["tolerance"]), max_iterations=s["max_iterations"],
                             max_cuts=s["max_cuts"])  # fmt: skip
     scene = FootingScene(src, data, rve_path, newton)
-    scene.mesh()
+    problem = scene.problem(scene.mesh())  # a bad mesh file fails now, before any work
+    check_states(data, src, problem.stages)
     return scene

@@ -435,7 +435,8 @@ def plot_von_mises(run, step, vm, pois, rve, panels):
     pois : list of PointOfInterest
         The four Gauss points, marked A..D on the mesh.
     panels : list of dict
-        Per point: "F" (2, 2), "contacts" (ContactSet), "title" (str).
+        Per point: "F" (2, 2), "contacts" (ContactSet), "title" (str); "rve" where
+        drawn from a committed relaxed state (centres X + F^-1 w, so discs at F X + w).
     """
     from matplotlib.lines import Line2D
 
@@ -485,6 +486,7 @@ def plot_von_mises(run, step, vm, pois, rve, panels):
         for k in (0.2, 0.5, 1.0)
     ]
     labels = [f"{f_leg * k:.4g} N/m" for k in (0.2, 0.5, 1.0)]
+    committed = all("rve" in p for p in panels)  # relaxed: drawn from the committed states
     fig.legend(
         handles,
         labels,
@@ -492,7 +494,8 @@ def plot_von_mises(run, step, vm, pois, rve, panels):
         ncol=3,
         fontsize=8,
         frameon=False,
-        title="contact force |f| (line width, one scale for all four RVEs)",
+        title="contact force |f| (line width, one scale for all four RVEs)"
+        + ("; relaxed RVEs: each point's committed state, discs at F X + w" if committed else ""),
         title_fontsize=8,
         bbox_to_anchor=(0.5, axes[0].get_position().y0 - 0.045),
     )

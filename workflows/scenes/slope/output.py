@@ -35,18 +35,31 @@ def _panel_title(p, count: int, vm: float, F) -> str:
 
 
 def rve_panels(run, step, pois, engine_factory) -> tuple:
-    """Contact sets of the four Gauss points of interest (one engine, one F each).
+    """Contact sets of the four Gauss points of interest (one engine, one F each; a
+    relaxed run's: each point's committed state, ``workflows.output.contact_networks``).
 
     Returns the RVE and, per point, a dict with "F", "contacts" (ContactSet),
     "count" (contacts of the set), "count_run" (StepData.contacts there),
-    "von_mises" and the panel "title".
+    "von_mises" and the panel "title" (and "rve", the relaxed positions, where drawn
+    from a committed state).
     """
     vm = von_mises_gauss(step)
-    rve, panels = contact_networks(step, [(p.element, p.gauss) for p in pois], engine_factory)
+    points = [(p.element, p.gauss) for p in pois]
+    rve, panels = contact_networks(step, points, engine_factory, rve=run_rve(run))
     for p, panel in zip(pois, panels, strict=True):
         panel["von_mises"] = float(vm[p.element, p.gauss])
         panel["title"] = _panel_title(p, panel["count"], vm[p.element, p.gauss], panel["F"])
     return rve, panels
+
+
+def run_rve(run):
+    """The RVE embedded in the run, with the run's kn (None where there is none)."""
+    from coupler.rve import RVE
+
+    rve = run.rve
+    if rve is None or rve.kn == run.kn:
+        return rve
+    return RVE(rve.positions, rve.radii, rve.cell, run.kn, rve.metadata)
 
 
 class SlopeWriter(SceneWriter):

@@ -71,11 +71,17 @@ def slope_problem(
             BodyForce(rho, (0.0, -gravity), schedule="gravity", name="weight"),
             RigidBodyForce(FOOTING, np.array([0.0, force]), load_point(sm), schedule=FOOTING),
         ],
-        stages=[
-            Stage("gravity", 1, {"gravity": 1.0}),
-            Stage(FOOTING, int(footing_steps), {FOOTING: 1.0}),
-        ],
+        stages=slope_stages(footing_steps),
     )
+
+
+def slope_stages(footing_steps: int) -> list[Stage]:
+    """The slope's schedule: the dead load in load step 0 ("gravity"), then the footing
+    force in ``footing_steps`` equal steps ("footing")."""
+    return [
+        Stage("gravity", 1, {"gravity": 1.0}),
+        Stage(FOOTING, int(footing_steps), {FOOTING: 1.0}),
+    ]
 
 
 def slope_system(sm: SlopeMesh, engine, *, rho: float, gravity: float, force: float) -> MacroSystem:

@@ -15,7 +15,7 @@ from coupler.micro.registry import partner
 from coupler.reference import citation_line
 from coupler.tensors import smallest_singular_value
 from workflows.fields import von_mises_gauss
-from workflows.report import flatten, kv_table, limit_search_lines, provenance_rows
+from workflows.report import flatten, kv_table, limit_search_lines, note_lines, provenance_rows
 from workflows.results import to_json
 from workflows.scenes.slope import tables as slope_tables
 from workflows.scenes.slope.points import footing_numbers
@@ -398,6 +398,7 @@ def report_markdown(run, points, output_time: float) -> str:
     timings.setdefault("output", output_time)
     lines = [
         "# Slope stability benchmark: two-scale FE x DEM-RVE", "", *status_lines(run),
+        *note_lines(run),
         "Zienkiewicz & Pande (1977) slope under dead load and an eccentric strip footing, "
         "as in §5 of the paper (Figs. 6-7, Table 2). Plane strain, per unit thickness "
         "(stresses in Pa, forces in N/m; docs/theory.md, Units).", "",

@@ -26,8 +26,10 @@ from coupler.errors import InputError
 from coupler.macro.newton import NewtonSettings
 from coupler.micro import ENGINES, registry
 from coupler.rve import load_rve, resolve_rve
+from workflows import state_steps
 from workflows.scene_file import limit_load_tolerance
 from workflows.scenes.slope.mesh import SlopeDivisions, SlopeGeometry, check_geometry
+from workflows.scenes.slope.problem import slope_stages
 from workflows.settings import RunSettings
 
 DEFAULT_SCENE = Path(__file__).with_name("slope.toml")
@@ -72,6 +74,7 @@ SCHEMA = {
     },
     "crosscheck": {"sample": _INT, "seed": _INT},
     "engine": {"name": _STR, "kinematics": _STR},  # and the engine's own options
+    "output": {"states": "steps"},
 }
 OPEN_SECTIONS = ("engine",)
 """Sections that take keys beyond the schema's (the engine's options, checked by the
@@ -96,6 +99,7 @@ DEFAULTS = {
     "solver": {"engine": "lammps", "tolerance": 1e-20, "max_iterations": 20, "max_cuts": 8},
     "crosscheck": {"sample": 8, "seed": 2026},
     "engine": {"kinematics": "affine"},
+    "output": {"states": list(state_steps.DEFAULT)},
 }
 
 
@@ -139,6 +143,7 @@ class Scene:
             source=self.source,
             progress_factor="footing",
             limit_load_tolerance=self.limit_load_tolerance,
+            states=tuple(self["output.states"]),
         )
 
     @property
@@ -208,6 +213,9 @@ def _check_types(data: dict, src: str) -> None:
             if key not in data[section]:
                 continue
             v = data[section][key]
+            if kind == "steps":
+                state_steps.check_names(v, f"{src}: {section}.{key}")
+                continue
             ok = {
                 _NUMBER: isinstance(v, int | float) and not isinstance(v, bool) and _finite(v),
                 _INT: isinstance(v, int) and not isinstance(v, bool),
@@ -311,6 +319,8 @@ def _build(data: dict, src: str) -> Scene:
         )
     _check_engine(data, src)
     limit_load_tolerance(data, src)
+    stages = slope_stages(data["loading"]["footing_steps"])
+    state_steps.check_states(data, src, stages)
     g, f = data["geometry"], data["footing"]
     for section, keys in (("geometry", g), ("footing", ("x0", "x1", "load_x"))):
         for key in keys:
