@@ -24,10 +24,10 @@ import numpy as np
 from coupler.errors import InadmissibleState, InputError
 from coupler.micro import relaxed_kernels as rk
 from coupler.micro import relaxed_ldl as ldl
-from coupler.micro.engine import ContactSet, MicroResponse
 from coupler.micro.relaxed_neighbours import NeighbourList, build_neighbours
 from coupler.micro.relaxed_newton import Relaxation, bearing, contact_keys, relax, system_dofs
-from coupler.micro.state import MicroState, StateStore
+from coupler.micro.state import MicroState
+from coupler.micro.stateful import RelaxedStateEngine
 from coupler.rve import RVE
 from coupler.tensors import as_deformation_batch
 
@@ -267,14 +267,11 @@ def evaluate(
     )
 
 
-class RelaxedNativeEngine:
+class RelaxedNativeEngine(RelaxedStateEngine):
     """Native engine with relaxed kinematics (docs/theory.md §7); implements ``MicroEngine``.
 
-    Batch index m is Gauss point m: ``evaluate(F)`` relaxes each F[m] from the
-    committed state of Gauss point m and records the trial; :meth:`commit`
-    makes the trials committed (after a converged macro step), :meth:`discard`
-    forgets them.  The initial committed state is the RVE relaxed at F = I from
-    its file positions (computed on first use).
+    Batch index m is Gauss point m; the batch, trials, commits and contacts are
+    :class:`~coupler.micro.stateful.RelaxedStateEngine`'s.
 
     Gauss points are relaxed on ``threads`` threads (default: :func:`default_threads`,
     the cores this process may use, or fewer where numba was told fewer: under MPI
@@ -286,8 +283,8 @@ class RelaxedNativeEngine:
 
     Attributes
     ----------
-    last_iterations, last_rattlers : ndarray (M,) int
-        Newton iterations and rattlers of the last batch.
+    last_iterations, last_rattlers, last_fire_steps : ndarray (M,) int
+        Newton iterations, rattlers and FIRE steps of the last batch.
     """
 
     name = "native"
@@ -302,64 +299,27 @@ class RelaxedNativeEngine:
         self.rve = rve
         self._neighbours = NeighbourCache(rve)  # F = I and Gauss point 0
         self._gp_neighbours: dict[int, NeighbourCache] = {0: self._neighbours}
-        self._store: StateStore | None = None
-        self.start: RelaxedResult | None = None
-        self.last_iterations = np.zeros(0, dtype=np.int64)
-        self.last_rattlers = np.zeros(0, dtype=np.int64)
 
-    @property
-    def store(self) -> StateStore:
-        """Committed and trial states; created by relaxing at F = I."""
-        if self._store is None:
-            d = self.rve.dimension
-            self.start = evaluate(
-                self.rve,
-                np.eye(d),
-                initial_state(self.rve),
-                tangent=False,
-                neighbours=self._neighbours,
-            )
-            self._store = StateStore(self.start.state)
-        return self._store
-
-    def evaluate(self, F, *, tangent: bool = True) -> MicroResponse:
-        """Relaxed W, P, A for a batch of F (Gauss point m = F[m])."""
+    def _relax_start(self) -> RelaxedResult:
+        """The RVE relaxed at F = I from its file positions."""
         d = self.rve.dimension
-        F = as_deformation_batch(F, d)
-        store = self.store
+        return evaluate(
+            self.rve, np.eye(d), initial_state(self.rve), tangent=False, neighbours=self._neighbours
+        )
+
+    def _relax_batch(self, F, committed, tangent: bool) -> list[RelaxedResult]:
+        """Every Gauss point's relaxation, on ``threads`` threads."""
         M = F.shape[0]
-        W = np.zeros(M)
-        P = np.zeros((M, d, d))
-        A = np.zeros((M, d, d, d, d)) if tangent else None
-        nc = np.zeros(M, dtype=np.int64)
-        its = np.zeros(M, dtype=np.int64)
-        rat = np.zeros(M, dtype=np.int64)
         caches = [self._cache(m) for m in range(M)]
 
         def one(m):
-            return evaluate(
-                self.rve, F[m], store.committed(m), tangent=tangent, neighbours=caches[m]
-            )
+            return evaluate(self.rve, F[m], committed[m], tangent=tangent, neighbours=caches[m])
 
         workers = min(self.threads, M)
         if workers > 1:
             with ThreadPoolExecutor(max_workers=workers) as pool:
-                results = list(pool.map(one, range(M)))
-        else:
-            results = [one(m) for m in range(M)]
-        for m, r in enumerate(results):
-            store.set_trial(m, r.state)
-            W[m], P[m], nc[m], its[m], rat[m] = (
-                r.energy,
-                r.first_piola,
-                r.contacts,
-                r.iterations,
-                r.rattlers,
-            )
-            if tangent:
-                A[m] = r.tangent
-        self.last_iterations, self.last_rattlers = its, rat
-        return MicroResponse(W, P, A, nc)
+                return list(pool.map(one, range(M)))
+        return [one(m) for m in range(M)]
 
     @property
     def neighbour_builds(self) -> int:
@@ -375,35 +335,9 @@ class RelaxedNativeEngine:
             cache = self._gp_neighbours[m] = NeighbourCache(self.rve, order=self._neighbours.order)
         return cache
 
-    def commit(self) -> int:
-        """Make the trial states committed; returns how many Gauss points."""
-        return self.store.commit()
-
-    def discard(self) -> None:
-        self.store.discard()
-
-    def contacts(self, F) -> ContactSet:
-        """Per-contact data of Gauss point 0 relaxed at one F (its trial is not recorded)."""
-        r = evaluate(
-            self.rve, F, self.store.committed(0), tangent=False, neighbours=self._neighbours
-        )
-        c = r.relaxation.contacts
-        return ContactSet(
-            i=c.i,
-            j=c.j,
-            image=c.image,
-            branch=c.branch,
-            current_branch=c.current_branch,
-            overlap=c.overlap,
-            force=rk.contact_forces(self.rve.kn, c),
-        )
+    def _relax_contacts(self, F, state) -> RelaxedResult:
+        return evaluate(self.rve, F, state, tangent=False, neighbours=self._neighbours)
 
     def close(self) -> None:
         for cache in self._gp_neighbours.values():
             cache.list = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()

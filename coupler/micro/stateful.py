@@ -13,7 +13,9 @@ from __future__ import annotations
 import numpy as np
 
 from coupler.micro import rearrangements
-from coupler.micro.state import MicroState
+from coupler.micro.engine import ContactSet, MicroResponse
+from coupler.micro.state import MicroState, StateStore
+from coupler.tensors import as_deformation_batch
 
 
 def is_stateful(engine) -> bool:
@@ -49,7 +51,84 @@ def restore_states(engine, states) -> None:
         engine.store.restore(states)
 
 
-__all__ = ["annotate_step", "committed_states", "is_stateful", "restore_states"]
+class RelaxedStateEngine:
+    """The per-Gauss-point trial/commit of a relaxed engine (docs/theory.md §7), native or
+    LAMMPS; a subclass supplies the relaxations.
+
+    Batch index m is Gauss point m: :meth:`evaluate` relaxes each F[m] from the
+    committed state of Gauss point m and records the trial; :meth:`commit` makes the
+    trials committed (after a converged macro step), :meth:`discard` forgets them.
+    The initial committed state is the RVE relaxed at F = I from its file positions
+    (on first use).  A subclass sets ``rve`` and defines ``_relax_start()`` (that
+    relaxation at I, a :class:`~coupler.micro.relaxed.RelaxedResult`),
+    ``_relax_batch(F, committed, tangent)`` (an iterable of one RelaxedResult per
+    Gauss point, each a pure function of (F[m], committed[m])) and
+    ``_relax_contacts(F, state)`` (one relaxation whose trial is not recorded).
+
+    Attributes
+    ----------
+    last_iterations, last_rattlers, last_fire_steps : ndarray (M,) int
+        Newton iterations, rattlers and FIRE steps of the last batch.
+    """
+
+    _store: StateStore | None = None
+    start = None
+    last_iterations = last_rattlers = last_fire_steps = np.zeros(0, dtype=np.int64)
+
+    @property
+    def store(self) -> StateStore:
+        """Committed and trial states; created by relaxing at F = I."""
+        if self._store is None:
+            self.start = self._relax_start()
+            self._store = StateStore(self.start.state)
+        return self._store
+
+    def evaluate(self, F, *, tangent: bool = True) -> MicroResponse:
+        """Relaxed W, P, A for a batch of F (Gauss point m = F[m])."""
+        d = self.rve.dimension
+        F = as_deformation_batch(F, d)
+        store = self.store
+        M = F.shape[0]
+        W = np.zeros(M)
+        P = np.zeros((M, d, d))
+        A = np.zeros((M, d, d, d, d)) if tangent else None
+        nc, its, rat, fire = (np.zeros(M, dtype=np.int64) for _ in range(4))
+        results = self._relax_batch(F, [store.committed(m) for m in range(M)], tangent)
+        for m, r in enumerate(results):
+            store.set_trial(m, r.state)
+            W[m], P[m], nc[m] = r.energy, r.first_piola, r.contacts
+            its[m], rat[m], fire[m] = r.iterations, r.rattlers, r.relaxation.fire_steps
+            if tangent:
+                A[m] = r.tangent
+        self.last_iterations, self.last_rattlers, self.last_fire_steps = its, rat, fire
+        return MicroResponse(W, P, A, nc)
+
+    def commit(self) -> int:
+        """Make the trial states committed; returns how many Gauss points."""
+        return self.store.commit()
+
+    def discard(self) -> None:
+        self.store.discard()
+
+    def contacts(self, F) -> ContactSet:
+        """Per-contact data of Gauss point 0 relaxed at one F (its trial is not recorded)."""
+        c = self._relax_contacts(F, self.store.committed(0)).relaxation.contacts
+        return contact_set(self.rve.kn, c)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+__all__ = [
+    "RelaxedStateEngine",
+    "annotate_step",
+    "committed_states",
+    "is_stateful",
+    "restore_states",
+]
 
 
 def relaxed_contact_set(rve, F, fluctuation):
@@ -61,7 +140,6 @@ def relaxed_contact_set(rve, F, fluctuation):
     with ``l = F L + w_j - w_i`` (13) as current branch and the forces (7).
     """
     from coupler.micro import relaxed_kernels as rk
-    from coupler.micro.engine import ContactSet
     from coupler.micro.relaxed_neighbours import build_neighbours
     from coupler.rve import RVE
 
@@ -70,13 +148,21 @@ def relaxed_contact_set(rve, F, fluctuation):
     nb = build_neighbours(rve, F, w, 0.5 * float(rve.radii.min()))
     c = rk.touching(nb, F, w)
     drawn = RVE(rve.positions + np.linalg.solve(F, w.T).T, rve.radii, rve.cell, rve.kn)
-    contacts = ContactSet(
+    return drawn, contact_set(rve.kn, c)
+
+
+def contact_set(kn: float, c) -> ContactSet:
+    """A :class:`~coupler.micro.engine.ContactSet` of relaxed contacts ``c``
+    (``relaxed_kernels`` contacts, current branches in the frame of F) with the forces (7)
+    at normal stiffness ``kn`` [N/m^2]."""
+    from coupler.micro import relaxed_kernels as rk
+
+    return ContactSet(
         i=c.i,
         j=c.j,
         image=c.image,
         branch=c.branch,
         current_branch=c.current_branch,
         overlap=c.overlap,
-        force=rk.contact_forces(rve.kn, c),
+        force=rk.contact_forces(kn, c),
     )
-    return drawn, contacts
