@@ -8,6 +8,8 @@ Modules: ``problem`` (the MacroProblem), ``scene`` (schema and ``biaxial.toml``)
 
 from __future__ import annotations
 
+from workflows.scenes import plain_cli_run
+
 
 def load_scene(path=None, overrides=None):
     """The biaxial scene of ``path`` (default: the shipped ``biaxial.toml``)."""
@@ -16,23 +18,8 @@ def load_scene(path=None, overrides=None):
     return load(path, overrides)
 
 
-def cli_run(scene, *, out_dir=None, progress=print, restart=None, comm=None):
-    """``twoscale run biaxial``: run ``scene`` and write ``out_dir``; returns (timings, failure)
-    with ``failure`` None or one line (exit 1; the converged steps are written).
-
-    The biaxial scene keeps no checkpoint (``restart``) and does not run under MPI (``comm``).
-    """
-    from coupler.errors import ConvergenceError, InputError
-
-    if restart is not None:
-        raise InputError("--restart: the biaxial scene keeps no checkpoint")
-    if comm is not None:
-        raise InputError("the biaxial scene does not run under MPI; run it without mpiexec")
-    try:
-        run, _ = scene.run(out_dir=out_dir, progress=progress)
-    except ConvergenceError as exc:
-        return dict(exc.run.timings), str(exc)
-    return dict(run.timings), None
+cli_run = plain_cli_run("biaxial")
+"""``twoscale run biaxial`` (no checkpoint, no MPI: one-line refusals)."""
 
 
 def __getattr__(name):
