@@ -686,3 +686,36 @@ def test_touching_lattice_under_shear_leaves_the_saddle_at_w_zero():
     assert res.relaxation.residual <= 1e-11
     assert res.energy < 0.9 * affine.energy[0]
     assert np.abs(res.state["fluctuation"]).max() > 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.lammps
+def test_unjamming_shear_increment_of_a_700_disc_set_rve_converges(monkeypatch):
+    """The study's n700_3 RVE (``rve_gen.sets``: 700 discs, seed 700003) in simple shear
+    (``shear_12``, increments of 1e-2, each relaxed from the last committed state): the
+    increment to F12 = 0.03 unjams the packing (E from 1e-2 to 1e-25 J), hundreds of
+    contacts switching per Newton iteration at eps ~ 0, the residual creeping at 1e-9 to
+    3e-11 of the force scale (10 round-off floors) until the limit of 200 iterations.  The
+    study cut it into sub-steps; the same stall ended that path at F12 = 0.18 (at 0.06
+    with the minimiser of the study's run).  Now a residual stagnant below the FIRE
+    handover goes to FIRE once, down to the round-off floor, and Newton finishes."""
+    pytest.importorskip("lammps")
+    from coupler.micro import relaxed_newton as RN
+    from rve_gen.packing import generate_rve
+    from rve_gen.sets import set_seed
+    from workflows.study_cases import LOAD_CASES
+
+    rve = generate_rve(700, seed=set_seed(700, 3))
+    _, F = LOAD_CASES["shear_12"].path(20)
+    engine = R.RelaxedNativeEngine(rve, threads=1)
+    for k in range(3):  # F12 = 0, 0.01, 0.02, each committed (as the study)
+        engine.evaluate(F[k][None], tangent=False)
+        engine.commit()
+    state, cache = engine.store.committed(0), R.NeighbourCache(rve)
+    res = R.evaluate(rve, F[3], state, neighbours=cache)
+    assert res.relaxation.iterations < RN.MAX_ITERATIONS
+    assert res.relaxation.residual <= 1e-11  # 1e-12, or the documented round-off floor
+    assert np.all(np.isfinite(res.tangent))
+    monkeypatch.setattr(RN, "STAGNATION_WINDOW", 10**9)  # the minimiser before the rule
+    with pytest.raises(InadmissibleState, match="did not converge in 200 Newton iterations"):
+        R.evaluate(rve, F[3], state, tangent=False, neighbours=cache)

@@ -85,6 +85,10 @@ STALL_WINDOW = 5
 #: ... in units of the round-off floor: a particle's force sums up to ~8 contact forces,
 #: each with a round-off of a few ulps of kn (r_i + r_j)
 STALL_FLOOR = 4.0
+#: Newton iterations without the residual halving, below ``FIRE_HANDOVER`` and above the
+#: round-off floor, after which FIRE takes it to that floor, once per relaxation (a packing
+#: unjamming: contacts switching by the hundred at eps ~ 0, as the LAMMPS engine's rule)
+STAGNATION_WINDOW = 10
 #: warm start (``_Minimiser.warm``): Newton iterations at most, and the residual (of the
 #: force scale) to which a held set is solved before the set is updated
 WARM_ITERATIONS = 20
@@ -618,9 +622,34 @@ class _Minimiser:
         self.last_fire, self.mu = self.it, 0.0
         self._moved(w, nb=nb)
 
+    def _stagnant(self) -> bool:
+        """Where the residual is below ``FIRE_HANDOVER`` of the force scale, above the
+        round-off floor, and has not halved over ``STAGNATION_WINDOW`` Newton iterations,
+        FIRE (no quadratic model of a switching set) takes it to that floor, once per
+        relaxation (as after a failed contact-onset path).  Seen on the 700-disc n700_3
+        RVE in simple shear at F12 = 0.03 and 0.06: the packing unjams, E falls from 1e-2
+        to 1e-25 J over 170 Newton iterations with 5-180 contacts switching per
+        iteration, steps cut to t = 1/16 and the residual creeping at 3e-11 to 5e-10 of the
+        force scale, 10 round-off floors, until the 200-iteration limit."""
+        h, w = self.history, STAGNATION_WINDOW
+        if self.onset_fire or self.it - self.last_fire <= w or len(h) <= w:
+            return False
+        if max(h[-w:]) > FIRE_HANDOVER * self.scale:
+            return False
+        floor = stall_floor(self.kn, self.nb, self.model.c, self.N)
+        if h[-1] <= floor or min(h[-w:]) <= 0.5 * h[-w - 1]:
+            return False
+        self.onset_fire = True
+        self._fire(max(self.target, floor))
+        if self.model.res <= floor:
+            self.target = max(self.target, self.model.res)  # at most the round-off floor
+        return True
+
     def _newton_step(self):
         self.it += 1
         self._stalled()
+        if self._stagnant():
+            return
         m = self.model
         hold = None if self.rattlers is None else self.rattlers(m.c)
         p, self.mu = newton_direction(m, self.N, self.d, 0.01 * self.mu, hold, self.order)
