@@ -328,3 +328,28 @@ def test_an_instance_too_small_for_the_neighbour_list_restarts_before_it_relaxes
         assert small._neigh_one > 10
     assert got.first_piola.tobytes() == want.first_piola.tobytes()
     assert got.tangent.tobytes() == want.tangent.tobytes()
+
+
+@pytest.mark.slow
+def test_dilating_increment_that_unjams_the_default_rve_converges_in_lammps():
+    """benchmarks/bench_relaxed.py --engine lammps --rve default --increments 1e-2, direction
+    2: the increment dilates the committed default RVE until it nearly unjams.  LAMMPS
+    converged to E = 2e-21 J with overlaps up to 1.5e-15 m, where the one-sided K_ww has an
+    eigenvalue of -3.8e-12 kn along which E rises (gaps close), and raised "at a saddle of E
+    ... no step along its direction lowers E" (the native engine converges there).  Now a
+    flat curvature sends it once to FIRE down to one contact force's round-off: unjammed,
+    every particle a rattler, W = P = A = 0 as natively."""
+    from coupler.rve import default_rve_path
+    from workflows.benchsuite.relaxed import Relaxer, committed_state, directions
+
+    relaxer = Relaxer("lammps", load_rve(default_rve_path()))
+    try:
+        Fn, state = committed_state(relaxer)
+        committed = relaxer.evaluate(Fn, state, False)
+        res = relaxer.evaluate(Fn + 1e-2 * directions(4)[2], state)
+    finally:
+        relaxer.close()
+    assert res.energy <= 1e-12 * committed.energy
+    assert res.rattlers == 700
+    assert np.all(np.isfinite(res.tangent)) and not np.any(res.tangent)
+    assert np.abs(res.first_piola).max() <= 1e-9 * np.abs(committed.first_piola).max()

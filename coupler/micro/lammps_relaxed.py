@@ -37,7 +37,8 @@ For one F and a start w_n (the committed fluctuations, docs/theory.md (12)-(16))
    1.4e-10 to 3e-10 of kn mean(eps) and LAMMPS stops at 1e-11 to 4e-11; on the 70-disc
    example RVE below 1e-12.  w is centred (mean zero) and checked to be a strict minimum
    (K_ww of the non-rattlers' network positive definite; a saddle is left along its
-   negative-curvature direction).
+   negative-curvature direction; a flat one, within ``FLAT_CURVATURE`` kn, along which no
+   step lowers E, goes once to FIRE down to one contact force's round-off).
 6. P from LAMMPS's virial (11) (equal to (15) at force balance), W from the overlaps,
    A_rel (16) from the contacts of the neighbour list: A_w, B and K_ww in the LAMMPS
    frame over the network (``relaxed.network_contacts``), one factorisation (that of the
@@ -70,6 +71,7 @@ from coupler.micro.relaxed import (
 )
 from coupler.micro.relaxed_newton import (
     ARMIJO,
+    FLAT_CURVATURE,
     MAX_ITERATIONS,
     NEWTON_BEFORE_FIRE,
     RESIDUAL_TOLERANCE,
@@ -137,6 +139,7 @@ class _Minimiser:
         self.mu = 0.0
         self.factor = None
         self.onset_fire = False
+        self.flat_fire = False
         self.warm_its, self.warm_start, self.warm_failure = 0, False, ""
         self.history: list[float] = []
 
@@ -263,6 +266,21 @@ class _Minimiser:
                 self.model, self.mu = new, 0.0
                 return False
             t *= 0.5
+        if lam >= -FLAT_CURVATURE * self.kn:
+            # a curvature within FLAT_CURVATURE kn of zero along which no step lowers E: the
+            # -eps/|l| term of contacts at eps ~ 0, E rising along v as gaps close (the
+            # default RVE dilated by 1e-2 from its committed state, benchmarks/bench_relaxed.py
+            # direction 2: E = 2e-21 J, overlaps up to 1.5e-15 m, lam = -3.8e-12 kn, the
+            # one-sided K_ww of the network indefinite, so no tangent).  The packing is
+            # unjamming below what E resolves: FIRE on LAMMPS's forces, once, down to the
+            # round-off of one contact force (there: E = 2.5e-24 J, every particle a rattler,
+            # as natively); where it is still flat, it is round-off of a singular K_ww, as
+            # natively (``relaxed_newton._Minimiser._finished``)
+            if not self.flat_fire:
+                self.flat_fire = True
+                self._fire(self.floor / ROUNDOFF_FLOOR)
+                return False
+            return True
         raise InadmissibleState(
             "LAMMPS relaxation: at a saddle of E (K_ww has a negative eigenvalue) and no "
             "step along its direction lowers E"
