@@ -209,7 +209,7 @@ def test_the_relaxed_mpi_row_runs_its_shipped_scene_on_1_and_2_ranks():
     from workflows.benchsuite.report import _mpi
     from workflows.scenes.slope.scene import load_scene
 
-    assert load_scene(RELAXED_SCENE)["engine.kinematics"] == "relaxed"
+    assert load_scene(RELAXED_SCENE)["solver.kinematics"] == "relaxed"
     row = relaxed_mpi_row(progress=lambda line: None)
     assert row["kinematics"] == "relaxed" and [r["ranks"] for r in row["runs"]] == [1, 2]
     assert row["speedup_total"] > 0 and row["scene"] == "relaxed_slope.toml"

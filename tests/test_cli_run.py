@@ -60,6 +60,8 @@ def test_engine_table_options_reach_the_engine(tmp_path, capsys):
         (["run", "slope", "--set", "loading.footing_steps"], "give SECTION.KEY=VALUE"),
         (["run", "slope", "--set", "engine.kernl=1", "--engine", "native"], "no option 'kernl'"),
         (["run", "slope", "--set", "engine.kinematics='plastic'"], "no 'plastic' kinematics"),
+        (["run", "slope", "--set", "solver.kinematics='plastic'"], "no 'plastic' kinematics"),
+        (["run", "biaxial", "--set", "solver.kinematics='plastic'"], "solver.kinematics"),
         (["run", "slope", "--set", "loading.footing_steps='a'"], "loading.footing_steps"),
         (["run", "biaxial", "--restart", "--out", "x"], "keeps no checkpoint"),
     ],
@@ -105,8 +107,8 @@ def test_an_out_folder_with_other_files_is_refused_before_any_work(name, tmp_pat
 
 @pytest.mark.parametrize("name", ["slope", "biaxial", "footing"])
 def test_kinematics_option_sets_each_scene_types_own_key(name):
-    """``twoscale run NAME --kinematics relaxed`` reaches the scene (the slope keeps it in
-    [engine], the others in [solver]); without the option the scene's affine default stands."""
+    """``twoscale run NAME --kinematics relaxed`` reaches the scene's solver.kinematics (the
+    key of every scene type); without the option the scene's affine default stands."""
     from workflows import scenes
     from workflows.cli import build_parser
     from workflows.cli.cmd_run import scene_overrides
@@ -118,4 +120,5 @@ def test_kinematics_option_sets_each_scene_types_own_key(name):
     ):
         args = build_parser().parse_args(argv)
         scene = scenes.load(kind, path, scene_overrides(args, kind))
-        assert scene[kind.kinematics_key] == want
+        assert kind.kinematics_key == "solver.kinematics"
+        assert scene["solver.kinematics"] == want

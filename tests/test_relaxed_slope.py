@@ -44,7 +44,6 @@ force = -4.0e5
 footing_steps = 2
 [solver]
 engine = "native"
-[engine]
 kinematics = "relaxed"
 [crosscheck]
 sample = 0
@@ -68,14 +67,34 @@ def _scene(tmp_path, text=LIGHT, **overrides):
 
 
 def test_kinematics_is_a_scene_key_and_affine_is_the_default(tmp_path):
-    assert load_scene()["engine.kinematics"] == "affine"
-    assert _scene(tmp_path)["engine.kinematics"] == "relaxed"
-    assert _scene(tmp_path, LIGHT, **{"engine.kinematics": "affine"})["engine.kinematics"] == (
+    assert load_scene()["solver.kinematics"] == "affine"
+    assert _scene(tmp_path)["solver.kinematics"] == "relaxed"
+    assert _scene(tmp_path, LIGHT, **{"solver.kinematics": "affine"})["solver.kinematics"] == (
         "affine"
     )  # what --kinematics overrides
     bad = LIGHT.replace('kinematics = "relaxed"', 'kinematics = "taylor"')
     with pytest.raises(InputError, match="taylor"):
         _scene(tmp_path, bad)
+
+
+def test_the_old_name_engine_kinematics_still_reads_as_solver_kinematics(tmp_path):
+    """Scene files and overrides written for the slope's old key keep working (the same
+    settings), and a file giving both names with different values is one line."""
+    old = LIGHT.replace('kinematics = "relaxed"\n', "") + '[engine]\nkinematics = "relaxed"\n'
+    assert "[engine]" in old and old.count("kinematics") == 1
+    new = _scene(tmp_path)
+    assert _scene(tmp_path, old).settings == new.settings
+    assert _scene(tmp_path, old).data == new.data  # the same data in results.h5
+    assert _scene(tmp_path, LIGHT, **{"engine.kinematics": "affine"})["solver.kinematics"] == (
+        "affine"
+    )
+    both = LIGHT.replace('kinematics = "relaxed"', 'kinematics = "affine"')
+    both += '[engine]\nkinematics = "relaxed"\n'
+    with pytest.raises(InputError) as exc:
+        _scene(tmp_path, both)
+    msg = str(exc.value)
+    assert "engine.kinematics 'relaxed' and solver.kinematics 'affine' disagree" in msg
+    assert "\n" not in msg
 
 
 def test_cli_slope_kinematics_choice():
@@ -205,7 +224,7 @@ def relaxed_run(tmp_path_factory):
 @pytest.mark.slow
 def test_relaxed_slope_writes_states_and_rearrangements(relaxed_run):
     scene, run, out = relaxed_run
-    assert run.status == "completed" and run.scene["engine"]["kinematics"] == "relaxed"
+    assert run.status == "completed" and run.scene["solver"]["kinematics"] == "relaxed"
     assert [s.index for s in run.steps] == [0, 1, 2]
     with h5py.File(out / "results.h5", "r") as f:
         assert "micro_state" in f["steps/002"]  # the last converged step

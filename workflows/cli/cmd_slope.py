@@ -119,7 +119,7 @@ def _overrides(args) -> dict:
     if args.engine is not None:
         overrides["solver.engine"] = args.engine
     if args.kinematics is not None:
-        overrides["engine.kinematics"] = args.kinematics
+        overrides["solver.kinematics"] = args.kinematics
     if args.steps is not None:
         overrides["loading.footing_steps"] = args.steps
     if args.rve is not None:

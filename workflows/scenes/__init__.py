@@ -47,7 +47,8 @@ class SceneType:
         One line for ``twoscale run --help``.
     kinematics_key : str
         The scene key holding the RVE kinematics ("affine" or "relaxed"), which
-        ``twoscale run --kinematics`` sets.
+        ``twoscale run --kinematics`` sets: ``solver.kinematics`` in every shipped
+        scene type (the slope also reads its old name, ``engine.kinematics``).
     limit_load_key : str or None
         The scene key holding the tolerance of the limit-load search by bisection,
         which ``twoscale run --limit-load`` sets (None: the scene has none).
@@ -76,7 +77,6 @@ SCENES = {
         "workflows.scenes.slope.scene:DEFAULT_SCENE",
         "workflows.scenes.slope:cli_run",
         "the paper's slope with an eccentric strip footing (twoscale slope's scene)",
-        kinematics_key="engine.kinematics",
         limit_load_key="solver.limit_load_tolerance",
     ),
     "biaxial": SceneType(

@@ -29,8 +29,14 @@ def gravity_factor(st) -> float:
 
 
 def kinematics(run) -> str:
-    """ "affine" or "relaxed": the scene's engine.kinematics."""
-    return str(((run.scene or {}).get("engine") or {}).get("kinematics", "affine"))
+    """ "affine" or "relaxed": the scene's solver.kinematics (``engine.kinematics`` in a
+    results.h5 written before every scene type took solver.kinematics)."""
+    scene = run.scene or {}
+    for section in ("solver", "engine"):
+        value = (scene.get(section) or {}).get("kinematics")
+        if value is not None:
+            return str(value)
+    return "affine"
 
 
 def _step_row(run, st) -> dict:

@@ -3,8 +3,10 @@
 An optional ``scene = "slope"`` key names the scene type (``twoscale run FILE``).
 The ``[engine]`` table passes options to the engine (those of its entry in
 :mod:`coupler.micro.registry`: ``neigh_one`` for LAMMPS, ``kernel`` for the
-native engine, ...) and may name it (``name``, the same as ``solver.engine``)
-and its ``kinematics`` ("affine", the default, or "relaxed").  The optional
+native engine, ...) and may name it (``name``, the same as ``solver.engine``).
+The RVE kinematics is ``solver.kinematics`` ("affine", the default, or "relaxed"), the
+key of every scene type; ``engine.kinematics``, its name before, is still read (in a
+file and in overrides) as ``solver.kinematics``.  The optional
 ``solver.limit_load_tolerance`` (absent: 0, no search) asks for a limit-load search by
 bisection when a load step fails (coupler/macro/limit_load.py).
 
@@ -70,10 +72,11 @@ SCHEMA = {
         "tolerance": _NUMBER,
         "max_iterations": _INT,
         "max_cuts": _INT,
+        "kinematics": _STR,
         "limit_load_tolerance": _NUMBER,  # optional: absent from DEFAULTS (no search)
     },
     "crosscheck": {"sample": _INT, "seed": _INT},
-    "engine": {"name": _STR, "kinematics": _STR},  # and the engine's own options
+    "engine": {"name": _STR, "kinematics": _STR},  # old names; and the engine's options
     "output": {"states": "steps"},
 }
 OPEN_SECTIONS = ("engine",)
@@ -96,9 +99,15 @@ DEFAULTS = {
     "material": {"rve": "default", "kn": 2.8e7, "rho": 2.5e3, "gravity": 9.81},
     "footing": {"x0": 5.0, "x1": 28.25, "load_x": 20.5, "force": -4.0e7},
     "loading": {"footing_steps": 20},
-    "solver": {"engine": "lammps", "tolerance": 1e-20, "max_iterations": 20, "max_cuts": 8},
+    "solver": {
+        "engine": "lammps",
+        "tolerance": 1e-20,
+        "max_iterations": 20,
+        "max_cuts": 8,
+        "kinematics": "affine",
+    },
     "crosscheck": {"sample": 8, "seed": 2026},
-    "engine": {"kinematics": "affine"},
+    "engine": {},
     "output": {"states": list(state_steps.DEFAULT)},
 }
 
@@ -135,7 +144,7 @@ class Scene:
             kn=float(self["material.kn"]),
             engine=self["solver.engine"],
             engine_options=self.engine_options,
-            kinematics=self["engine.kinematics"],
+            kinematics=self["solver.kinematics"],
             newton=self.newton,
             crosscheck_sample=int(self["crosscheck.sample"]),
             crosscheck_seed=int(self["crosscheck.seed"]),
@@ -172,6 +181,7 @@ def load_scene(path: str | Path | None = None, overrides: dict | None = None) ->
         raise InputError(f"{src}: not valid TOML ({exc})") from None
     data = _merge(raw, src)
     for key, value in (overrides or {}).items():
+        key = OLD_NAMES.get(key, key)
         section, name = key.split(".")
         data[section][name] = value
     _check_types(data, src)
@@ -184,15 +194,8 @@ def _merge(raw: dict, src: str) -> dict:
     kind = raw.pop("scene", "slope")
     if kind != "slope":
         raise InputError(f"{src}: scene = {kind!r}, but this is the slope's file reader")
-    engine = raw.get("engine")
-    if isinstance(engine, dict) and "name" in engine:  # engine.name: solver.engine's other name
-        given = (raw.get("solver") or {}).get("engine")
-        if given is not None and given != engine["name"]:
-            raise InputError(
-                f"{src}: engine.name {engine['name']!r} and solver.engine {given!r} disagree"
-            )
-        raw["solver"] = {**(raw.get("solver") or {}), "engine": engine["name"]}
-        raw["engine"] = {k: v for k, v in engine.items() if k != "name"}
+    for old, new in OLD_NAMES.items():  # engine.name, engine.kinematics: solver.*
+        _rename(raw, old, new, src)
     for section, table in raw.items():
         if section not in SCHEMA:
             raise InputError(f"{src}: unknown section [{section}] (known: {', '.join(SCHEMA)})")
@@ -205,6 +208,25 @@ def _merge(raw: dict, src: str) -> dict:
                 )
             data[section][key] = value
     return data
+
+
+OLD_NAMES = {"engine.name": "solver.engine", "engine.kinematics": "solver.kinematics"}
+"""Keys read under their new names: ``engine.name`` is ``solver.engine``'s other name, and
+``engine.kinematics`` the slope's name of ``solver.kinematics`` before every scene type
+took that one."""
+
+
+def _rename(raw: dict, old: str, new: str, src: str) -> None:
+    """Move the file's ``old`` key to ``new``; both given and different: one-line error."""
+    (osec, oname), (nsec, nname) = old.split("."), new.split(".")
+    table = raw.get(osec)
+    if not isinstance(table, dict) or oname not in table:
+        return
+    given = (raw.get(nsec) or {}).get(nname)
+    if given is not None and given != table[oname]:
+        raise InputError(f"{src}: {old} {table[oname]!r} and {new} {given!r} disagree")
+    raw[nsec] = {**(raw.get(nsec) or {}), nname: table[oname]}
+    raw[osec] = {k: v for k, v in table.items() if k != oname}
 
 
 def _check_types(data: dict, src: str) -> None:
@@ -283,7 +305,7 @@ def _check_engine(data: dict, src: str) -> None:
     """The [engine] table against the registry: kinematics and options of the engine."""
     name, table = data["solver"]["engine"], data["engine"]
     try:
-        spec = registry.lookup(name, table["kinematics"])
+        spec = registry.lookup(name, data["solver"]["kinematics"])
         options = {k: v for k, v in table.items() if k not in ("name", "kinematics")}
         registry.check_options(spec, options, source=f"{src}: [engine]")
     except InputError as exc:
