@@ -12,8 +12,10 @@ import json
 import subprocess
 import sys
 
+import h5py
 import numpy as np
 import pytest
+from macro_small import SMALL_MESH_TOML
 from results_compare import differences, numeric_datasets
 from test_macro_overload import OVERLOAD_SCENE
 
@@ -378,3 +380,53 @@ def test_bad_limit_load_key_of_other_scenes_is_one_line_exit_2(capsys, scene, va
     assert main(["run", scene, "--set", f"solver.limit_load_tolerance={value}"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "solver.limit_load_tolerance" in err
+
+
+RELAXED_DEAD_LOAD = (
+    SMALL_MESH_TOML
+    + """
+[material]
+rve = "example"
+gravity = 0.981
+[loading]
+footing_steps = 1
+[solver]
+engine = "native"
+max_cuts = 3
+max_iterations = 3
+tolerance = 1e-12
+limit_load_tolerance = 5e-3
+[engine]
+kinematics = "relaxed"
+[crosscheck]
+sample = 0
+"""
+)
+
+
+@pytest.mark.mpi
+@pytest.mark.slow
+def test_relaxed_search_on_two_ranks_equals_serial_bitwise(tmp_path):
+    """The relaxed dead load of the replay test, failing in step 0, searched serially and on
+    2 ranks (each rank keeps the states of its Gauss points: commit and discard per rank)."""
+    from workflows.benchsuite.mpi import mpiexec
+
+    scene = tmp_path / "relaxed.toml"
+    scene.write_text(RELAXED_DEAD_LOAD)
+    serial = tmp_path / "serial"
+    with pytest.raises(LimitLoadBracketed) as exc:
+        run_slope(load_scene(scene), out_dir=serial, progress=lambda line: None)
+    s = exc.value.search
+    assert s["trials"] and s["width"] <= 5e-3 and exc.value.target["gravity"] == 1.0
+    launcher = mpiexec()
+    if launcher is None:
+        pytest.fail("no mpiexec: the mpich wheel (a dependency) installs one beside python")
+    out = tmp_path / "out"
+    cmd = [launcher, "-n", "2", sys.executable, "-m", "workflows.cli", "slope"]
+    cmd += ["--scene", str(scene), "--out", str(out)]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 1, res.stderr
+    assert "2 MPI ranks" in res.stdout and "limit-load search" in res.stderr
+    assert differences(serial / "results.h5", out / "results.h5") == []
+    with h5py.File(out / "results.h5", "r") as f:
+        assert f["steps/000"].attrs["limit_state"] and "micro_state" in f["steps/000"]
