@@ -166,6 +166,29 @@ def test_the_converged_steps_are_those_of_the_run_without_search(overload):
     assert rs.failure["last_converged"]["footing"] > 0.5
 
 
+def test_restart_of_a_failed_run_with_the_search_equals_a_searched_run_bitwise(
+    overload, tmp_path, capsys
+):
+    """``--restart --limit-load`` on the folder of a run that failed without the search
+    resumes after its last converged step (the tolerance may differ from the checkpoint's:
+    it acts on the failed step alone) and writes what a searched run writes."""
+    import shutil
+
+    (_, searched), (_, plain) = overload["searched"], overload["plain"]
+    out = tmp_path / "plain"
+    shutil.copytree(plain, out)
+    scene = searched.with_suffix(".toml")  # the searched run's scene source
+    code = main(
+        ["slope", "--scene", str(scene), "--out", str(out), "--restart", "--limit-load", str(TOL)]
+    )
+    std = capsys.readouterr()
+    assert code == 1 and "resuming at step 2" in std.out and "limit-load search" in std.err
+    assert differences(searched / "results.h5", out / "results.h5") == []
+    other = ["slope", "--scene", str(scene), "--out", str(out), "--restart", "--steps", "3"]
+    assert main(other) == 2  # any other scene change is still refused
+    assert "was written by a different run" in capsys.readouterr().err
+
+
 def _force_scene(factor: float, max_cuts: int = 12) -> str:
     text = OVERLOAD_SCENE.replace("force = -4.0e8", f"force = {-4.0e8 * factor!r}")
     return text.replace('engine = "native"', f'engine = "native"\nmax_cuts = {max_cuts}')

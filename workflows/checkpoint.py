@@ -283,14 +283,26 @@ def _first_difference(old: dict, new: dict, prefix: str = "") -> str | None:
     return None
 
 
+RESTART_MAY_CHANGE = (("solver", "limit_load_tolerance"),)
+"""Scene keys a restart may set anew: they act only on a load step that fails (the
+limit-load search, coupler/macro/limit_load.py), never on the converged steps a
+checkpoint holds (``twoscale slope --restart --limit-load TOL`` brackets the limit of
+a failed run without repeating its converged steps)."""
+
+
+def _comparable(scene: dict) -> dict:
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in scene.items() if k != "source"}
+    for section, key in RESTART_MAY_CHANGE:
+        if isinstance(out.get(section), dict):
+            out[section].pop(key, None)
+    return out
+
+
 def check_restart(ckpt: Checkpoint, scene) -> None:
     """Refuse (InputError, one line) a checkpoint the run cannot resume bitwise."""
     settings = _settings(scene)
     where = f"--restart: {ckpt.path} was written by a different run"
-    diff = _first_difference(
-        {k: v for k, v in ckpt.scene.items() if k != "source"},
-        {k: v for k, v in _scene_json(settings.data).items() if k != "source"},
-    )
+    diff = _first_difference(_comparable(ckpt.scene), _comparable(_scene_json(settings.data)))
     if diff:
         raise InputError(f"{where}: scene {diff}")
     sha = rve_record(settings.rve_path)["sha256"]
