@@ -453,3 +453,21 @@ def test_relaxed_search_on_two_ranks_equals_serial_bitwise(tmp_path):
     assert differences(serial / "results.h5", out / "results.h5") == []
     with h5py.File(out / "results.h5", "r") as f:
         assert f["steps/000"].attrs["limit_state"] and "micro_state" in f["steps/000"]
+
+
+@pytest.mark.lammps
+@pytest.mark.slow
+def test_lammps_relaxed_search_brackets_the_same_loads_as_native(tmp_path):
+    """``--engine lammps --kinematics relaxed``: the same minima as native (to round-off), so
+    every trial has the same verdict and the bracket is the same loads, exactly."""
+    scene = tmp_path / "relaxed.toml"
+    scene.write_text(RELAXED_DEAD_LOAD)
+    found = {}
+    for engine in ("native", "lammps"):
+        overrides = {"solver.engine": engine, "solver.limit_load_tolerance": 1e-2}
+        with pytest.raises(LimitLoadBracketed) as exc:
+            run_slope(load_scene(scene, overrides), progress=lambda line: None)
+        s = exc.value.search
+        found[engine] = (s["converged"], s["failed"], [t["converged"] for t in s["trials"]])
+        assert s["width"] <= 1e-2 and any(found[engine][2])
+    assert found["lammps"] == found["native"]
