@@ -165,3 +165,37 @@ def test_an_affine_run_with_named_steps_writes_none_and_says_so(tmp_path):
 
     with h5py.File(tmp_path / "out" / "results.h5", "r") as f:
         assert not any("micro_state" in g for g in f["steps"].values())
+
+
+def test_every_field_of_a_state_is_written_whatever_its_name(tmp_path):
+    """A later micro law's fields (here a per-particle ``slip`` and a per-contact
+    ``history``) go into results.h5 as the relaxed RVE's do: the writers know no names."""
+    import h5py
+    import numpy as np
+
+    from coupler.micro.state import MicroState, StateStore
+    from workflows.results import _read_step, _write_step
+    from workflows.run_data import StepData
+    from workflows.runner import micro_states
+
+    class _Stateful:  # what the run loop sees of a path-dependent engine
+        def commit(self): ...
+
+    rng = np.random.default_rng(3)
+    engine = _Stateful()
+    engine.store = StateStore(MicroState(slip=np.zeros(5), history=np.zeros((0, 2))))
+    engine.store.restore(
+        [MicroState(slip=rng.random(5), history=rng.random((k, 2))) for k in (2, 0, 3, 1)]
+    )
+    ms = micro_states(engine, (1, 4))
+    assert ms["slip"].shape == (1, 4, 5) and ms["history@counts"].tolist() == [[2, 0, 3, 1]]
+    z = np.zeros((1, 4, 2, 2))
+    step = StepData(0, 0.0, np.zeros((4, 2)), np.zeros((4, 2)), np.zeros((4, 2)), [1.0], {},
+                    z + np.eye(2), z, np.zeros((1, 4), int), micro_state=ms)  # fmt: skip
+    with h5py.File(tmp_path / "r.h5", "w") as f:
+        _write_step(f.create_group("s"), step)
+    with h5py.File(tmp_path / "r.h5", "r") as f:
+        back = _read_step(f["s"], ()).micro_state
+    assert set(back) == {"slip", "history", "history@counts"}
+    for k, v in ms.items():
+        assert back[k].tobytes() == np.asarray(v).tobytes() and back[k].dtype == v.dtype
