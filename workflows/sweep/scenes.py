@@ -13,7 +13,8 @@ Outputs (final converged step; SI, plane strain per unit thickness):
   [deg] (its rotation, positive counter-clockwise), ``horizontal`` [m] (its ``u_x``),
   ``peak_von_mises`` [Pa] (the largest von Mises stress over the Gauss points),
   ``limit_load`` [N/m] (a run that stopped before full load, FAILED: the last converged
-  footing force, load factor x |force|; NaN for a run that reached it);
+  footing force, load factor x |force|, the bisection bracket's lower end when the scene
+  sets ``solver.limit_load_tolerance``; NaN for a run that reached it);
 * footing: ``force`` [N/m] (the footing's vertical force, positive downwards),
   ``settlement`` [m], ``tilt``, ``horizontal``, ``peak_von_mises`` as for the slope, and
   ``limit_load`` [N/m]: the largest force of the load-settlement curve where it peaks
