@@ -427,20 +427,28 @@ sample = 0
 )
 
 
+@pytest.fixture(scope="module")
+def relaxed_searched(tmp_path_factory):
+    """The relaxed dead load of the replay test as a scene, failing in step 0, searched
+    serially by the native engine into a folder: (scene file, folder, the error)."""
+    tmp = tmp_path_factory.mktemp("relaxed")
+    scene = tmp / "relaxed.toml"
+    scene.write_text(RELAXED_DEAD_LOAD)
+    with pytest.raises(LimitLoadBracketed) as exc:
+        run_slope(load_scene(scene), out_dir=tmp / "serial", progress=lambda line: None)
+    return scene, tmp / "serial", exc.value
+
+
 @pytest.mark.mpi
 @pytest.mark.slow
-def test_relaxed_search_on_two_ranks_equals_serial_bitwise(tmp_path):
-    """The relaxed dead load of the replay test, failing in step 0, searched serially and on
-    2 ranks (each rank keeps the states of its Gauss points: commit and discard per rank)."""
+def test_relaxed_search_on_two_ranks_equals_serial_bitwise(relaxed_searched, tmp_path):
+    """The relaxed search on 2 ranks (each rank keeps the states of its Gauss points:
+    commit and discard per rank) writes the serial run's results.h5 bitwise."""
     from workflows.benchsuite.mpi import mpiexec
 
-    scene = tmp_path / "relaxed.toml"
-    scene.write_text(RELAXED_DEAD_LOAD)
-    serial = tmp_path / "serial"
-    with pytest.raises(LimitLoadBracketed) as exc:
-        run_slope(load_scene(scene), out_dir=serial, progress=lambda line: None)
-    s = exc.value.search
-    assert s["trials"] and s["width"] <= 5e-3 and exc.value.target["gravity"] == 1.0
+    scene, serial, exc = relaxed_searched
+    s = exc.search
+    assert s["trials"] and s["width"] <= 5e-3 and exc.target["gravity"] == 1.0
     launcher = mpiexec()
     if launcher is None:
         pytest.fail("no mpiexec: the mpich wheel (a dependency) installs one beside python")
@@ -457,17 +465,12 @@ def test_relaxed_search_on_two_ranks_equals_serial_bitwise(tmp_path):
 
 @pytest.mark.lammps
 @pytest.mark.slow
-def test_lammps_relaxed_search_brackets_the_same_loads_as_native(tmp_path):
+def test_lammps_relaxed_search_brackets_the_same_loads_as_native(relaxed_searched):
     """``--engine lammps --kinematics relaxed``: the same minima as native (to round-off), so
     every trial has the same verdict and the bracket is the same loads, exactly."""
-    scene = tmp_path / "relaxed.toml"
-    scene.write_text(RELAXED_DEAD_LOAD)
-    found = {}
-    for engine in ("native", "lammps"):
-        overrides = {"solver.engine": engine, "solver.limit_load_tolerance": 1e-2}
-        with pytest.raises(LimitLoadBracketed) as exc:
-            run_slope(load_scene(scene, overrides), progress=lambda line: None)
-        s = exc.value.search
-        found[engine] = (s["converged"], s["failed"], [t["converged"] for t in s["trials"]])
-        assert s["width"] <= 1e-2 and any(found[engine][2])
-    assert found["lammps"] == found["native"]
+    scene, _, native = relaxed_searched
+    with pytest.raises(LimitLoadBracketed) as exc:
+        run_slope(load_scene(scene, {"solver.engine": "lammps"}), progress=lambda line: None)
+    a, b = exc.value.search, native.search
+    assert any(t["converged"] for t in a["trials"]) and a["width"] <= 5e-3
+    assert (a["converged"], a["failed"], a["trials"]) == (b["converged"], b["failed"], b["trials"])
