@@ -7,6 +7,7 @@ import pytest
 from coupler.errors import InadmissibleState
 from coupler.micro import relaxed as R
 from coupler.micro import relaxed_kernels as rk
+from coupler.micro import relaxed_ldl as ldl
 from coupler.micro.native import NativeEngine
 from coupler.micro.relaxed_newton import relax
 from coupler.micro.state import MicroState, StateStore
@@ -53,7 +54,9 @@ def test_gradient_hessian_and_mixed_block_match_finite_differences(rve):
     g = rk.gradient(rve.kn, c, N)
     k = rk.contact_stiffness(rve.kn, c)
     dof = np.arange(N)
-    K = rk.hessian_ww(k, c, dof, N).toarray()
+    # K_ww as the minimiser factorises it (relaxed_ldl: no particle held, no shift)
+    K = ldl.factorise(k, c.i, c.j, np.zeros(N, bool), R.NeighbourCache(rve).order, rve.kn)
+    K = K.matrix().toarray()
     B = rk.mixed_b(k, c, dof, N)
     h = 1e-10
     for p, a in [(0, 0), (5, 1), (33, 0), (69, 1)]:
@@ -380,49 +383,6 @@ def test_active_set_iterations_reach_the_same_minimum(rve, start):
     assert 0 < used <= 20 and model2.res <= 1e-12 * scale
     w2 = w2 - w2.mean(axis=0)
     assert np.abs(w2 - ref.state["fluctuation"]).max() <= 1e-12
-
-
-def test_sparse_hessian_equals_a_dense_assembly_with_held_particles(rve):
-    rng = np.random.default_rng(6)
-    N = rve.n_particles
-    w = 2e-6 * rng.standard_normal((N, 2))
-    F = np.eye(2) + 2e-3 * SHEAR
-    nb = R.build_neighbours(rve, F, w, 1e-4)
-    c = rk.touching(nb, F, w)
-    k = rk.contact_stiffness(rve.kn, c)
-    dof = np.arange(N)
-    dof[[3, 40]] = -1
-    dof[dof >= 0] = np.arange(N - 2)
-    dense = np.zeros((N, 2, N, 2))
-    for kc, i, j in zip(k, c.i, c.j, strict=True):
-        if i != j:
-            dense[i, :, i] += kc
-            dense[j, :, j] += kc
-            dense[i, :, j] -= kc
-            dense[j, :, i] -= kc
-    keep = dof >= 0
-    want = dense[keep][:, :, keep].reshape(2 * (N - 2), 2 * (N - 2))
-    K = rk.hessian_ww(k, c, dof, N - 2)
-    K.check_format(full_check=True)
-    assert K.has_sorted_indices
-    assert np.array_equal(K.toarray(), want) or rel(K.toarray(), want) <= 1e-15
-
-
-def test_diagonal_shift_equals_adding_mu_identity(rve):
-    import scipy.sparse as sp
-
-    from coupler.micro.relaxed_newton import shifted
-
-    F = np.eye(2) + 2e-3 * SHEAR
-    w = np.zeros((rve.n_particles, 2))
-    nb = R.build_neighbours(rve, F, w, 1e-4)
-    c = rk.touching(nb, F, w)
-    dof = np.arange(rve.n_particles)
-    K = rk.hessian_ww(rk.contact_stiffness(rve.kn, c), c, dof, rve.n_particles)
-    before = K.toarray()
-    want = (K + 3.5 * sp.identity(K.shape[0])).toarray()
-    assert np.array_equal(shifted(K, 3.5).toarray(), want)
-    assert np.array_equal(K.toarray(), before)  # K itself is not shifted
 
 
 def test_a_state_of_another_rve_is_an_input_error(rve):

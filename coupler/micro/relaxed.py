@@ -20,6 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from coupler.errors import InadmissibleState, InputError
 from coupler.micro import relaxed_kernels as rk
@@ -98,17 +99,31 @@ def find_rattlers(c: rk.Contacts, n_particles: int, d: int) -> np.ndarray:
     Contacts at eps = 0 within round-off (``relaxed_newton.bearing``) do not count.
     """
     m = c.pair & bearing(c)
-    i, j = c.i[m], c.j[m]
-    rattler = np.zeros(n_particles, dtype=bool)
+    return _rattlers(
+        np.ascontiguousarray(c.i[m], dtype=np.int64),
+        np.ascontiguousarray(c.j[m], dtype=np.int64),
+        int(n_particles),
+        int(d),
+    )
+
+
+@njit(cache=True, nogil=True)
+def _rattlers(i, j, n_particles, d):
+    rattler = np.zeros(n_particles, dtype=np.bool_)
+    count = np.zeros(n_particles, dtype=np.int64)
     while True:
-        live = ~rattler[i] & ~rattler[j]
-        count = np.bincount(i[live], minlength=n_particles) + np.bincount(
-            j[live], minlength=n_particles
-        )
-        new = ~rattler & (count < d + 1)
-        if not new.any():
+        count[:] = 0
+        for c in range(len(i)):
+            if not (rattler[i[c]] or rattler[j[c]]):
+                count[i[c]] += 1
+                count[j[c]] += 1
+        new = False
+        for p in range(n_particles):
+            if not rattler[p] and count[p] < d + 1:
+                rattler[p] = True
+                new = True
+        if not new:
             return rattler
-        rattler |= new
 
 
 def network_contacts(c: rk.Contacts, rattler: np.ndarray) -> rk.Contacts:

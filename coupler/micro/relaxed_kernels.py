@@ -21,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 from numba import njit
 
 
@@ -82,11 +81,99 @@ def subset(c: Contacts, mask: np.ndarray) -> Contacts:
 
 def touching(nb, F: np.ndarray, w: np.ndarray) -> Contacts:
     """Contacts (eps >= 0, docs/theory.md (4)) of the list ``nb`` at (F, w)."""
-    l = nb.branch @ F.T + (w[nb.j] - w[nb.i])
-    dist = np.sqrt(np.einsum("ci,ci->c", l, l))
-    eps = nb.radius_sum - dist
-    k = np.flatnonzero(eps >= 0.0)
-    return Contacts(k, nb.i[k], nb.j[k], nb.image[k], nb.branch[k], l[k], dist[k], eps[k])
+    return contact_model(0.0, nb, F, w, 0)[0]
+
+
+def contact_model(kn: float, nb, F: np.ndarray, w: np.ndarray, n_particles: int, rows=None):
+    """The contacts at (F, w) with E (8) and g = dE/dw (14), in one compiled pass.
+
+    ``rows=None``: the touching rows of the list ``nb`` (eps >= 0); otherwise the
+    rows ``rows`` of a held set, whatever the sign of eps.  Returns
+    ``(contacts, E, g, res)``, ``res = max_p |g_p|``; E, g and res are computed
+    only where ``n_particles > 0``.
+    """
+    held = rows is not None
+    r = np.zeros(0, dtype=np.int64) if rows is None else np.ascontiguousarray(rows, np.int64)
+    sel, i, j, image, L, l, dist, eps, E, g, res = _contact_model(
+        nb.branch,
+        nb.i,
+        nb.j,
+        nb.image,
+        nb.radius_sum,
+        np.ascontiguousarray(F, dtype=float),
+        np.ascontiguousarray(w, dtype=float),
+        r,
+        held,
+        float(kn),
+        int(n_particles),
+    )
+    return Contacts(sel, i, j, image, L, l, dist, eps), E, g, res
+
+
+@njit(cache=True, nogil=True)
+def _contact_model(branch, ci, cj, cimage, rsum, F, w, rows, held, kn, n_particles):
+    """Compiled :func:`contact_model`: l = F L + w_j - w_i (13), |l|, eps, then E and g
+    summed in list order."""
+    d = F.shape[0]
+    m = len(rows) if held else len(ci)
+    sel = np.empty(m, dtype=np.int64)
+    l = np.empty((m, d))
+    dist = np.empty(m)
+    eps = np.empty(m)
+    lc = np.empty(d)
+    cnt = 0
+    for t in range(m):
+        r = rows[t] if held else t
+        a, b = ci[r], cj[r]
+        s = 0.0
+        for x in range(d):
+            v = w[b, x] - w[a, x]
+            for y in range(d):
+                v += F[x, y] * branch[r, y]
+            lc[x] = v
+            s += v * v
+        dd = np.sqrt(s)
+        e = rsum[r] - dd
+        if held or e >= 0.0:
+            sel[cnt] = r
+            for x in range(d):
+                l[cnt, x] = lc[x]
+            dist[cnt] = dd
+            eps[cnt] = e
+            cnt += 1
+    g = np.zeros((n_particles, d))
+    E = 0.0
+    res = 0.0
+    if n_particles > 0:
+        for c in range(cnt):
+            E += eps[c] * eps[c]
+            a, b = ci[sel[c]], cj[sel[c]]
+            if a != b:
+                q = -kn * eps[c] / dist[c]
+                for x in range(d):
+                    f = q * l[c, x]
+                    g[b, x] += f
+                    g[a, x] -= f
+        E *= 0.5 * kn
+        for p in range(n_particles):
+            s = 0.0
+            for x in range(d):
+                s += g[p, x] * g[p, x]
+            res = max(res, np.sqrt(s))
+    sel = sel[:cnt].copy()
+    return (
+        sel,
+        ci[sel],
+        cj[sel],
+        cimage[sel],
+        branch[sel],
+        l[:cnt].copy(),
+        dist[:cnt].copy(),
+        eps[:cnt].copy(),
+        E,
+        g,
+        res,
+    )
 
 
 def energy(kn: float, c: Contacts) -> float:
@@ -113,112 +200,61 @@ def gradient(kn: float, c: Contacts, n_particles: int) -> np.ndarray:
 
 def contact_stiffness(kn: float, c: Contacts) -> np.ndarray:
     """k_c = kn [(r_i+r_j)/|l| n n - (eps/|l|) I] (C, d, d) (§7; = the form of (10))."""
-    d = c.current_branch.shape[1]
-    n = c.normal
-    rs = c.overlap + c.distance
-    k = (rs / c.distance)[:, None, None] * np.einsum("ci,ck->cik", n, n)
-    k -= (c.overlap / c.distance)[:, None, None] * np.eye(d)
-    return kn * k
-
-
-def hessian_ww(k: np.ndarray, c: Contacts, dof: np.ndarray, n_dof: int) -> sp.csc_matrix:
-    """K_ww (14) on the particles with ``dof[p] >= 0`` (others held out), sparse CSC.
-
-    Parameters
-    ----------
-    k : ndarray (C, d, d)
-        Contact stiffnesses of ``c``.
-    dof : ndarray (N,) int
-        Block index of each particle in the system, -1 if held out.
-    n_dof : int
-        Number of blocks.
-
-    Every unknown has a diagonal block (a shift of the diagonal needs it);
-    row indices are sorted; blocks are summed in contact order.
-    """
-    d = k.shape[1]
-    m = c.pair
-    bi = np.ascontiguousarray(dof[c.i[m]])
-    bj = np.ascontiguousarray(dof[c.j[m]])
-    indptr, indices, data = _assemble_csc(np.ascontiguousarray(k[m]), bi, bj, n_dof, d)
-    size = n_dof * d
-    return sp.csc_matrix((data, indices, indptr), shape=(size, size))
+    return _contact_stiffness(
+        float(kn),
+        np.ascontiguousarray(c.current_branch, dtype=float),
+        np.ascontiguousarray(c.distance, dtype=float),
+        np.ascontiguousarray(c.overlap, dtype=float),
+    )
 
 
 @njit(cache=True, nogil=True)
-def _assemble_csc(k, bi, bj, n_dof, d):
-    """Block pattern, block sums and CSC layout of K_ww (see ``hessian_ww``)."""
-    C = len(bi)
-    count = np.ones(n_dof, dtype=np.int64)  # the diagonal block
+def _contact_stiffness(kn, l, dist, eps):
+    C, d = l.shape
+    k = np.empty((C, d, d))
     for c in range(C):
-        if bi[c] >= 0 and bj[c] >= 0:
-            count[bi[c]] += 1
-            count[bj[c]] += 1
-    start = np.zeros(n_dof + 1, dtype=np.int64)
-    for q in range(n_dof):
-        start[q + 1] = start[q] + count[q]
-    rows = np.empty(start[n_dof], dtype=np.int64)
-    fill = start[:-1].copy()
-    for q in range(n_dof):
-        rows[fill[q]] = q
-        fill[q] += 1
-    for c in range(C):
-        if bi[c] >= 0 and bj[c] >= 0:
-            rows[fill[bi[c]]] = bj[c]
-            fill[bi[c]] += 1
-            rows[fill[bj[c]]] = bi[c]
-            fill[bj[c]] += 1
-    # sort and deduplicate each block column
-    ustart = np.zeros(n_dof + 1, dtype=np.int64)
-    urows = np.empty(start[n_dof], dtype=np.int64)
-    for q in range(n_dof):
-        seg = np.sort(rows[start[q] : start[q + 1]])
-        u = ustart[q]
-        for t in range(len(seg)):
-            if t == 0 or seg[t] != seg[t - 1]:
-                urows[u] = seg[t]
-                u += 1
-        ustart[q + 1] = u
-    nb = ustart[n_dof]
-    blocks = np.zeros((nb, d, d))
-    for c in range(C):
-        p, q = bi[c], bj[c]
-        for r, col, s in ((p, p, 1.0), (q, q, 1.0), (p, q, -1.0), (q, p, -1.0)):
-            if r < 0 or col < 0:
-                continue
-            t = ustart[col]
-            while urows[t] != r:
-                t += 1
-            for a in range(d):
-                for b in range(d):
-                    blocks[t, a, b] += s * k[c, a, b]
-    indptr = np.zeros(n_dof * d + 1, dtype=np.int64)
-    indices = np.empty(nb * d * d, dtype=np.int64)
-    data = np.empty(nb * d * d)
-    e = 0
-    for q in range(n_dof):
-        for b in range(d):
-            for t in range(ustart[q], ustart[q + 1]):
-                for a in range(d):
-                    indices[e] = urows[t] * d + a
-                    data[e] = blocks[t, a, b]
-                    e += 1
-            indptr[q * d + b + 1] = e
-    return indptr, indices, data
+        q = 1.0 / dist[c]
+        a_ = (eps[c] + dist[c]) * q * q * q  # (r_i + r_j)/|l| times 1/|l|^2 for n n = l l/|l|^2
+        b_ = eps[c] * q
+        for a in range(d):
+            for b in range(d):
+                v = a_ * l[c, a] * l[c, b]
+                if a == b:
+                    v -= b_
+                k[c, a, b] = kn * v
+    return k
 
 
 def mixed_b(k: np.ndarray, c: Contacts, dof: np.ndarray, n_dof: int) -> np.ndarray:
     """B = d2E/dw dF (16), dense (n_dof d, d*d): column (k, L) row-major."""
-    d = k.shape[1]
-    m = c.pair
-    k, L, bi, bj = k[m], c.branch[m], dof[c.i[m]], dof[c.j[m]]
-    kb = np.einsum("cmk,cL->cmkL", k, L).reshape(len(k), d, d * d)
-    B = np.zeros((n_dof, d, d * d))
-    ok = bj >= 0
-    np.add.at(B, bj[ok], kb[ok])
-    ok = bi >= 0
-    np.add.at(B, bi[ok], -kb[ok])
-    return B.reshape(n_dof * d, d * d)
+    return _mixed_b(
+        np.ascontiguousarray(k, dtype=float),
+        np.ascontiguousarray(c.branch, dtype=float),
+        np.ascontiguousarray(c.i, dtype=np.int64),
+        np.ascontiguousarray(c.j, dtype=np.int64),
+        np.ascontiguousarray(dof, dtype=np.int64),
+        int(n_dof),
+    )
+
+
+@njit(cache=True, nogil=True)
+def _mixed_b(k, L, ci, cj, dof, n_dof):
+    """Compiled :func:`mixed_b`: rows of j get +(k_c)_mk L_L, rows of i -, in contact order."""
+    C, d = L.shape
+    B = np.zeros((n_dof * d, d * d))
+    for c in range(C):
+        if ci[c] == cj[c]:
+            continue
+        bi, bj = dof[ci[c]], dof[cj[c]]
+        for m in range(d):
+            for kk in range(d):
+                for ll in range(d):
+                    v = k[c, m, kk] * L[c, ll]
+                    if bj >= 0:
+                        B[bj * d + m, kk * d + ll] += v
+                    if bi >= 0:
+                        B[bi * d + m, kk * d + ll] -= v
+    return B
 
 
 def first_piola(kn: float, c: Contacts, volume: float) -> np.ndarray:

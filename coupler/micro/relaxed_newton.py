@@ -11,8 +11,7 @@ Newton on the fluctuations with the sparse K_ww of the current contact set:
   part ``kn n n`` only: their compressed contacts push them out of contact
   without the negative curvature of the -eps/|l| term.
 * **Descent-safe direction**: ``(K + mu I) p = -g``, factorised as a symmetric
-  LDL^T (SuperLU in symmetric mode without row pivoting, so the pivots give the
-  inertia).  ``mu = 1e-10 kn`` (it only lifts the null directions of floppy
+  LDL^T without pivoting (relaxed_ldl.py, so the pivots give the inertia).  ``mu = 1e-10 kn`` (it only lifts the null directions of floppy
   particles; Newton stays quadratic in practice) while that is positive definite;
   otherwise the smallest of a short list of shifts up to a Gershgorin bound of
   the negative part that makes it so (``newton_direction``).
@@ -45,8 +44,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from numba import njit
 
 from coupler.errors import InadmissibleState
 from coupler.micro import relaxed_kernels as rk
@@ -75,6 +74,11 @@ class _RoundOff(Exception):
     """The line search is below what E and the residual resolve."""
 
 
+class _Onset(Exception):
+    """Near convergence the Newton step of the current set raises E (a contact closes
+    under it): the set is to be held (``_active_set``)."""
+
+
 ARMIJO = 1e-4
 #: a negative curvature v.K v above -FLAT_CURVATURE kn along which no step lowers E is
 #: round-off of a singular K_ww, not a saddle (``_Minimiser._finished``)
@@ -96,6 +100,10 @@ WARM_LOOSE = 0.1
 #: ... and at most this fraction of the held set's residual where it starts (so every held
 #: set gets at least one Newton step)
 WARM_REDUCTION = 0.3
+#: a line search near convergence (residual below ``ONSET_RESIDUAL`` of the force scale)
+#: that has to go below this step is at contact onset (``_line_search``)
+ONSET_STEP = 1.0 / 64.0
+ONSET_RESIDUAL = 1e-6
 #: relative size of the smallest pivot of a factorisation taken as positive definite
 PIVOT_FLOOR = 1e-12
 
@@ -141,38 +149,6 @@ class Relaxation:
     warm_start: bool = False
 
 
-def factor_spd(K: sp.csc_matrix):
-    """Symmetric LDL^T-type factorisation; returns (lu, positive_definite, indefinite).
-
-    ``indefinite``: a pivot is clearly negative (K has a negative eigenvalue,
-    Sylvester's law of inertia), as opposed to merely singular or pivoted.
-    """
-    try:
-        lu = spla.splu(
-            K,
-            permc_spec="MMD_AT_PLUS_A",
-            diag_pivot_thresh=0.0,
-            options=dict(SymmetricMode=True),
-        )
-    except RuntimeError:  # exactly singular
-        return None, False, False
-    if not np.array_equal(lu.perm_r, lu.perm_c):
-        return lu, False, False
-    piv = lu.U.diagonal()
-    top = float(np.max(np.abs(piv), initial=0.0))
-    floor = PIVOT_FLOOR * top
-    pd = bool(np.all(piv > floor)) and top > 0.0
-    return lu, pd, bool(np.any(piv < -floor))
-
-
-def shifted(K: sp.csc_matrix, mu: float) -> sp.csc_matrix:
-    """K + mu I for a K whose diagonal entries are all stored (rk.hessian_ww)."""
-    col = np.repeat(np.arange(K.shape[1]), np.diff(K.indptr))
-    out = K.copy()
-    out.data[K.indices == col] += mu
-    return out
-
-
 def system_dofs(c: rk.Contacts, n_particles: int, hold=None) -> tuple[np.ndarray, int, int]:
     """Block index per particle (-1: held out), the number of blocks, and the pinned particle.
 
@@ -180,38 +156,43 @@ def system_dofs(c: rk.Contacts, n_particles: int, hold=None) -> tuple[np.ndarray
     a boolean mask of particles held out); the one with most such contacts
     (lowest index among ties) is pinned against the translations.
     """
-    m = c.pair
-    count = np.bincount(c.i[m], minlength=n_particles) + np.bincount(c.j[m], minlength=n_particles)
-    active = count > 0
-    if hold is not None:
-        active &= ~hold
-    if not active.any():
-        return np.full(n_particles, -1), 0, -1
-    pinned = int(np.argmax(np.where(active, count, -1)))
-    active[pinned] = False
-    dof = np.full(n_particles, -1)
-    dof[active] = np.arange(int(active.sum()))
-    return dof, int(active.sum()), pinned
+    dof, n_dof, pinned = _system_dofs(
+        np.ascontiguousarray(c.i, dtype=np.int64),
+        np.ascontiguousarray(c.j, dtype=np.int64),
+        int(n_particles),
+        np.zeros(n_particles, dtype=np.bool_) if hold is None else np.asarray(hold, np.bool_),
+    )
+    return dof, int(n_dof), int(pinned)
+
+
+@njit(cache=True, nogil=True)
+def _system_dofs(i, j, n_particles, hold):
+    count = np.zeros(n_particles, dtype=np.int64)
+    for c in range(len(i)):
+        if i[c] != j[c]:
+            count[i[c]] += 1
+            count[j[c]] += 1
+    pinned, best = -1, -1
+    for p in range(n_particles):
+        if count[p] > 0 and not hold[p] and count[p] > best:
+            pinned, best = p, count[p]
+    dof = np.full(n_particles, -1, dtype=np.int64)
+    if pinned < 0:
+        return dof, 0, -1
+    n = 0
+    for p in range(n_particles):
+        if count[p] > 0 and not hold[p] and p != pinned:
+            dof[p] = n
+            n += 1
+    return dof, n, pinned
 
 
 class _Model:
     """E, g, K of one iterate (F fixed)."""
 
     def __init__(self, kn, nb, F, w, n_particles, keep=None):
-        c = rk.touching(nb, F, w) if keep is None else _held(nb, F, w, keep)
-        self.c = c
-        self.E = rk.energy(kn, c)
-        self.g = rk.gradient(kn, c, n_particles)
-        self.res = float(np.max(np.sqrt(np.einsum("pa,pa->p", self.g, self.g)), initial=0.0))
+        self.c, self.E, self.g, self.res = rk.contact_model(kn, nb, F, w, n_particles, keep)
         self.kn = kn
-
-
-def _held(nb, F, w, keep):
-    """Contacts of a held set (rows ``keep`` of the list), whatever the sign of eps."""
-    l = nb.branch[keep] @ F.T + (w[nb.j[keep]] - w[nb.i[keep]])
-    dist = np.sqrt(np.einsum("ci,ci->c", l, l))
-    eps = nb.radius_sum[keep] - dist
-    return rk.Contacts(keep, nb.i[keep], nb.j[keep], nb.image[keep], nb.branch[keep], l, dist, eps)
 
 
 def newton_direction(
@@ -237,16 +218,16 @@ def newton_direction(
     p = np.zeros((n_particles, d))
     if n_dof == 0:
         return p, 0.0
-    k = rk.contact_stiffness(model.kn, c)
-    geo = c.overlap / c.distance
-    if rattler is not None:
-        r = rattler[c.i] | rattler[c.j]
-        n = c.normal[r]
-        k[r] = model.kn * np.einsum("ci,ck->cik", n, n)
-        geo = np.where(r, 0.0, geo)
-    m = c.pair
-    row = np.bincount(c.i[m], geo[m], n_particles) + np.bincount(c.j[m], geo[m], n_particles)
-    mu_bound = 2.0 * model.kn * float(row.max(initial=0.0)) * (1.0 + 1e-6) + 1e-10 * model.kn
+    k, row_max = _newton_stiffness(
+        float(model.kn),
+        c.current_branch,
+        c.distance,
+        c.overlap,
+        c.i,
+        c.j,
+        np.zeros(n_particles, dtype=np.bool_) if rattler is None else rattler,
+    )
+    mu_bound = 2.0 * model.kn * row_max * (1.0 + 1e-6) + 1e-10 * model.kn
     held = dof < 0
     if order is None:
         order = ldl.particle_order(n_particles, c.i, c.j)
@@ -262,6 +243,28 @@ def newton_direction(
         f"relaxation: K_ww + mu I is not positive definite even at the bound mu = "
         f"{mu_bound / model.kn:.3g} kn"
     )
+
+
+@njit(cache=True, nogil=True)
+def _newton_stiffness(kn, l, dist, eps, i, j, rattler):
+    """k_c (rk.contact_stiffness), with ``kn n n`` alone on contacts of rattlers, and the
+    largest sum over a particle's pair contacts of eps/|l| (non-rattler contacts): the
+    Gershgorin bound of ``newton_direction``."""
+    k = rk._contact_stiffness(kn, l, dist, eps)
+    n_particles = len(rattler)
+    row = np.zeros(n_particles)
+    C, d = l.shape
+    for c in range(C):
+        if rattler[i[c]] or rattler[j[c]]:
+            q = 1.0 / (dist[c] * dist[c])
+            for a in range(d):
+                for b in range(d):
+                    k[c, a, b] = kn * (l[c, a] * l[c, b] * q)
+        elif i[c] != j[c]:
+            geo = eps[c] / dist[c]
+            row[i[c]] += geo
+            row[j[c]] += geo
+    return k, max(0.0, row.max()) if n_particles > 0 else 0.0
 
 
 def negative_curvature(kn, c, n_particles, d, hold, order=None):
@@ -398,18 +401,44 @@ def contact_keys(c: rk.Contacts) -> np.ndarray:
     return np.column_stack([c.i, c.j, c.image]).astype(np.int64)
 
 
+#: half-width of the image components a packed contact key holds (``_packed``)
+_IMAGE_HALF = 1 << 10
+
+
+def _packed(i, j, image, n_particles):
+    """One int64 per contact (i, j, image) (an injective packing), or None where an
+    image component or the particle count is too large for 63 bits."""
+    image = np.asarray(image, dtype=np.int64).reshape(len(i), -1)
+    base = 2 * _IMAGE_HALF
+    d = image.shape[1]
+    if (
+        float(n_particles) ** 2 * float(base) ** d >= 2.0**62
+        or np.abs(image).max(initial=0) >= _IMAGE_HALF
+    ):
+        return None
+    code = np.asarray(i, dtype=np.int64) * n_particles + np.asarray(j, dtype=np.int64)
+    for a in range(d):
+        code = code * base + (image[:, a] + _IMAGE_HALF)
+    return code
+
+
 def _rows_of(nb, keys: np.ndarray) -> np.ndarray:
     """Rows of the list ``nb`` whose (i, j, image) is among ``keys`` (sorted; others skipped)."""
     if len(keys) == 0 or len(nb) == 0:
         return np.zeros(0, dtype=np.int64)
-    mine = np.column_stack([nb.i, nb.j, nb.image]).astype(np.int64)
-    width = mine.shape[1]
-    both = np.concatenate([mine, np.asarray(keys, dtype=np.int64).reshape(-1, width)])
+    keys = np.asarray(keys, dtype=np.int64).reshape(len(keys), -1)
+    n = int(max(nb.i.max(), nb.j.max(), keys[:, :2].max())) + 1
+    mine = _packed(nb.i, nb.j, nb.image, n)
+    want = _packed(keys[:, 0], keys[:, 1], keys[:, 2:], n)
+    if mine is not None and want is not None:
+        return np.flatnonzero(np.isin(mine, want))
+    rows = np.column_stack([nb.i, nb.j, nb.image]).astype(np.int64)
+    both = np.concatenate([rows, keys])
     _, inverse = np.unique(both, axis=0, return_inverse=True)
     inverse = inverse.ravel()
     wanted = np.zeros(inverse.max() + 1, dtype=bool)
-    wanted[inverse[len(mine) :]] = True
-    return np.flatnonzero(wanted[inverse[: len(mine)]])
+    wanted[inverse[len(rows) :]] = True
+    return np.flatnonzero(wanted[inverse[: len(rows)]])
 
 
 class _Minimiser:
@@ -653,19 +682,17 @@ class _Minimiser:
         m = self.model
         hold = None if self.rattlers is None else self.rattlers(m.c)
         p, self.mu = newton_direction(m, self.N, self.d, 0.01 * self.mu, hold, self.order)
+        search = (self.kn, self.provider, self.nb, self.F, self.w, p, m, self.N, self.scale)
+        shifted = self.mu > 2e-10 * self.kn
         try:
-            w, model, nb = _line_search(
-                self.kn,
-                self.provider,
-                self.nb,
-                self.F,
-                self.w,
-                p,
-                m,
-                self.N,
-                self.scale,
-                shifted=self.mu > 2e-10 * self.kn,
-            )
+            w, model, nb = _line_search(*search, shifted=shifted, onset=True)
+        except _Onset:
+            # a contact closes under the step near convergence: hold the set; where that
+            # fails, take the short step the line search finds after all
+            try:
+                w, model, nb = self._onset(m)
+            except InadmissibleState:
+                w, model, nb = _line_search(*search, shifted=shifted)
         except _RoundOff:
             floor = ROUNDOFF_FLOOR * np.finfo(float).eps * self.kn * self.nb.rsum_max
             if m.res <= floor:
@@ -673,21 +700,7 @@ class _Minimiser:
                 return
             # contact onset: the set switches under the full step; hold it
             try:
-                w, model, nb, used = _active_set(
-                    self.kn,
-                    self.provider,
-                    self.nb,
-                    self.F,
-                    self.w,
-                    m,
-                    self.N,
-                    self.d,
-                    max(self.target, floor),
-                    self.scale,
-                    self.rattlers,
-                    self.max_iterations - self.it,
-                    self.order,
-                )
+                w, model, nb = self._onset(m)
             except InadmissibleState:
                 if self.onset_fire:
                     raise
@@ -701,10 +714,30 @@ class _Minimiser:
                 if self.model.res <= fl:
                     self.target = max(self.target, self.model.res)
                 return
-            self.it += used
-            self.onset += used
-            self.target = max(self.target, model.res)  # at most the round-off floor
         self._moved(w, model, nb)
+
+    def _onset(self, m):
+        """Active-set iterations from the iterate of ``m`` (``_active_set``)."""
+        floor = ROUNDOFF_FLOOR * np.finfo(float).eps * self.kn * self.nb.rsum_max
+        w, model, nb, used = _active_set(
+            self.kn,
+            self.provider,
+            self.nb,
+            self.F,
+            self.w,
+            m,
+            self.N,
+            self.d,
+            max(self.target, floor),
+            self.scale,
+            self.rattlers,
+            self.max_iterations - self.it,
+            self.order,
+        )
+        self.it += used
+        self.onset += used
+        self.target = max(self.target, model.res)  # at most the round-off floor
+        return w, model, nb
 
 
 def _escape(kn, nb_provider, nb, F, w, model, N, nc, x):
@@ -733,7 +766,19 @@ def _escape(kn, nb_provider, nb, F, w, model, N, nc, x):
 
 
 def _line_search(
-    kn, nb_provider, nb, F, w, p, model, N, scale, shifted=False, keep=None, keys=None
+    kn,
+    nb_provider,
+    nb,
+    F,
+    w,
+    p,
+    model,
+    N,
+    scale,
+    shifted=False,
+    keep=None,
+    keys=None,
+    onset=False,
 ):
     """Backtracking on E; where E cannot resolve the decrease, on the residual.
 
@@ -744,7 +789,8 @@ def _line_search(
     then never rebuilt (rows would move) and a step it does not cover fails,
     unless ``keys`` (the held set as ``contact_keys`` rows) is given: then the
     list is rebuilt and ``keep`` found again in it (the caller finds it from
-    the returned list).
+    the returned list).  ``onset``: raise :class:`_Onset` where, near convergence,
+    the step has to be cut below ``ONSET_STEP`` (true model only).
     """
     slope = float(np.sum(model.g * p))
     if not slope < 0.0:
@@ -769,6 +815,11 @@ def _line_search(
                 keep = _rows_of(nb, keys)
         new = _Model(kn, nb, F, w_new, N, keep)
         if resolvable:
+            if onset and t < ONSET_STEP and model.res <= ONSET_RESIDUAL * scale:
+                # near convergence only a contact closing under the step (E is C^1 there)
+                # makes E rise along a Newton direction: hold the set (``_active_set``)
+                # instead of creeping on with ever shorter steps
+                raise _Onset
             if new.E <= model.E + ARMIJO * t * slope:
                 if shifted and t == 1.0 and keep is None:
                     return _expand(kn, nb_provider, nb, F, w, p, new, N, t_max)
