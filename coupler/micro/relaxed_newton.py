@@ -11,8 +11,9 @@ Newton on the fluctuations with the sparse K_ww of the current contact set:
   part ``kn n n`` only: their compressed contacts push them out of contact
   without the negative curvature of the -eps/|l| term.
 * **Descent-safe direction**: ``(K + mu I) p = -g``, factorised as a symmetric
-  LDL^T without pivoting (relaxed_ldl.py, so the pivots give the inertia).  ``mu = 1e-10 kn`` (it only lifts the null directions of floppy
-  particles; Newton stays quadratic in practice) while that is positive definite;
+  LDL^T without pivoting (relaxed_ldl.py, so the pivots give the inertia).
+  ``mu = 1e-10 kn`` (it only lifts the null directions of floppy particles;
+  Newton stays quadratic in practice) while that is positive definite;
   otherwise the smallest of a short list of shifts up to a Gershgorin bound of
   the negative part that makes it so (``newton_direction``).
 * **Line search** on E (Armijo, backtracking), no particle moving more than
@@ -659,7 +660,10 @@ class _Minimiser:
         RVE in simple shear at F12 = 0.03 and 0.06: the packing unjams, E falls from 1e-2
         to 1e-25 J over 170 Newton iterations with 5-180 contacts switching per
         iteration, steps cut to t = 1/16 and the residual creeping at 3e-11 to 5e-10 of the
-        force scale, 10 round-off floors, until the 200-iteration limit."""
+        force scale, 10 round-off floors, until the 200-iteration limit.  Newton goes on
+        from where FIRE stops (accepting FIRE's state at the floor ended the dilating
+        1e-2 increment of the default RVE at E ~ 1e-23 J on a network whose K_ww is
+        singular to round-off, so the tangent was refused; Newton unjams it fully)."""
         h, w = self.history, STAGNATION_WINDOW
         if self.onset_fire or self.it - self.last_fire <= w or len(h) <= w:
             return False
@@ -670,8 +674,6 @@ class _Minimiser:
             return False
         self.onset_fire = True
         self._fire(max(self.target, floor))
-        if self.model.res <= floor:
-            self.target = max(self.target, self.model.res)  # at most the round-off floor
         return True
 
     def _newton_step(self):
