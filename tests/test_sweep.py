@@ -542,6 +542,10 @@ def test_slope_print_sbatch_checks_the_scene_and_fills_in_the_options(tmp_path, 
     assert "material.rve" in capsys.readouterr().err
     assert main(["slope", "--ranks", "8"]) == 2
     assert "--ranks applies to --print-sbatch only" in capsys.readouterr().err
+    # the kinematics go into the job (they were left out: the job ran affine)
+    assert main([*args, "--kinematics", "relaxed", "--engine", "native", "--venv", "none"]) == 0
+    text = capsys.readouterr().out
+    assert 'args=(slope --out "$OUT" --engine native --kinematics relaxed --steps 5)' in text
 
 
 @pytest.mark.slow

@@ -101,6 +101,8 @@ def print_sbatch(args) -> int:
         options += ["--scene", str(Path(args.scene).absolute())]
     if args.engine is not None:
         options += ["--engine", args.engine]
+    if args.kinematics is not None:
+        options += ["--kinematics", args.kinematics]
     if args.steps is not None:
         options += ["--steps", str(args.steps)]
     if args.limit_load is not None:
