@@ -1,14 +1,16 @@
 """The micro stability battery of docs/extremes.md (issue 9), as a markdown table.
 
     python benchmarks/extremes_table.py [--large 4] [--engines native,lammps]
-    python benchmarks/extremes_table.py --kinematics relaxed [--large 0]
+    python benchmarks/extremes_table.py --kinematics relaxed [--large 0] [--only lattice]
 
 Cases and checks: :mod:`coupler.micro.extremes`.  The base RVE is the
 70-disc example RVE; ``--large k`` adds the default 700-disc RVE tiled k x k
 (k = 4: 11 200 discs; 0 to skip); a last row is the default RVE under shear 50.
 ``--kinematics relaxed``: the native relaxed RVE (coupler/micro/extremes_relaxed.py)
 on the same cases; its last row is the default RVE under shear 0.1 x 0.95 I (the
-LAMMPS column reads "relaxed not built").
+battery runs the native relaxed engine only: its LAMMPS column reads "not in this
+battery").  A tangent check across a kink of E reads "not differentiable: ..."
+(coupler/micro/extremes_relaxed.py).
 """
 
 from __future__ import annotations
@@ -40,9 +42,10 @@ def main(argv=None) -> int:
     p.add_argument("--large", type=int, default=4, help="tile the default RVE k x k (0: skip)")
     p.add_argument("--engines", default="native,lammps")
     p.add_argument("--kinematics", choices=("affine", "relaxed"), default="affine")
+    p.add_argument("--only", default="", help="relaxed: only the cases whose label contains this")
     args = p.parse_args(argv)
     if args.kinematics == "relaxed":
-        return relaxed_table(args.large)
+        return relaxed_table(args.large, args.only)
     engines = tuple(args.engines.split(","))
     default = load_rve(default_rve_path())
     large = tiled(default, args.large) if args.large else None
@@ -73,14 +76,14 @@ def _relaxed_cells(r) -> list[str]:
         f"{r.iterations} + {r.fire_steps}",
         f"{r.residual:.0e}",
         f"{r.objectivity:.1e}",
-        f"{r.tangent_fd:.1e}",
-        f"{r.tangent_fd_branch:.1e}",
+        r.tangent_note or f"{r.tangent_fd:.1e}",
+        r.branch_note or f"{r.tangent_fd_branch:.1e}",
         f"{r.energy_ratio:.3g}",
         t,
     ]
 
 
-def relaxed_table(large_k: int) -> int:
+def relaxed_table(large_k: int, only: str = "") -> int:
     """The relaxed rows (module docstring)."""
     from coupler.micro.extremes_relaxed import RelaxedBattery
 
@@ -89,6 +92,7 @@ def relaxed_table(large_k: int) -> int:
     cases = micro_cases(load_rve(example_rve_path()), large)
     F = shear(0.1) @ (0.95 * np.eye(2))
     cases.append(Case("default RVE (700 discs), shear 0.1 x 0.95 I", default, F))
+    cases = [c for c in cases if only in c.label]
     print(
         "| case | path | contacts (rattlers; finite) | Newton its + FIRE steps | residual "
         "| objectivity | A vs FD | A vs FD (branch) | W_rel / E(F, w_s) | s | LAMMPS |"
@@ -99,7 +103,7 @@ def relaxed_table(large_k: int) -> int:
         cells = _relaxed_cells(battery(case))
         if len(cells) == 8:  # a failure spans the result columns
             cells = [cells[0], "", "", "", "", "", "", "", cells[-1]]
-        print("| " + " | ".join([case.label, *cells, "relaxed not built"]) + " |", flush=True)
+        print("| " + " | ".join([case.label, *cells, "not in this battery"]) + " |", flush=True)
     return 0
 
 

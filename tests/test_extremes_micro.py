@@ -179,3 +179,44 @@ def test_relaxed_row_over_its_budget_tries_no_path(relaxed_battery, monkeypatch)
     monkeypatch.setattr(extremes_relaxed, "ROW_BUDGET_S", 0.0)
     row = extremes_relaxed.check_relaxed(case.rve, case.F, start)
     assert row.refusal.endswith("; path of 10 not tried (row over 0 s)")
+
+
+def test_relaxed_lattice_tangent_check_across_a_kink_says_so_in_one_line(relaxed_battery):
+    """The barely overlapping lattice (overlap 1e-9 of r_i + r_j, far inside the difference
+    step 1e-7): every contact sits within the step of eps = 0, so P is not differentiable
+    and relaxations at F +- h meet flat saddles of compressed chains.  Failed before: the row
+    failed as "tangent check at F +- h: relaxation: at a saddle ...", counted against the
+    minimiser; now the relaxation at F and the objectivity check pass and the tangent cells
+    say "not differentiable" in one line."""
+    case = CASES["lattice, overlap 1e-09 of r_i + r_j"]
+    row = relaxed_battery(case)
+    assert row.refusal is None and row.path == "direct"
+    assert row.contacts == 48 and row.finite
+    assert row.residual <= 1e-12 and row.objectivity <= 1e-6
+    assert row.kink_pairs == 48
+    for note in (row.tangent_note, row.branch_note):
+        assert note.startswith("not differentiable: 48 pairs within the step of eps = 0")
+        assert "\n" not in note
+    assert np.isnan(row.tangent_fd) and np.isnan(row.tangent_fd_branch)
+
+
+def test_relaxed_tangent_check_failure_without_a_kink_fails_the_row(relaxed_battery, monkeypatch):
+    """Away from a kink a relaxation that fails at F +- h still fails the row, named."""
+    from coupler.errors import InadmissibleState
+    from coupler.micro import relaxed
+    from coupler.micro.extremes_relaxed import check_relaxed, kink_pairs
+
+    case = CASES["cell smaller than a particle, 0.95 I"]
+    start = relaxed_battery.start(case.rve)
+    at_F = relaxed.evaluate(case.rve, case.F, start.state)
+    assert kink_pairs(case.rve, case.F, at_F.state, 1e-7) == 0
+    evaluate = relaxed.evaluate
+
+    def failing_off_F(rve, F, state, tangent=True):
+        if not np.allclose(F @ F.T, case.F @ case.F.T, rtol=0, atol=1e-12):
+            raise InadmissibleState("relaxation: made to fail")
+        return evaluate(rve, F, state, tangent=tangent)
+
+    monkeypatch.setattr(relaxed, "evaluate", failing_off_F)
+    row = check_relaxed(case.rve, case.F, start)
+    assert row.refusal == "tangent check at F +- h: relaxation: made to fail"

@@ -20,6 +20,17 @@ fluctuations rotated by the rotation increment.  The last increment's start
   derivative);
 * energy: ``W_rel <= E(F, w_s)/V`` (relaxation only lowers E), as the ratio.
 
+A tangent check across a kink: E is only C^1 (its Hessian jumps where a contact
+opens or closes), so relaxed P is not differentiable where a contact of the
+relaxed state at F sits within the difference step of eps = 0.  The battery
+counts the pairs of the relaxed state with ``|eps| <= KINK_REACH h |L|`` (h the
+step, L the reference branch: the affine change of eps under F +- h is at most
+``h |L|``; the factor covers the relaxation's own change of w).  Where there are
+such pairs the central differences are not a derivative and cannot match A: a
+relaxation at F +- h that fails there does not fail the row; the tangent cells
+say "not differentiable" with the count and what the perturbed relaxations
+gave (docs/extremes.md, "Relaxed RVE").  Elsewhere such a failure fails the row.
+
 A relaxation that cannot converge raises
 :class:`~coupler.errors.InadmissibleState` (relaxed_newton.py: at most
 ``MAX_ITERATIONS`` Newton iterations, ``MAX_FIRE_STEPS`` FIRE steps per
@@ -48,6 +59,8 @@ from coupler.tensors import rotate_first_piola, rotate_tangent
 PATHS = (10, 50)
 #: a row tries no further path after this many seconds [s]
 ROW_BUDGET_S = 20.0
+#: pairs with |eps| <= KINK_REACH * h * |L| make the tangent check straddle a kink of E
+KINK_REACH = 10.0
 
 
 @dataclass(frozen=True)
@@ -72,6 +85,9 @@ class RelaxedRow:
     tangent_fd_branch: float = 0.0
     energy_ratio: float = 0.0
     seconds: float = 0.0
+    kink_pairs: int = 0
+    tangent_note: str = ""
+    branch_note: str = ""
 
 
 def polar(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -156,17 +172,15 @@ def check_relaxed(rve: RVE, F: np.ndarray, start=None) -> RelaxedRow:
         Q = rotation(np.degrees(OBJECTIVITY_ANGLE))
         rq = _checked("objectivity check at QF", rve, Q @ F, _rotated(s, Q), True)
         plus_minus, h = _perturbed(F)
-        Pfd = [_checked("tangent check at F +- h", rve, Fp, s).first_piola for Fp in plus_minus]
-        Pbr = [
-            _checked("branch tangent check at F +- h", rve, Fp, r.state).first_piola
-            for Fp in plus_minus
-        ]
+        kinks = kink_pairs(rve, F, r.state, h)
+        fd, note = _differences(
+            "tangent check at F +- h", rve, plus_minus, s, h, kinks, r.tangent.shape
+        )
+        br, bnote = _differences(
+            "branch tangent check at F +- h", rve, plus_minus, r.state, h, kinks, r.tangent.shape
+        )
     except (InadmissibleState, InputError) as exc:
         return RelaxedRow(refusal=str(exc), seconds=time.perf_counter() - t0)
-    fd, br = np.empty((2, 2, 2, 2)), np.empty((2, 2, 2, 2))
-    for n, (k, L) in enumerate((k, L) for k in range(2) for L in range(2)):
-        fd[:, :, k, L] = (Pfd[2 * n] - Pfd[2 * n + 1]) / (2.0 * h)
-        br[:, :, k, L] = (Pbr[2 * n] - Pbr[2 * n + 1]) / (2.0 * h)
     w_s = np.asarray(s["fluctuation"])
     nb = build_neighbours(rve, F, w_s, relaxed.GAP_RADII * float(rve.radii.min()))
     E_s = rk.energy(rve.kn, rk.touching(nb, F, w_s)) / rve.volume
@@ -188,11 +202,59 @@ def check_relaxed(rve: RVE, F: np.ndarray, start=None) -> RelaxedRow:
         residual=r.relaxation.residual,
         finite=finite,
         objectivity=objectivity,
-        tangent_fd=relative_deviation(r.tangent, fd),
-        tangent_fd_branch=relative_deviation(r.tangent, br),
+        tangent_fd=np.nan if note else relative_deviation(r.tangent, fd),
+        tangent_fd_branch=np.nan if bnote else relative_deviation(r.tangent, br),
         energy_ratio=r.energy / E_s if E_s > 0 else (0.0 if r.energy == 0 else np.inf),
         seconds=time.perf_counter() - t0,
+        kink_pairs=kinks,
+        tangent_note=note,
+        branch_note=bnote,
     )
+
+
+def kink_pairs(rve: RVE, F: np.ndarray, state, h: float) -> int:
+    """Pairs of the relaxed state (F, w) with ``|eps| <= KINK_REACH h |L|`` (module docstring).
+
+    Parameters
+    ----------
+    rve : RVE
+    F : ndarray (d, d)
+    state
+        The relaxed state at F (its ``fluctuation`` w [m]).
+    h : float
+        The difference step of the tangent check (a component of F).
+    """
+    w = np.asarray(state["fluctuation"])
+    nb = build_neighbours(rve, F, w, relaxed.GAP_RADII * float(rve.radii.min()))
+    rows = np.arange(len(nb.i))
+    c = rk.contact_model(0.0, nb, F, w, 0, rows=rows)[0]
+    L = np.linalg.norm(c.branch, axis=1)
+    return int(np.count_nonzero(np.abs(c.overlap) <= KINK_REACH * h * L))
+
+
+def _differences(what, rve, plus_minus, state, h, kinks, shape):
+    """Central differences of relaxed P from ``state`` at the 8 perturbed F, and a note.
+
+    A failed relaxation fails the row, except where ``kinks`` > 0 (the check straddles a
+    kink of E): then the note says so in one line and the differences are NaN.
+    """
+    P, failed = [], []
+    for Fp in plus_minus:
+        try:
+            P.append(relaxed.evaluate(rve, Fp, state).first_piola)
+        except InadmissibleState as exc:
+            if not kinks:
+                raise InadmissibleState(f"{what}: {exc}") from None
+            failed.append(str(exc))
+    if failed:
+        return np.full(shape, np.nan), (
+            f"not differentiable: {kinks} pairs within the step of eps = 0; "
+            f"{len(failed)} of {len(plus_minus)} relaxations at F +- h failed ({failed[0]})"
+        )
+    fd = np.empty(shape)
+    for n, (k, L) in enumerate((k, L) for k in range(2) for L in range(2)):
+        fd[:, :, k, L] = (P[2 * n] - P[2 * n + 1]) / (2.0 * h)
+    return fd, ""
 
 
 class RelaxedBattery:
@@ -223,9 +285,11 @@ class RelaxedBattery:
 __all__ = [
     "FD_STEP",
     "PATHS",
+    "KINK_REACH",
     "ROW_BUDGET_S",
     "RelaxedBattery",
     "RelaxedRow",
     "check_relaxed",
+    "kink_pairs",
     "path_points",
 ]
