@@ -220,3 +220,15 @@ def test_relaxed_tangent_check_failure_without_a_kink_fails_the_row(relaxed_batt
     monkeypatch.setattr(relaxed, "evaluate", failing_off_F)
     row = check_relaxed(case.rve, case.F, start)
     assert row.refusal == "tangent check at F +- h: relaxation: made to fail"
+
+
+def test_relaxed_f_refused_by_the_contact_search_tries_no_path(relaxed_battery):
+    """J = 1e-6: the relaxed neighbour list refuses F itself (a limit of F alone), so the
+    paths, which end at that F, are not tried.  Before: both paths ran (108 s under load)
+    to be refused at their last increment."""
+    row = relaxed_battery(CASES["J = 1e-06"])
+    assert row.refusal and "\n" not in row.refusal
+    assert row.refusal.startswith("direct: sigma_min(F) = ")
+    assert "too extreme" in row.refusal and "limit" in row.refusal
+    assert row.refusal.endswith("(F itself is refused: no path tried)")
+    assert "path of" not in row.refusal

@@ -36,7 +36,8 @@ A relaxation that cannot converge raises
 ``MAX_ITERATIONS`` Newton iterations, ``MAX_FIRE_STEPS`` FIRE steps per
 FIRE phase); the row records its one-line reason and where it happened.
 Paths are not tried once a row has run ``ROW_BUDGET_S`` seconds (the time of
-one relaxation is bounded only by those limits).
+one relaxation is bounded only by those limits), nor where the relaxed
+neighbour list refuses F itself (a limit of F alone: every path ends there).
 """
 
 from __future__ import annotations
@@ -132,6 +133,18 @@ def _along(rve: RVE, F: np.ndarray, start, n: int):
     return s, r
 
 
+def _refused_at(rve: RVE, F, state, failures):
+    """Raise where F itself is refused (the neighbour list's candidate search, a limit of F
+    alone): every path ends at that F, so none is tried."""
+    w = np.asarray(state["fluctuation"])
+    try:
+        build_neighbours(rve, F, w, relaxed.GAP_RADII * float(rve.radii.min()))
+    except InadmissibleState:
+        raise InadmissibleState(
+            "; ".join(failures) + " (F itself is refused: no path tried)"
+        ) from None
+
+
 def _checked(what: str, rve: RVE, F, state, tangent=False):
     """relaxed.evaluate, its failure prefixed with ``what`` (F relaxed fine, a check did not)."""
     try:
@@ -157,6 +170,7 @@ def check_relaxed(rve: RVE, F: np.ndarray, start=None) -> RelaxedRow:
             s, r = start.state, relaxed.evaluate(rve, F, start.state)
         except InadmissibleState as direct:
             failures, r = [f"direct: {direct}"], None
+            _refused_at(rve, F, start.state, failures)
             for n in PATHS:
                 if time.perf_counter() - t0 > ROW_BUDGET_S:
                     failures.append(f"path of {n} not tried (row over {ROW_BUDGET_S:g} s)")
