@@ -232,3 +232,13 @@ def test_relaxed_f_refused_by_the_contact_search_tries_no_path(relaxed_battery):
     assert "too extreme" in row.refusal and "limit" in row.refusal
     assert row.refusal.endswith("(F itself is refused: no path tried)")
     assert "path of" not in row.refusal
+
+
+def test_relaxed_tangent_of_compressed_chains_matches_central_differences(relaxed_battery):
+    """Elongated diag(10, 0.1): every disc is a link of a compressed chain (two contacts,
+    counted as a rattler and held), the chains carry P_22.  Failed before: their contacts
+    were left out of the tangent with the rattlers', A_rel = 0 (A vs FD 1.0)."""
+    row = relaxed_battery(CASES["elongated diag(10, 0.1)"])
+    assert row.refusal is None and row.finite
+    assert row.contacts == 70 and row.rattlers == 70
+    assert row.tangent_fd <= 1e-6 and row.tangent_fd_branch <= 1e-6

@@ -126,6 +126,11 @@ def _rattlers(i, j, n_particles, d):
             return rattler
 
 
+#: a rattler's contact with an overlap above this fraction of the largest bears load
+#: (a link of a compressed chain) and stays in the tangent (``network_contacts``)
+LOADED_RATTLER = 1e-8
+
+
 def network_contacts(c: rk.Contacts, rattler: np.ndarray) -> rk.Contacts:
     """The contacts between non-rattlers (``c`` itself where no contact touches a rattler).
 
@@ -137,8 +142,15 @@ def network_contacts(c: rk.Contacts, rattler: np.ndarray) -> rk.Contacts:
     whether round-off counts them (eps >= 0) decided A between two engines.
     Contacts at eps = 0 within round-off (``relaxed_newton.bearing``) are left
     out for the same reason.
+    A rattler's contact that bears load (overlap above ``LOADED_RATTLER`` of the largest,
+    far above round-off) stays: a disc in a straight compressed chain has two contacts,
+    counts as a rattler and is held, but its contacts carry the chain's force and its
+    stiffness (elongated diag(10, 0.1) of the 70-disc RVE, every disc such a link: with
+    them left out A_rel was 0 against central differences of 1.96e9 Pa in A_2222).
     """
-    keep = bearing(c) & ~(rattler[c.i] | rattler[c.j])
+    rattled = rattler[c.i] | rattler[c.j]
+    loaded = c.overlap > LOADED_RATTLER * float(np.max(c.overlap, initial=0.0))
+    keep = bearing(c) & (~rattled | loaded)
     if keep.all():
         return c
     return rk.subset(c, keep)
