@@ -223,6 +223,20 @@ class SolverScene:
 
         return load_rve(self.rve_path, kn=float(self["material.kn"]))
 
+    def gmsh_mesh(self, needed):
+        """The mesh of the scene's ``mesh.file`` (coupler/macro/gmsh.py), with the physical
+        groups ``needed`` (node sets) checked: any problem is one line naming the key."""
+        from coupler.macro.gmsh import read_gmsh
+
+        try:
+            m = read_gmsh(self.file_path(self["mesh.file"])).macro_mesh()
+        except InputError as exc:
+            raise InputError(f"{self.source}: mesh.file: {exc}") from None
+        missing = [n for n in needed if n not in m.node_sets]
+        if missing:
+            raise InputError(f"{self.source}: mesh.file: no physical group {missing[0]!r}")
+        return m
+
     def file_path(self, name: str) -> Path:
         """A file the scene names (``mesh.file``): a relative one beside the scene file
         where it is there, else as given (relative to the working folder)."""

@@ -7,7 +7,6 @@ import tomllib
 from pathlib import Path
 
 from coupler.errors import InputError
-from coupler.macro.gmsh import read_gmsh
 from coupler.macro.mesh import MacroMesh, rectangle
 from coupler.macro.problem import MacroProblem
 from workflows.scene_file import (
@@ -54,14 +53,7 @@ class BiaxialScene(SolverScene):
     def mesh(self) -> MacroMesh:
         """The specimen: the gmsh file's mesh, else the structured rectangle."""
         if self["mesh.file"]:
-            try:
-                m = read_gmsh(self.file_path(self["mesh.file"])).macro_mesh()
-            except InputError as exc:
-                raise InputError(f"{self.source}: mesh.file: {exc}") from None
-            for name in ("bottom", "top"):
-                if name not in m.node_sets:
-                    raise InputError(f"{self.source}: mesh.file: no physical group {name!r}")
-            return m
+            return self.gmsh_mesh(("bottom", "top"))
         return rectangle(self["specimen.width"], self["specimen.height"],
                          self["mesh.nx"], self["mesh.ny"])  # fmt: skip
 

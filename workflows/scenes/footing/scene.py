@@ -7,7 +7,6 @@ import tomllib
 from pathlib import Path
 
 from coupler.errors import InputError
-from coupler.macro.gmsh import read_gmsh
 from coupler.macro.mesh import MacroMesh
 from coupler.macro.problem import MacroProblem
 from workflows.scene_file import (
@@ -70,14 +69,7 @@ class FootingScene(SolverScene):
     def mesh(self) -> MacroMesh:
         """The ground: the gmsh file's mesh, else the graded structured one."""
         if self["mesh.file"]:
-            try:
-                m = read_gmsh(self.file_path(self["mesh.file"])).macro_mesh()
-            except InputError as exc:
-                raise InputError(f"{self.source}: mesh.file: {exc}") from None
-            missing = [n for n in NEEDED_SETS if n not in m.node_sets]
-            if missing:
-                raise InputError(f"{self.source}: mesh.file: no physical group {missing[0]!r}")
-            return m
+            return self.gmsh_mesh(NEEDED_SETS)
         return ground_mesh(
             self["ground.width"],
             self["ground.depth"],
