@@ -129,3 +129,20 @@ def test_biaxial_scene_on_the_gmsh_specimen_writes_its_files(tmp_path):
         assert F.shape == (6, 4, 2, 2) and abs(F[..., 1, 1] - 0.98).max() < 1e-14
     assert json.loads((out / "run.json").read_text())["biaxial"]["F_spread_max"] < 1e-12
     assert "largest spread of F" in (out / "report.md").read_text()
+
+
+def test_a_gmsh_specimen_without_a_needed_group_is_one_line(tmp_path):
+    """The scene's gmsh mesh must carry the physical groups its problem needs
+    (``SolverScene.gmsh_mesh``): a missing one is named in one line."""
+    from dataclasses import replace
+
+    from coupler.errors import InputError
+    from coupler.macro.gmsh import write_gmsh
+    from workflows.scenes.biaxial import load_scene
+
+    m = read_gmsh(GMSH).macro_mesh()
+    sets = {k: v for k, v in m.node_sets.items() if k != "top"}
+    facets = {k: v for k, v in m.facet_sets.items() if k != "top"}
+    write_gmsh(replace(m, node_sets=sets, facet_sets=facets), tmp_path / "no_top.msh")
+    with pytest.raises(InputError, match="mesh.file: no physical group 'top'"):
+        load_scene(None, {"mesh.file": str(tmp_path / "no_top.msh")})
