@@ -314,22 +314,10 @@ def _scalar_upper(Ap, Ai, Ax):
 
 
 @njit(cache=True, nogil=True)
-def _ldl(Ap, Ai, Ax):
-    """LDL^T of the symmetric block matrix given by its upper block triangle (any d).
-
-    The scalar up-looking factorisation of Davis (2005), organised by d x d
-    blocks (one per particle) so that the pattern work (elimination tree, row
-    patterns) is done per particle and each index addresses d^2 entries.  The
-    arithmetic is the scalar algorithm's: within a particle the unit lower
-    factor Lk and the scalar pivots (no explicit block inverses, which lose
-    accuracy on the nearly singular blocks of floppy particles).  The pivots
-    give the inertia (Sylvester).  Returns (Lp, Li, Lx, Lk, pivots, ok): the
-    scalar L below the diagonal blocks in block CSC (Lx (nnz, d, d)), the
-    diagonal blocks' unit lower factors (n, d, d), the pivots (n d,); ok is False
-    where a pivot is not positive (the factorisation stops there).
-    """
+def _elimination_tree(Ap, Ai):
+    """Symbolic part of the up-looking LDL^T (Davis 2005) of the upper-triangular (block)
+    pattern (Ap, Ai): the elimination tree ``parent`` and the column pointers ``Lp`` of L."""
     n = len(Ap) - 1
-    d = Ax.shape[1]
     parent = np.empty(n, dtype=np.int64)
     flag = np.empty(n, dtype=np.int64)
     lnz = np.zeros(n, dtype=np.int64)
@@ -348,6 +336,29 @@ def _ldl(Ap, Ai, Ax):
     Lp = np.zeros(n + 1, dtype=np.int64)
     for k in range(n):
         Lp[k + 1] = Lp[k] + lnz[k]
+    return parent, Lp
+
+
+@njit(cache=True, nogil=True)
+def _ldl(Ap, Ai, Ax):
+    """LDL^T of the symmetric block matrix given by its upper block triangle (any d).
+
+    The scalar up-looking factorisation of Davis (2005), organised by d x d
+    blocks (one per particle) so that the pattern work (elimination tree, row
+    patterns) is done per particle and each index addresses d^2 entries.  The
+    arithmetic is the scalar algorithm's: within a particle the unit lower
+    factor Lk and the scalar pivots (no explicit block inverses, which lose
+    accuracy on the nearly singular blocks of floppy particles).  The pivots
+    give the inertia (Sylvester).  Returns (Lp, Li, Lx, Lk, pivots, ok): the
+    scalar L below the diagonal blocks in block CSC (Lx (nnz, d, d)), the
+    diagonal blocks' unit lower factors (n, d, d), the pivots (n d,); ok is False
+    where a pivot is not positive (the factorisation stops there).
+    """
+    n = len(Ap) - 1
+    d = Ax.shape[1]
+    parent, Lp = _elimination_tree(Ap, Ai)
+    flag = np.full(n, -1, dtype=np.int64)
+    lnz = np.zeros(n, dtype=np.int64)
     Li = np.empty(Lp[n], dtype=np.int64)
     Lx = np.empty((Lp[n], d, d))
     Lk = np.zeros((n, d, d))
@@ -462,24 +473,9 @@ def _ldl2(Ap, Ai, Ax):
     """:func:`_ldl` for d = 2, written out (numba does not unroll the general loops over
     the blocks, which were then slower than a scalar LDL^T)."""
     n = len(Ap) - 1
-    parent = np.empty(n, dtype=np.int64)
-    flag = np.empty(n, dtype=np.int64)
+    parent, Lp = _elimination_tree(Ap, Ai)
+    flag = np.full(n, -1, dtype=np.int64)
     lnz = np.zeros(n, dtype=np.int64)
-    for k in range(n):
-        parent[k] = -1
-        flag[k] = k
-        for p in range(Ap[k], Ap[k + 1]):
-            i = Ai[p]
-            if i < k:
-                while flag[i] != k:
-                    if parent[i] == -1:
-                        parent[i] = k
-                    lnz[i] += 1
-                    flag[i] = k
-                    i = parent[i]
-    Lp = np.zeros(n + 1, dtype=np.int64)
-    for k in range(n):
-        Lp[k + 1] = Lp[k] + lnz[k]
     Li = np.empty(Lp[n], dtype=np.int64)
     Lx = np.empty((Lp[n], 2, 2))
     Lk = np.zeros((n, 2, 2))
