@@ -220,12 +220,13 @@ def test_contact_set_lookup_by_packed_keys_equals_the_row_comparison(rve, loaded
     assert RN._packed(np.array([1]), np.array([2]), np.array([[5000, 0]]), 10) is None
 
 
-def test_newton_path_at_contact_onset_holds_the_set_instead_of_creeping():
-    """The rearranging 1e-4 increment of benchmarks/bench_relaxed.py (direction 3): with the
-    round-off of the block LDL^T, FIRE handed over at 9.6e-8 of the force scale where
-    every Newton step of the current set raised E (a contact closing under a step of
-    1e-10 m); the line search then accepted ever shorter steps and the residual stayed
-    put until the 200-iteration limit.  Now the set is held there (``ONSET_STEP``)."""
+def test_the_rearranging_bench_increment_converges_with_the_block_ldl():
+    """The rearranging 1e-4 increment of benchmarks/bench_relaxed.py (direction 3) from the
+    committed default RVE converges, with a finite tangent.  While the block LDL^T was
+    written, its round-off once made this relaxation creep at 9.6e-8 of the force scale
+    (every Newton step raised E, a contact closing under a step of 1e-10 m) to the
+    200-iteration limit; that path no longer occurs with the final kernels, so this is a
+    guard on the case, not a test of the onset rule (the hand-over test below is)."""
     rve = load_rve(default_rve_path())
     cache = R.NeighbourCache(rve)
     s0 = R.evaluate(rve, np.eye(2), R.initial_state(rve), tangent=False, neighbours=cache)
