@@ -56,21 +56,38 @@ class SceneWriter:
     """
 
     names: tuple = ()
+    #: the key of the scene's summary in what :meth:`write` returns: run.json gets it
+    #: under that key and report.md its :meth:`summary_lines` before "## Reading"
+    summary_key: str | None = None
+    #: report.md's title (None: the generic one)
+    title: str | None = None
 
     def write(self, out: Path, run, engine_factory, note, wanted) -> dict:
         """Write the scene's files into ``out`` (``note(path)`` each, only those with
         ``wanted(name)``); returns what the report needs of them."""
         return {}
 
+    def summary_lines(self, summary) -> list[str]:
+        """report.md lines of the scene's summary (``extras[summary_key]``)."""
+        return []
+
     def report(self, run, extras: dict, output_time: float) -> str:
         from workflows.report import report_markdown
 
-        return report_markdown(run, output_time)
+        if self.summary_key is None:
+            return report_markdown(run, output_time)
+        text = report_markdown(run, output_time, title=self.title)
+        head, sep, rest = text.partition("## Reading")
+        lines = self.summary_lines(extras[self.summary_key])
+        return head + "\n".join(lines) + "\n" + sep + rest
 
     def run_json(self, run, extras: dict, output_time: float) -> str:
         from workflows.report import run_json
 
-        return run_json(run, output_time)
+        if self.summary_key is None:
+            return run_json(run, output_time)
+        key = self.summary_key
+        return run_json(run, output_time, extra={key: extras[key]})
 
 
 def writer_for(kind: str) -> SceneWriter:

@@ -16,7 +16,6 @@ import io
 
 from coupler.atomic import save_figure, write_text
 from workflows.output import SceneWriter
-from workflows.report import report_markdown, run_json
 from workflows.scenes.biaxial.analysis import analyse
 from workflows.scenes.biaxial.figures import plot_biaxial
 
@@ -61,6 +60,8 @@ def homogeneity_lines(summary: dict) -> list[str]:
 class BiaxialWriter(SceneWriter):
     """curves.csv and biaxial.png of a finished :class:`BiaxialAnalysis`."""
 
+    summary_key = "biaxial"
+    title = "Biaxial compression"
     names = ("curves.csv", "biaxial.png")
 
     def __init__(self, analysis=None):
@@ -78,10 +79,5 @@ class BiaxialWriter(SceneWriter):
             note(save_figure(fig, out / "biaxial.png"))
         return {"biaxial": a.summary()}
 
-    def report(self, run, extras, output_time) -> str:
-        text = report_markdown(run, output_time, title="Biaxial compression")
-        head, sep, rest = text.partition("## Reading")
-        return head + "\n".join(homogeneity_lines(extras["biaxial"])) + "\n" + sep + rest
-
-    def run_json(self, run, extras, output_time) -> str:
-        return run_json(run, output_time, extra={"biaxial": extras["biaxial"]})
+    def summary_lines(self, summary) -> list[str]:
+        return homogeneity_lines(summary)

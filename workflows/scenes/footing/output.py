@@ -20,7 +20,6 @@ import numpy as np
 
 from coupler.atomic import save_figure, write_text
 from workflows.output import SceneWriter
-from workflows.report import report_markdown, run_json
 from workflows.scenes.footing.figures import plot_deformed, plot_load_settlement
 from workflows.scenes.footing.problem import BODY
 
@@ -61,6 +60,8 @@ def footing_lines(s: dict) -> list[str]:
 class FootingWriter(SceneWriter):
     """load_settlement.csv, load_settlement.png and deformed.png of a run's curve."""
 
+    summary_key = "footing"
+    title = "Rigid strip footing"
     names = ("load_settlement.csv", "load_settlement.png", "deformed.png")
 
     def __init__(self, curve=None):
@@ -85,10 +86,5 @@ class FootingWriter(SceneWriter):
             note(save_figure(fig, out / "deformed.png"))
         return {"footing": c.summary()}
 
-    def report(self, run, extras, output_time) -> str:
-        text = report_markdown(run, output_time, title="Rigid strip footing")
-        head, sep, rest = text.partition("## Reading")
-        return head + "\n".join(footing_lines(extras["footing"])) + "\n" + sep + rest
-
-    def run_json(self, run, extras, output_time) -> str:
-        return run_json(run, output_time, extra={"footing": extras["footing"]})
+    def summary_lines(self, summary) -> list[str]:
+        return footing_lines(summary)
