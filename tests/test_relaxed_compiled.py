@@ -220,7 +220,7 @@ def test_contact_set_lookup_by_packed_keys_equals_the_row_comparison(rve, loaded
     assert RN._packed(np.array([1]), np.array([2]), np.array([[5000, 0]]), 10) is None
 
 
-def test_the_rearranging_bench_increment_converges_with_the_block_ldl():
+def _bench_increment():
     """The rearranging 1e-4 increment of benchmarks/bench_relaxed.py (direction 3) from the
     committed default RVE converges, with a finite tangent.  While the block LDL^T was
     written, its round-off once made this relaxation creep at 9.6e-8 of the force scale
@@ -241,6 +241,32 @@ def test_the_rearranging_bench_increment_converges_with_the_block_ldl():
     )
     assert r.relaxation.iterations < 60
     assert np.all(np.isfinite(r.tangent))
+    return rve, cache, Fn + 1e-4 * D[3], com.state, r
+
+
+def test_the_rearranging_bench_increment_converges_with_the_block_ldl():
+    _bench_increment()
+
+
+def test_one_indefinite_held_model_keeps_the_warm_start(monkeypatch):
+    """The bench's fourth direction at 1e-4 meets one indefinite held model (its second
+    held set): with ``WARM_INDEFINITE`` = 1 the warm start goes on and converges without
+    FIRE; leaving at the first shift (0, the rule before) took the usual path and about
+    2000 FIRE steps to the same minimum."""
+    rve, cache, F, state, warm = _bench_increment()
+    assert warm.relaxation.warm_start and warm.relaxation.fire_steps == 0
+    assert warm.relaxation.iterations <= 12
+    monkeypatch.setattr(RN, "WARM_INDEFINITE", 0)
+    cold = R.evaluate(rve, F, state, neighbours=cache)
+    assert not cold.relaxation.warm_start and cold.relaxation.fire_steps > 0
+    scale = np.abs(warm.first_piola).max()
+    assert np.abs(cold.first_piola - warm.first_piola).max() <= 1e-9 * scale
+    assert np.abs(cold.tangent - warm.tangent).max() <= 1e-9 * np.abs(warm.tangent).max()
+
+    def bearing_keys(c):  # contacts at eps ~ 0 within round-off may differ, and rattlers' w
+        return set(map(tuple, RN.contact_keys(c)[RN.bearing(c)].tolist()))
+
+    assert bearing_keys(cold.relaxation.contacts) == bearing_keys(warm.relaxation.contacts)
 
 
 def test_a_line_search_at_contact_onset_hands_over_to_the_held_set(rve, monkeypatch):

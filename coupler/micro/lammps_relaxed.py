@@ -75,6 +75,7 @@ from coupler.micro.relaxed_newton import (
     MAX_ITERATIONS,
     NEWTON_BEFORE_FIRE,
     RESIDUAL_TOLERANCE,
+    WARM_INDEFINITE,
     WARM_ITERATIONS,
     WARM_LOOSE,
     Relaxation,
@@ -188,12 +189,13 @@ class _Minimiser:
         model E_S of the committed contact set (:class:`_HeldModel`) to ``WARM_LOOSE`` of the
         force scale, then the true set there becomes S; when they agree, the held solve is
         taken to the tolerance.  Done when the true residual (LAMMPS's forces) meets the
-        tolerance or the round-off floor.  A held contact outside the list, a held model that
-        is not positive definite, a failed line search, a cycling set or
+        tolerance or the round-off floor.  A held contact outside the list, more than
+        ``WARM_INDEFINITE`` held models that are not positive definite, a failed line search,
+        a cycling set or
         ``WARM_ITERATIONS`` iterations end it: the relaxation then starts from w_n on the
         usual path (the iterations spent count)."""
         w0 = self.model
-        its, tight, seen = 0, False, set()
+        its, tight, seen, indefinite = 0, False, set(), 0
         try:
             held = self.lmp.at(self.fr, w0.w, keys)
             while its < WARM_ITERATIONS:
@@ -205,7 +207,8 @@ class _Minimiser:
                     its += 1
                     hold = self._rattlers(held.c)
                     p, mu = newton_direction(held, self.N, self.d, 0.0, hold, self.lmp.order)
-                    if mu > 2e-10 * self.kn:  # not an elastic increment: the usual path
+                    indefinite += mu > 2e-10 * self.kn
+                    if indefinite > WARM_INDEFINITE:  # not an elastic increment: the usual path
                         raise InadmissibleState("warm start: held model not positive definite")
                     held = self._backtrack(held, p, False, keys)
                 true = self.lmp.at(self.fr, held.w)

@@ -101,6 +101,11 @@ WARM_LOOSE = 0.1
 #: ... and at most this fraction of the held set's residual where it starts (so every held
 #: set gets at least one Newton step)
 WARM_REDUCTION = 0.3
+#: ... and the held models that may be indefinite (a shifted step, as on the usual path)
+#: before the warm start gives up: one lets a 1e-4 increment of the 700-disc default RVE
+#: whose second held set is indefinite converge in 9 iterations instead of 15 and 1954
+#: FIRE steps; the 1e-3 increments stay indefinite and leave at once
+WARM_INDEFINITE = 1
 #: a line search near convergence (residual below ``ONSET_RESIDUAL`` of the force scale)
 #: that has to go below this step is at contact onset (``_line_search``)
 ONSET_STEP = 1.0 / 64.0
@@ -511,7 +516,7 @@ class _Minimiser:
         w0, nb = self.w, self.nb
         keys = np.asarray(held_keys, dtype=np.int64)
         keep = _rows_of(nb, keys)
-        w, its, tight, seen = w0, 0, False, set()
+        w, its, tight, seen, indefinite = w0, 0, False, set(), 0
         try:
             held = _Model(kn, nb, F, w, N, keep)
             while its < WARM_ITERATIONS:
@@ -523,7 +528,8 @@ class _Minimiser:
                     its += 1
                     hold = None if self.rattlers is None else self.rattlers(held.c)
                     p, mu = newton_direction(held, N, d, 0.0, hold, self.order)
-                    if mu > 2e-10 * kn:  # not an elastic increment: the usual path
+                    indefinite += mu > 2e-10 * kn
+                    if indefinite > WARM_INDEFINITE:  # not an elastic increment: the usual path
                         raise InadmissibleState("warm start: held model not positive definite")
                     w, held, nb_new = _line_search(
                         kn, self.provider, nb, F, w, p, held, N, self.scale, keep=keep, keys=keys
