@@ -302,3 +302,15 @@ def test_a_line_search_at_contact_onset_hands_over_to_the_held_set(rve, monkeypa
     short = R.evaluate(rve, F, state)
     assert calls["onset"] == 1 and short.relaxation.onset_iterations == 0
     assert rel(short.first_piola, plain.first_piola) <= 1e-9
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_max_distance_gives_the_bits_of_the_numpy_norm(d):
+    """The list's coverage check and the line search's step bound use the compiled
+    ``max_distance``: bitwise ``np.linalg.norm(a - b, axis=1).max()``."""
+    from coupler.micro.relaxed_neighbours import max_distance
+
+    rng = np.random.default_rng(3)
+    a, b = rng.standard_normal((2, 50, d)) * 1e-6
+    assert max_distance(a, b) == np.linalg.norm(a - b, axis=1).max()
+    assert max_distance(a[:0], b[:0]) == 0.0

@@ -26,7 +26,14 @@ from coupler.errors import InadmissibleState, InputError
 from coupler.micro import relaxed_kernels as rk
 from coupler.micro import relaxed_ldl as ldl
 from coupler.micro.relaxed_neighbours import NeighbourList, build_neighbours
-from coupler.micro.relaxed_newton import Relaxation, bearing, contact_keys, relax, system_dofs
+from coupler.micro.relaxed_newton import (
+    ROUNDOFF_FLOOR,
+    Relaxation,
+    bearing,
+    contact_keys,
+    relax,
+    system_dofs,
+)
 from coupler.micro.state import MicroState
 from coupler.micro.stateful import RelaxedStateEngine
 from coupler.rve import RVE
@@ -98,23 +105,30 @@ def find_rattlers(c: rk.Contacts, n_particles: int, d: int) -> np.ndarray:
 
     Contacts at eps = 0 within round-off (``relaxed_newton.bearing``) do not count.
     """
-    m = c.pair & bearing(c)
     return _rattlers(
-        np.ascontiguousarray(c.i[m], dtype=np.int64),
-        np.ascontiguousarray(c.j[m], dtype=np.int64),
+        np.ascontiguousarray(c.i, dtype=np.int64),
+        np.ascontiguousarray(c.j, dtype=np.int64),
+        np.ascontiguousarray(c.overlap, dtype=float),
+        np.ascontiguousarray(c.distance, dtype=float),
         int(n_particles),
         int(d),
+        ROUNDOFF_FLOOR * np.finfo(float).eps,
     )
 
 
 @njit(cache=True, nogil=True)
-def _rattlers(i, j, n_particles, d):
+def _rattlers(i, j, eps, dist, n_particles, d, ulps):
+    """Rattlers over the pair contacts that bear (``relaxed_newton.bearing``: eps above
+    ``ulps`` of r_i + r_j = eps + |l|)."""
     rattler = np.zeros(n_particles, dtype=np.bool_)
     count = np.zeros(n_particles, dtype=np.int64)
+    use = np.empty(len(i), dtype=np.bool_)
+    for c in range(len(i)):
+        use[c] = i[c] != j[c] and eps[c] > ulps * (eps[c] + dist[c])
     while True:
         count[:] = 0
         for c in range(len(i)):
-            if not (rattler[i[c]] or rattler[j[c]]):
+            if use[c] and not (rattler[i[c]] or rattler[j[c]]):
                 count[i[c]] += 1
                 count[j[c]] += 1
         new = False

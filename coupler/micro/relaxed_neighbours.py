@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from coupler.micro.candidates import build_candidates
 from coupler.rve import RVE
@@ -86,8 +87,22 @@ class NeighbourList:
         The F-dependent part is kept for the last F (:meth:`slack`).
         """
         F = np.asarray(F, dtype=float)
-        delta = float(np.max(np.linalg.norm(w - self.w_b, axis=1), initial=0.0))
+        delta = max_distance(np.ascontiguousarray(w, dtype=float), self.w_b)
         return 2.0 * delta < self.slack(F)
+
+
+@njit(cache=True, nogil=True)
+def max_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """``max_p |a_p - b_p|`` over the rows of two (N, d) arrays (0 for N = 0); the same
+    bits as ``np.linalg.norm(a - b, axis=1).max()`` (a sum of d squares, then sqrt)."""
+    out = 0.0
+    for p in range(a.shape[0]):
+        s = 0.0
+        for k in range(a.shape[1]):
+            x = a[p, k] - b[p, k]
+            s += x * x
+        out = max(out, np.sqrt(s))
+    return out
 
 
 def _canonical(i, j, image):

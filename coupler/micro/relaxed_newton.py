@@ -52,6 +52,7 @@ from coupler.errors import InadmissibleState
 from coupler.micro import relaxed_kernels as rk
 from coupler.micro import relaxed_ldl as ldl
 from coupler.micro.relaxed_fire import fire
+from coupler.micro.relaxed_neighbours import max_distance
 
 #: force residual relative to the force scale kn * mean(eps) at which Newton stops
 RESIDUAL_TOLERANCE = 1e-12
@@ -437,7 +438,10 @@ def _rows_of(nb, keys: np.ndarray) -> np.ndarray:
     mine = _packed(nb.i, nb.j, nb.image, n)
     want = _packed(keys[:, 0], keys[:, 1], keys[:, 2:], n)
     if mine is not None and want is not None:
-        return np.flatnonzero(np.isin(mine, want))
+        want = np.sort(want)
+        at = np.searchsorted(want, mine)
+        at[at == len(want)] = 0
+        return np.flatnonzero(want[at] == mine)
     rows = np.column_stack([nb.i, nb.j, nb.image]).astype(np.int64)
     both = np.concatenate([rows, keys])
     _, inverse = np.unique(both, axis=0, return_inverse=True)
@@ -811,7 +815,7 @@ def _line_search(
     resolvable = -slope > 1e-13 * max(model.E, np.finfo(float).tiny)
     # no particle moves more than a quarter of the list's gap in one step (a trust region
     # against long steps along nearly floppy directions)
-    t_max = 0.25 * nb.gap / float(np.max(np.linalg.norm(p, axis=1)))
+    t_max = 0.25 * nb.gap / max_distance(p, np.zeros_like(p))
     t = min(1.0, t_max)
     for _ in range(50):
         w_new = w + t * p
