@@ -38,7 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from numba import njit
+from llvmlite import ir
+from numba import njit, types, uint64
+from numba.extending import intrinsic
 
 #: relative size of the smallest pivot of a factorisation taken as positive definite
 PIVOT_FLOOR = 1e-12
@@ -468,10 +470,61 @@ def _ldl_solve(Lp, Li, Lx, Lk, piv, X):
                 X[j * d + a] -= Lk[j, e, a] * X[j * d + e]
 
 
+@intrinsic
+def _sub_block(typingctx, y, r, lx, q, y0, y1, y2, y3):
+    """``y[r:r+4] -= (l0, l0, l2, l2) * (y0, y1, y0, y1) + (l1, l1, l3, l3) * (y2, y3, y2, y3)``
+    with ``(l0, l1, l2, l3) = lx[q:q+4]``, as one 4-wide vector operation.
+
+    The update of a 2 x 2 block of :func:`_ldl2` (``Y[r] -= L[p] y``).  Numba leaves
+    LLVM's SLP vectoriser off, and the scalar code ran one entry at a time.  The
+    same multiplications, additions and subtractions in the same order, each
+    rounded (no fast-math, no fused multiply-add: LLVM contracts neither here),
+    so the result is bitwise that of the scalar statements.  ``y``, ``lx``: C
+    contiguous float64 (1-d); ``r``, ``q``: unsigned indices (no wraparound, no
+    bounds check, as numba's own default).
+    """
+    arr = types.Array(types.float64, 1, "C")
+    if y != arr or lx != arr or not all(isinstance(t, types.Integer) for t in (r, q)):
+        return None
+    sig = types.void(y, r, lx, q, types.float64, types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        yv, rv, lv, qv, a0, a1, a2, a3 = args
+        v4 = ir.VectorType(ir.DoubleType(), 4)
+        i32 = ir.IntType(32)
+
+        def pointer(ary, aryty, index):
+            data = context.make_array(aryty)(context, builder, ary).data
+            return builder.bitcast(builder.gep(data, [index], inbounds=True), v4.as_pointer())
+
+        def vector(values):
+            u = ir.Constant(v4, ir.Undefined)
+            for e, v in enumerate(values):
+                u = builder.insert_element(u, v, ir.Constant(i32, e))
+            return u
+
+        yp = pointer(yv, signature.args[0], rv)
+        lvec = builder.load(pointer(lv, signature.args[2], qv), align=8)
+        mask = ir.VectorType(i32, 4)
+        first = builder.shuffle_vector(lvec, lvec, ir.Constant(mask, [0, 0, 2, 2]))
+        second = builder.shuffle_vector(lvec, lvec, ir.Constant(mask, [1, 1, 3, 3]))
+        t = builder.fadd(
+            builder.fmul(first, vector((a0, a1, a0, a1))),
+            builder.fmul(second, vector((a2, a3, a2, a3))),
+        )
+        builder.store(builder.fsub(builder.load(yp, align=8), t), yp, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @njit(cache=True, nogil=True)
 def _ldl2(Ap, Ai, Ax):
     """:func:`_ldl` for d = 2, written out (numba does not unroll the general loops over
-    the blocks, which were then slower than a scalar LDL^T)."""
+    the blocks, which were then slower than a scalar LDL^T); the block updates of the
+    inner loop are 4-wide vector operations (:func:`_sub_block`, bitwise those of the
+    scalar code).  Y and L are addressed flat: block t is entries 4 t .. 4 t + 3 (row
+    major)."""
     n = len(Ap) - 1
     parent, Lp = _elimination_tree(Ap, Ai)
     flag = np.full(n, -1, dtype=np.int64)
@@ -481,9 +534,10 @@ def _ldl2(Ap, Ai, Ax):
     Lk = np.zeros((n, 2, 2))
     piv = np.zeros(2 * n)
     A = Ax.reshape(-1, 4)
-    L = Lx.reshape(-1, 4)
-    Y = np.zeros((n, 4))
+    L = Lx.reshape(-1)
+    Y = np.zeros(4 * n)
     pattern = np.empty(n, dtype=np.int64)
+    four = uint64(4)
     for k in range(n):
         top = n
         flag[k] = k
@@ -497,10 +551,10 @@ def _ldl2(Ap, Ai, Ax):
                 d10 += A[p, 2]
                 d11 += A[p, 3]
                 continue
-            Y[i, 0] += A[p, 0]
-            Y[i, 1] += A[p, 1]
-            Y[i, 2] += A[p, 2]
-            Y[i, 3] += A[p, 3]
+            Y[4 * i] += A[p, 0]
+            Y[4 * i + 1] += A[p, 1]
+            Y[4 * i + 2] += A[p, 2]
+            Y[4 * i + 3] += A[p, 3]
             length = 0
             while flag[i] != k:
                 pattern[length] = i
@@ -514,18 +568,13 @@ def _ldl2(Ap, Ai, Ax):
         while top < n:
             i = pattern[top]
             l10 = Lk[i, 1, 0]
-            y0, y1 = Y[i, 0], Y[i, 1]
-            y2 = Y[i, 2] - l10 * y0
-            y3 = Y[i, 3] - l10 * y1
-            Y[i, 0] = Y[i, 1] = Y[i, 2] = Y[i, 3] = 0.0
+            y0, y1 = Y[4 * i], Y[4 * i + 1]
+            y2 = Y[4 * i + 2] - l10 * y0
+            y3 = Y[4 * i + 3] - l10 * y1
+            Y[4 * i] = Y[4 * i + 1] = Y[4 * i + 2] = Y[4 * i + 3] = 0.0
             p2 = Lp[i] + lnz[i]
-            for p in range(Lp[i], p2):
-                r = Li[p]
-                l0, l1, l2, l3 = L[p, 0], L[p, 1], L[p, 2], L[p, 3]
-                Y[r, 0] -= l0 * y0 + l1 * y2
-                Y[r, 1] -= l0 * y1 + l1 * y3
-                Y[r, 2] -= l2 * y0 + l3 * y2
-                Y[r, 3] -= l2 * y1 + l3 * y3
+            for p in range(uint64(Lp[i]), uint64(p2)):
+                _sub_block(Y, four * uint64(Li[p]), L, four * p, y0, y1, y2, y3)
             k0 = y0 / piv[2 * i]
             k1 = y2 / piv[2 * i + 1]
             k2 = y1 / piv[2 * i]
@@ -535,7 +584,7 @@ def _ldl2(Ap, Ai, Ax):
             d10 -= k2 * y0 + k3 * y2
             d11 -= k2 * y1 + k3 * y3
             Li[p2] = k
-            L[p2, 0], L[p2, 1], L[p2, 2], L[p2, 3] = k0, k1, k2, k3
+            L[4 * p2], L[4 * p2 + 1], L[4 * p2 + 2], L[4 * p2 + 3] = k0, k1, k2, k3
             lnz[i] += 1
             top += 1
         Lk[k, 0, 0] = Lk[k, 1, 1] = 1.0
