@@ -197,7 +197,7 @@ class _Minimiser:
         w0 = self.model
         its, tight, seen, indefinite = 0, False, set(), 0
         try:
-            held = self.lmp.at(self.fr, w0.w, keys)
+            held = self.lmp.again(self.fr, w0, keys)
             while its < WARM_ITERATIONS:
                 # tight: as far as LAMMPS's forces resolve (the round-off floor)
                 tol = max(self.target, self.floor if tight else WARM_LOOSE * self.scale)
@@ -211,9 +211,12 @@ class _Minimiser:
                     if indefinite > WARM_INDEFINITE:  # not an elastic increment: the usual path
                         raise InadmissibleState("warm start: held model not positive definite")
                     held = self._backtrack(held, p, False, keys)
-                true = self.lmp.at(self.fr, held.w)
+                true = self.lmp.again(self.fr, held)
                 if true.res <= max(self.target, self.floor):
                     self.model = true
+                    # converged as far as LAMMPS's forces resolve (as natively,
+                    # ``relaxed_newton._Minimiser._onset_roundoff``): no Newton step after
+                    self.target = max(self.target, self.floor)
                     break
                 new = contact_keys(true.c)
                 if np.array_equal(new, keys):
@@ -223,7 +226,7 @@ class _Minimiser:
                     raise InadmissibleState("warm start: the contact set cycles")
                 seen.add(new.tobytes())
                 keys, tight = new, False
-                held = self.lmp.at(self.fr, held.w, keys)
+                held = self.lmp.again(self.fr, true, keys)
             else:
                 raise InadmissibleState("warm start: iteration budget")
         except (InadmissibleState, _RoundOff, _NotCovered) as exc:

@@ -269,3 +269,157 @@ def match_rows(rows, wanted):
                 out[t] = k
             break
     return out
+
+
+#: half-width of the image components a packed contact code holds (``_code``; as
+#: ``relaxed_newton._packed``)
+IMAGE_HALF = 1 << 10
+
+
+@njit(cache=True)
+def _fits(n_particles, d):
+    """Whether ``_code`` is injective in 63 bits for this many particles in d dimensions."""
+    return float(n_particles) ** 2 * float(2 * IMAGE_HALF) ** d < 2.0**62
+
+
+@njit(cache=True)
+def _code(i, j, image, n_particles):
+    """One int64 per contact (i, j, image), increasing in the canonical (lexicographic) order
+    while every image component is below ``IMAGE_HALF`` in magnitude (-1 otherwise)."""
+    v = i * n_particles + j
+    for r in range(len(image)):
+        if abs(image[r]) >= IMAGE_HALF:
+            return -1
+        v = v * (2 * IMAGE_HALF) + (image[r] + IMAGE_HALF)
+    return v
+
+
+@njit(cache=True)
+def _entry(a, b, l, wp, Fp_inverse, H, H_inverse, X, S, image, L, u):
+    """Canonical orientation, image and exact reference branch of one list entry p -> q
+    with branch ``l`` (``canonical_entries``, the same operations): fills ``image`` and
+    ``L`` (``u``: scratch), returns ``(i, j, sign of l)``."""
+    d = len(l)
+    for r in range(d):
+        v = 0.0
+        for c in range(d):
+            v += Fp_inverse[r, c] * (l[c] - (wp[b, c] - wp[a, c]))
+        u[r] = v
+    lead = 0
+    for r in range(d):
+        v = 0.0
+        for c in range(d):
+            v += H_inverse[r, c] * u[c]
+        n = np.int64(np.rint(v - (S[b, r] - S[a, r])))
+        image[r] = n
+        if lead == 0 and n != 0:
+            lead = 1 if n > 0 else -1
+    flip = lead < 0 or (lead == 0 and a > b)
+    if flip:
+        a, b = b, a
+        for r in range(d):
+            image[r] = -image[r]
+    for r in range(d):
+        v = X[b, r] - X[a, r]
+        for c in range(d):
+            v = v + image[c] * H[r, c]
+        L[r] = v
+    return a, b, -1.0 if flip else 1.0
+
+
+@njit(cache=True)
+def list_contacts(
+    fn, handle, list_index, n_elements, x_address, id_address, n_all, radii,
+    wp, Fp_inverse, H, H_inverse, X, S, held,
+):  # fmt: skip
+    """The contacts of LAMMPS's neighbour list in the canonical order, in one pass:
+    :func:`neighbour_overlaps`, :func:`canonical_entries` and the sort by (i, j, n) of
+    ``canonical_order`` (the same operations, so the same numbers, bitwise).
+
+    ``held`` (K, 2 + d) int64 (the rows of ``relaxed_newton.contact_keys``), or an empty
+    (0, 2 + d) array: every touching entry (eps >= 0); otherwise exactly the entries of
+    those rows, whatever the sign of eps, in the canonical order (a held set, the smooth
+    model E_S).
+
+    Returns ``(i, j, image, L, l, distance, overlap, found)``: ``found`` is the number
+    of entries returned, -1 where the packed codes do not fit (the caller then takes the
+    general path), and for a held set less than K where a held row is not in the list.
+    """
+    ii, jj = _read_list(fn, handle, list_index, n_elements)
+    x = positions_view(x_address, n_all)
+    ids = ids_view(id_address, n_all)
+    N, d = X.shape
+    K = len(ii)
+    empty = np.zeros(0, dtype=np.int64)
+    if not _fits(N, d):
+        return empty, empty, np.zeros((0, d), np.int64), np.zeros((0, d)), np.zeros((0, d)), \
+            np.zeros(0), np.zeros(0), -1  # fmt: skip
+    is_held = len(held) > 0
+    # a held set: its codes, sorted, and the slot of each code
+    H_n = len(held)
+    hcode = np.empty(H_n, dtype=np.int64)
+    for t in range(H_n):
+        hcode[t] = _code(held[t, 0], held[t, 1], held[t, 2:], N)
+        if hcode[t] < 0:
+            return empty, empty, np.zeros((0, d), np.int64), np.zeros((0, d)), \
+                np.zeros((0, d)), np.zeros(0), np.zeros(0), -1  # fmt: skip
+    horder = np.argsort(hcode)
+    hsorted = hcode[horder]
+    M = H_n if is_held else K
+    oi = np.empty(M, dtype=np.int64)
+    oj = np.empty(M, dtype=np.int64)
+    oimage = np.zeros((M, d), dtype=np.int64)
+    oL = np.zeros((M, d))
+    ol = np.zeros((M, d))
+    odist = np.zeros(M)
+    oeps = np.zeros(M)
+    ocode = np.empty(M, dtype=np.int64)
+    filled = np.zeros(M, dtype=np.bool_)
+    l = np.empty(d)
+    image = np.empty(d, dtype=np.int64)
+    L = np.empty(d)
+    u = np.empty(d)
+    count = 0
+    for k in range(K):
+        a0 = ii[k]
+        b0 = jj[k]
+        s = 0.0
+        for r in range(d):
+            l[r] = x[b0, r] - x[a0, r]
+            s += l[r] * l[r]
+        dd = np.sqrt(s)
+        e = radii[ids[a0] - 1] + radii[ids[b0] - 1] - dd
+        if not is_held and e < 0.0:
+            continue
+        a, b, sign = _entry(ids[a0] - 1, ids[b0] - 1, l, wp, Fp_inverse, H, H_inverse, X, S,
+                            image, L, u)  # fmt: skip
+        code = _code(a, b, image, N)
+        if code < 0:
+            return empty, empty, np.zeros((0, d), np.int64), np.zeros((0, d)), \
+                np.zeros((0, d)), np.zeros(0), np.zeros(0), -1  # fmt: skip
+        if is_held:
+            t = np.searchsorted(hsorted, code)
+            if t >= H_n or hsorted[t] != code:
+                continue
+            slot = t
+            if filled[slot]:  # the same row twice in the list: the general path decides
+                return empty, empty, np.zeros((0, d), np.int64), np.zeros((0, d)), \
+                    np.zeros((0, d)), np.zeros(0), np.zeros(0), -1  # fmt: skip
+            filled[slot] = True
+        else:
+            slot = count
+        oi[slot] = a
+        oj[slot] = b
+        for r in range(d):
+            oimage[slot, r] = image[r]
+            oL[slot, r] = L[r]
+            ol[slot, r] = sign * l[r]
+        odist[slot] = dd
+        oeps[slot] = e
+        ocode[slot] = code
+        count += 1
+    if is_held:
+        return oi, oj, oimage, oL, ol, odist, oeps, count
+    order = np.argsort(ocode[:count])
+    return oi[order], oj[order], oimage[order], oL[order], ol[order], odist[order], \
+        oeps[order], count  # fmt: skip

@@ -26,6 +26,7 @@ from coupler.micro.lammps_relaxed_kernels import (
     canonical_order,
     fluctuations_at,
     forces_at,
+    list_contacts,
     match_rows,
     neighbour_overlaps,
     place_relaxed_at,
@@ -67,6 +68,8 @@ class _Model:
         self.g = -forces
         self.res = float(np.max(np.sqrt(np.einsum("pa,pa->p", self.g, self.g)), initial=0.0))
         self.pressure = pressure
+        #: the LAMMPS run it was read from (``LammpsRelaxer.again``)
+        self.run = -1
 
 
 class _NotCovered(Exception):
@@ -85,6 +88,7 @@ class _HeldModel:
         self.E = rk.energy(kn, c)
         self.g = rk.gradient(kn, c, n_particles)
         self.res = float(np.max(np.sqrt(np.einsum("pa,pa->p", self.g, self.g)), initial=0.0))
+        self.run = -1
 
 
 class LammpsRelaxer(LammpsEngine):
@@ -94,8 +98,12 @@ class LammpsRelaxer(LammpsEngine):
     """
 
     skin_fraction = RELAXED_SKIN_FRACTION
+    #: LAMMPS runs (and box changes, FIRE) so far: a model read after run k has
+    #: ``run == k``, and while ``runs`` is still k LAMMPS's arrays are those of that run
+    runs = 0
 
     def _after_setup(self, lmp) -> None:
+        self.runs += 1
         rve = self.rve
         t_unit = float(np.sqrt(1.0 / rve.kn))
         commands = load_template("rve_relaxed_setup").render_commands(
@@ -138,6 +146,7 @@ class LammpsRelaxer(LammpsEngine):
     def enter(self, fr: _Frame) -> None:
         """Set the box of ``fr`` (and plain bins or nsq where the F needs them)."""
         lmp = self._lmp
+        self.runs += 1
         if fr.plain_binsize > 0.0:
             run_command_list(
                 lmp,
@@ -152,6 +161,7 @@ class LammpsRelaxer(LammpsEngine):
         run_command_list(lmp, self._box_commands(fr.h))
 
     def leave(self, fr: _Frame) -> None:
+        self.runs += 1
         if fr.plain_binsize != 0.0:
             self._restore_bins()
 
@@ -169,28 +179,70 @@ class LammpsRelaxer(LammpsEngine):
             self._fractional, fr.cell_map_inverse, fr.h, wp, n, ptr.atom(b"x"), ptr.atom(b"id")
         )
         run_command_list(self._lmp, self._run_commands)
+        self.runs += 1
         if self._list_index is None:
             self._list_index = self._lmp.find_pair_neighlist("granular")
-        if held is not None:
-            return self._held_model(fr, wp, held)
-        return self._model(fr, wp)
+        return self._read(fr, wp, held)
+
+    def again(self, fr: _Frame, model, held: np.ndarray | None = None):
+        """The model at ``model.w`` (true, or with ``held`` the held set's), read from the
+        LAMMPS run that gave ``model`` where no run has come since (LAMMPS's positions,
+        forces, virial and neighbour list are still that run's: the same numbers a fresh
+        run at ``model.w`` gives, bitwise), else from a fresh run (:meth:`at`).
+
+        The warm start reads the true model at the end of each held solve, and the held
+        model of a new set, this way: one run instead of three."""
+        if model.run == self.runs:
+            return self._read(fr, model.w, held)
+        return self.at(fr, model.w, held)
+
+    def _read(self, fr: _Frame, wp: np.ndarray, held):
+        m = self._model(fr, wp) if held is None else self._held_model(fr, wp, held)
+        m.run = self.runs
+        return m
 
     def _held_model(self, fr: _Frame, wp: np.ndarray, held: np.ndarray) -> _HeldModel:
-        n, d = self.rve.n_particles, self.rve.dimension
-        entries = neighbour_overlaps(*self._neighbour_list(), self.rve.radii, d, -np.inf)
-        c = self._contacts(fr, wp, *entries)
-        rows = match_rows(contact_keys(c), np.ascontiguousarray(held, dtype=np.int64))
-        if np.any(rows < 0):
+        n = self.rve.n_particles
+        held = np.ascontiguousarray(held, dtype=np.int64)
+        c = self._listed(fr, wp, held) if len(held) else None
+        if c is None:  # the general path: every entry, canonical, then the held rows
+            d = self.rve.dimension
+            entries = neighbour_overlaps(*self._neighbour_list(), self.rve.radii, d, -np.inf)
+            c = self._contacts(fr, wp, *entries)
+            rows = match_rows(contact_keys(c), held)
+            if np.any(rows < 0):
+                raise _NotCovered
+            c = rk.subset(c, rows)
+        elif len(c) < len(held):
             raise _NotCovered
-        return _HeldModel(self.rve.kn, wp, rk.subset(c, rows), n)
+        return _HeldModel(self.rve.kn, wp, c, n)
 
     def _model(self, fr: _Frame, wp: np.ndarray) -> _Model:
         ptr = self._pointers
         n, d = self.rve.n_particles, self.rve.dimension
         forces = forces_at(n, d, ptr.atom(b"f"), ptr.atom(b"id"))
-        p, q, l, dist, eps = neighbour_overlaps(*self._neighbour_list(), self.rve.radii, d)
-        c = self._contacts(fr, wp, p, q, l, dist, eps)
+        c = self._listed(fr, wp, np.zeros((0, 2 + d), dtype=np.int64))
+        if c is None:
+            p, q, l, dist, eps = neighbour_overlaps(*self._neighbour_list(), self.rve.radii, d)
+            c = self._contacts(fr, wp, p, q, l, dist, eps)
         return _Model(self.rve.kn, wp, c, forces, self._pressure())
+
+    def _listed(self, fr, wp, held) -> rk.Contacts | None:
+        """The canonical contacts (every touching entry, or the ``held`` rows) in one compiled
+        pass (``lammps_relaxed_kernels.list_contacts``; the same numbers as
+        :meth:`_contacts`, bitwise); None where its packed codes do not fit (the general
+        path).  For a held set, fewer contacts than rows where a row is not in the list."""
+        rve = self.rve
+        Hinv, S = self._image_rule
+        i, j, image, L, l, dist, eps, found = list_contacts(
+            *self._neighbour_list(), rve.radii, wp, fr.Fp_inverse, rve.cell, Hinv,
+            rve.positions, S, held,
+        )  # fmt: skip
+        if found < 0:
+            return None
+        if len(held) and found < len(held):
+            return rk.Contacts(*(a[:0] for a in (i, i, j, image, L, l, dist, eps)))
+        return rk.Contacts(np.arange(len(i)), i, j, image, L, l, dist, eps)
 
     def _contacts(self, fr, wp, p, q, l, dist, eps) -> rk.Contacts:
         """Canonical contacts (LAMMPS frame) with the exact reference branch ``X_j - X_i + H n``
@@ -219,6 +271,7 @@ class LammpsRelaxer(LammpsEngine):
             self._fractional, fr.cell_map_inverse, fr.h, np.ascontiguousarray(wp), n,
             ptr.atom(b"x"), ptr.atom(b"id"),
         )  # fmt: skip
+        self.runs += 1
         before = int(self._lmp.extract_global("ntimestep"))
         run_command_list(
             self._lmp,
