@@ -78,6 +78,7 @@ from coupler.micro.relaxed_newton import (
     WARM_INDEFINITE,
     WARM_ITERATIONS,
     WARM_LOOSE,
+    WARM_REDUCTION,
     Relaxation,
     contact_keys,
     negative_curvature,
@@ -199,8 +200,11 @@ class _Minimiser:
         try:
             held = self.lmp.again(self.fr, w0, keys)
             while its < WARM_ITERATIONS:
-                # tight: as far as LAMMPS's forces resolve (the round-off floor)
-                tol = max(self.target, self.floor if tight else WARM_LOOSE * self.scale)
+                # tight: as far as LAMMPS's forces resolve (the round-off floor); else to
+                # WARM_LOOSE of the force scale and WARM_REDUCTION of the residual the held
+                # set starts from (every held set gets a Newton step, as natively)
+                loose = min(WARM_LOOSE * self.scale, WARM_REDUCTION * held.res)
+                tol = max(self.target, self.floor if tight else loose)
                 while held.res > tol:
                     if its >= WARM_ITERATIONS:
                         raise InadmissibleState("warm start: iteration budget")

@@ -29,10 +29,10 @@ from coupler.micro.lammps_neighbours import _read_list, ids_view, positions_view
 
 
 @njit(cache=True)
-def _affine(fractional, cell_map_inverse, h, k, out):
-    """``out = h wrap(M^-1 S_k)`` (as ``lammps_kernels.place_affine``, same operations)."""
+def _affine(fractional, cell_map_inverse, h, k, out, s):
+    """``out = h wrap(M^-1 S_k)`` (as ``lammps_kernels.place_affine``, same operations;
+    ``s``: scratch of length d)."""
     d = h.shape[0]
-    s = np.empty(d)
     row = fractional[k]
     for a in range(d):
         v = 0.0
@@ -69,9 +69,10 @@ def place_relaxed_at(fractional, cell_map_inverse, h, w, n, x_address, id_addres
     ids = ids_view(id_address, n)
     d = h.shape[0]
     xa = np.empty(d)
+    s = np.empty(d)
     for k in range(n):
         p = ids[k] - 1
-        _affine(fractional, cell_map_inverse, h, p, xa)
+        _affine(fractional, cell_map_inverse, h, p, xa, s)
         for a in range(d):
             x[k, a] = xa[a] + w[p, a]
 
@@ -90,9 +91,10 @@ def fluctuations_at(fractional, cell_map_inverse, h, h_inverse, n, x_address, id
     xa = np.empty(d)
     u = np.empty(d)
     s = np.empty(d)
+    scratch = np.empty(d)
     for k in range(n):
         p = ids[k] - 1
-        _affine(fractional, cell_map_inverse, h, p, xa)
+        _affine(fractional, cell_map_inverse, h, p, xa, scratch)
         for a in range(d):
             u[a] = x[k, a] - xa[a]
         for a in range(d):
@@ -358,13 +360,20 @@ def list_contacts(
     # a held set: its codes, sorted, and the slot of each code
     H_n = len(held)
     hcode = np.empty(H_n, dtype=np.int64)
+    image_t = np.empty(d, dtype=np.int64)
     for t in range(H_n):
-        hcode[t] = _code(held[t, 0], held[t, 1], held[t, 2:], N)
+        for r in range(d):
+            image_t[r] = held[t, 2 + r]
+        hcode[t] = _code(held[t, 0], held[t, 1], image_t, N)
         if hcode[t] < 0:
             return empty, empty, np.zeros((0, d), np.int64), np.zeros((0, d)), \
                 np.zeros((0, d)), np.zeros(0), np.zeros(0), -1  # fmt: skip
-    horder = np.argsort(hcode)
-    hsorted = hcode[horder]
+    ascending = True
+    for t in range(1, H_n):
+        if hcode[t] <= hcode[t - 1]:
+            ascending = False
+            break
+    hsorted = hcode if ascending else np.sort(hcode)
     M = H_n if is_held else K
     oi = np.empty(M, dtype=np.int64)
     oj = np.empty(M, dtype=np.int64)
@@ -398,10 +407,16 @@ def list_contacts(
             return empty, empty, np.zeros((0, d), np.int64), np.zeros((0, d)), \
                 np.zeros((0, d)), np.zeros(0), np.zeros(0), -1  # fmt: skip
         if is_held:
-            t = np.searchsorted(hsorted, code)
-            if t >= H_n or hsorted[t] != code:
+            lo, hi = 0, H_n  # binary search: the first code >= code
+            while lo < hi:
+                mid = (lo + hi) >> 1
+                if hsorted[mid] < code:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            if lo >= H_n or hsorted[lo] != code:
                 continue
-            slot = t
+            slot = lo
             if filled[slot]:  # the same row twice in the list: the general path decides
                 return empty, empty, np.zeros((0, d), np.int64), np.zeros((0, d)), \
                     np.zeros((0, d)), np.zeros(0), np.zeros(0), -1  # fmt: skip
