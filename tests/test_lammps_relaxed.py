@@ -353,3 +353,149 @@ def test_dilating_increment_that_unjams_the_default_rve_converges_in_lammps():
     assert res.rattlers == 700
     assert np.all(np.isfinite(res.tangent)) and not np.any(res.tangent)
     assert np.abs(res.first_piola).max() <= 1e-9 * np.abs(committed.first_piola).max()
+
+
+class _RunCount:
+    """Counts LAMMPS runs (``LammpsRelaxer.at``) inside and outside line-search trials."""
+
+    def __init__(self, monkeypatch):
+        from coupler.micro import lammps_relaxer
+
+        self.trials = self.other = 0
+        self._in_search = False
+        at, backtrack = lammps_relaxer.LammpsRelaxer.at, LR._Minimiser._backtrack
+
+        def counted_at(relaxer, *a, **k):
+            if self._in_search:
+                self.trials += 1
+            else:
+                self.other += 1
+            return at(relaxer, *a, **k)
+
+        def counted_backtrack(minimiser, *a, **k):
+            self._in_search = True
+            try:
+                return backtrack(minimiser, *a, **k)
+            finally:
+                self._in_search = False
+
+        monkeypatch.setattr(lammps_relaxer.LammpsRelaxer, "at", counted_at)
+        monkeypatch.setattr(LR._Minimiser, "_backtrack", counted_backtrack)
+
+    def reset(self):
+        self.trials = self.other = 0
+
+
+@pytest.mark.parametrize("strain", [1e-5, 1e-4, 1e-3])
+def test_warm_start_runs_lammps_only_for_line_search_trials_and_follows_the_native_path(
+    rve, lmp, start, strain, monkeypatch
+):
+    # the true model at the end of a held solve and the held model of a new set are read
+    # from the run of the held iterate (LammpsRelaxer.again): besides the line-search
+    # trials, one run at the start and one at the centred minimum (there were 5-6: two
+    # more per held set).  Each held set is solved to WARM_REDUCTION of its starting
+    # residual as natively: at 1e-3 the first held set met WARM_LOOSE at once, the next
+    # set dropped the opened contacts without a step, and the warm start left after 16
+    # iterations (22 in all, native 4)
+    count = _RunCount(monkeypatch)
+    for D in [SHEAR / np.linalg.norm(SHEAR), np.array([[1.0, 0.0], [0.0, 0.0]])]:
+        F = np.eye(2) + strain * D
+        a = R.evaluate(rve, F, start.state)
+        count.reset()
+        b = LR.evaluate(lmp, F, start.state)
+        x = b.relaxation
+        assert x.warm_start and x.fire_steps == 0
+        assert count.other == 2
+        assert count.trials >= x.iterations
+        # native's path up to the round-off floor of LAMMPS's forces, where LAMMPS stops
+        # (as natively at its own floor) one iteration earlier at most
+        assert a.relaxation.iterations - 1 <= x.iterations <= a.relaxation.iterations
+        assert rel(b.first_piola, a.first_piola) <= 1e-8
+        assert rel(b.tangent, a.tangent) <= 1e-6
+
+
+def test_again_reads_bitwise_what_a_fresh_lammps_run_gives(rve, lmp, start):
+    from coupler.micro.relaxed_newton import contact_keys
+
+    F = np.eye(2) + 1e-3 * SHEAR
+    fr = lmp.frame(F)
+    lmp.enter(fr)
+    try:
+        w = np.asarray(start.state["fluctuation"]) @ fr.Q
+        keys = np.asarray(start.state["contacts"])
+        m = lmp.at(fr, w)
+        runs = lmp.runs
+        h = lmp.again(fr, m, keys)  # no run: LAMMPS's arrays are m's run's
+        t = lmp.again(fr, h)
+        assert lmp.runs == runs
+        other = lmp.at(fr, w + 1e-9)  # another run: again() has to run again
+        h2 = lmp.again(fr, m, keys)
+        assert lmp.runs == runs + 2 and other.run != h2.run
+        t2 = lmp.at(fr, w)
+    finally:
+        lmp.leave(fr)
+    # some held contacts opened under F: the held set is not the true one
+    assert len(h.c) == len(keys) and np.any(h.c.overlap < 0.0)
+    assert np.array_equal(contact_keys(h.c), keys)
+    for x, y in ((h, h2), (t, t2), (m, t2)):
+        assert x.E == y.E and x.res == y.res and np.array_equal(x.g, y.g)
+        for name in ("i", "j", "image", "branch", "current_branch", "distance", "overlap"):
+            assert np.array_equal(getattr(x.c, name), getattr(y.c, name))
+    assert np.array_equal(t.pressure, t2.pressure)
+
+
+def test_compiled_contact_read_equals_the_general_path(rve, lmp, start, monkeypatch):
+    from coupler.micro import lammps_relaxer
+
+    F = np.eye(2) + 1e-3 * SHEAR
+    fr = lmp.frame(F)
+    lmp.enter(fr)
+    try:
+        w = np.asarray(start.state["fluctuation"]) @ fr.Q
+        keys = np.asarray(start.state["contacts"])
+        m = lmp.at(fr, w)
+        fast = lmp.again(fr, m), lmp.again(fr, m, keys)
+        missing = keys.copy()
+        missing[0, 2:] = 7  # an image no list entry has
+        with pytest.raises(lammps_relaxer._NotCovered):
+            lmp.again(fr, m, missing)
+        monkeypatch.setattr(lammps_relaxer.LammpsRelaxer, "_listed", lambda *a: None)
+        slow = lmp.again(fr, m), lmp.again(fr, m, keys)
+        with pytest.raises(lammps_relaxer._NotCovered):
+            lmp.again(fr, m, missing)
+    finally:
+        lmp.leave(fr)
+    for x, y in zip(fast, slow, strict=True):
+        assert x.E == y.E and np.array_equal(x.g, y.g)
+        for name in ("i", "j", "image", "branch", "current_branch", "distance", "overlap"):
+            assert np.array_equal(getattr(x.c, name), getattr(y.c, name))
+
+
+@pytest.mark.slow
+def test_bench_increments_of_the_default_rve_take_the_native_warm_path_in_lammps(monkeypatch):
+    """benchmarks/bench_relaxed.py --increments 1e-4 from the committed state of the native
+    engine (the same start for both): the warm start converges in LAMMPS in every
+    direction, the fourth included (one indefinite held model), in native's iterations up
+    to contacts at eps ~ 1e-19 m (a few ulps of r_i + r_j; LAMMPS's absolute coordinates do
+    not resolve their sign, so a held set may differ by one), with two LAMMPS runs besides
+    the line-search trials.  Before: 20 iterations in direction 0 (native 11), and five
+    runs more per held set."""
+    from coupler.rve import default_rve_path
+    from workflows.benchsuite.relaxed import Relaxer, committed_state, directions
+
+    rve = load_rve(default_rve_path())
+    native = Relaxer("native", rve)
+    Fn, state = committed_state(native)
+    count = _RunCount(monkeypatch)
+    with LR.LammpsRelaxer(rve) as lmp:
+        for D in directions(4):
+            F = Fn + 1e-4 * D
+            a = native.evaluate(F, state)
+            count.reset()
+            b = LR.evaluate(lmp, F, state)
+            x, y = b.relaxation, a.relaxation
+            assert x.warm_start and y.warm_start and x.fire_steps == 0
+            assert abs(x.iterations - y.iterations) <= 2
+            assert count.other == 2
+            assert rel(b.first_piola, a.first_piola) <= 1e-8
+            assert rel(b.tangent, a.tangent) <= 1e-6
