@@ -176,6 +176,10 @@ def test_stiffnesses_equal_the_numpy_formulas(rve, loaded):
     geo = np.where(r | (c.i == c.j), 0.0, c.overlap / c.distance)
     rows = np.bincount(c.i, geo, rve.n_particles) + np.bincount(c.j, geo, rve.n_particles)
     assert row_max == pytest.approx(rows.max(), rel=1e-14)
+    # A_w (16), compiled: the einsum of its definition
+    kc = rk.contact_stiffness(rve.kn, c)
+    A_w = np.einsum("cik,cJ,cL->iJkL", kc, c.branch, c.branch) / rve.volume
+    assert rel(rk.tangent_fixed_w(kc, c, rve.volume), A_w) <= 1e-14
 
 
 def test_rattlers_and_unknowns_follow_their_definitions(rve, loaded):

@@ -263,5 +263,23 @@ def first_piola(kn: float, c: Contacts, volume: float) -> np.ndarray:
 
 
 def tangent_fixed_w(k: np.ndarray, c: Contacts, volume: float) -> np.ndarray:
-    """A_w[i,J,k,L] = (1/V) sum (k_c)_ik L_J L_L (16), at fixed w."""
-    return np.einsum("cik,cJ,cL->iJkL", k, c.branch, c.branch) / volume
+    """A_w[i,J,k,L] = (1/V) sum (k_c)_ik L_J L_L (16), at fixed w (compiled; summed in
+    contact order)."""
+    return _tangent_fixed_w(
+        np.ascontiguousarray(k, dtype=float), np.ascontiguousarray(c.branch, dtype=float)
+    ) / float(volume)
+
+
+@njit(cache=True, nogil=True)
+def _tangent_fixed_w(k, L):
+    C, d = L.shape
+    A = np.zeros((d, d, d, d))
+    for c in range(C):
+        for i in range(d):
+            for kk in range(d):
+                kc = k[c, i, kk]
+                for J in range(d):
+                    q = kc * L[c, J]
+                    for LL in range(d):
+                        A[i, J, kk, LL] += q * L[c, LL]
+    return A
