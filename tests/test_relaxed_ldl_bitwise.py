@@ -39,9 +39,11 @@ def check(k, i, j, held, pos, kn, mu, rng):
         for got, want in zip((f.Li, f.Lx, f.Lk, f.D), (Li, Lx, Lk, D), strict=True):
             assert same_bits(got, want)
         n = len(pos) * d
-        for rhs in (rng.standard_normal(n), rng.standard_normal((n, d * d))):
+        for shape in (n, (n, d * d), (n, 3)):  # the Newton step, the tangent, any m
+            rhs = rng.standard_normal(shape)
             want = ref.solve(Lp, Li, Lx, Lk, D, pos, held, rhs)
             assert same_bits(f.solve(rhs), want)
+            assert same_bits(f.solve(rhs.T.copy().T), want)  # not C contiguous
     else:  # defined up to the pivot that stopped it (the rest is never read)
         stop = int(np.argmax(~(D > 0.0)))
         assert same_bits(f.D[: stop + 1], D[: stop + 1])

@@ -116,10 +116,22 @@ class Factor:
         rhs = np.asarray(rhs, dtype=float)
         one = rhs.ndim == 1
         b = rhs.reshape(len(rhs), -1)
+        if self.d == 2:
+            out = _solve2(
+                self.Lp,
+                self.Li,
+                self.Lx,
+                self.Lk,
+                self.D,
+                self.pos,
+                self.held,
+                np.ascontiguousarray(b),
+            )
+            return out.reshape(-1) if one else out
         perm = self._perm()
         x = np.zeros_like(b)
         x[perm] = b
-        (_ldl_solve2 if self.d == 2 else _ldl_solve)(self.Lp, self.Li, self.Lx, self.Lk, self.D, x)
+        _ldl_solve(self.Lp, self.Li, self.Lx, self.Lk, self.D, x)
         out = x[perm]
         out.reshape(len(self.pos), self.d, -1)[self.held] = 0.0
         return out[:, 0] if one else out
@@ -600,12 +612,108 @@ def _ldl2(Ap, Ai, Ax):
     return Lp, Li, Lx, Lk, piv, True
 
 
+@intrinsic
+def _sub_rows4(typingctx, x, t, a, b, la, lb):
+    """``x[t:t+4] -= la * x[a:a+4] + lb * x[b:b+4]`` as one 4-wide vector operation.
+
+    A row of 4 right-hand sides in :func:`_ldl_solve2` (the tangent's d^2 = 4 columns):
+    per entry the scalar ``X[r, c] -= la * X[a, c] + lb * X[b, c]``, same operations,
+    same order, each rounded (bitwise the same).  ``x`` C contiguous float64 (1-d); ``t``,
+    ``a``, ``b`` unsigned flat indices.
+    """
+    arr = types.Array(types.float64, 1, "C")
+    if x != arr or not all(isinstance(v, types.Integer) for v in (t, a, b)):
+        return None
+    sig = types.void(x, t, a, b, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        xv, tv, av, bv, cla, clb = args
+        v4 = ir.VectorType(ir.DoubleType(), 4)
+        i32 = ir.IntType(32)
+        data = context.make_array(signature.args[0])(context, builder, xv).data
+
+        def pointer(index):
+            return builder.bitcast(builder.gep(data, [index], inbounds=True), v4.as_pointer())
+
+        def splat(value):
+            u = ir.Constant(v4, ir.Undefined)
+            for e in range(4):
+                u = builder.insert_element(u, value, ir.Constant(i32, e))
+            return u
+
+        tp = pointer(tv)
+        s = builder.fadd(
+            builder.fmul(splat(cla), builder.load(pointer(av), align=8)),
+            builder.fmul(splat(clb), builder.load(pointer(bv), align=8)),
+        )
+        builder.store(builder.fsub(builder.load(tp, align=8), s), tp, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @njit(cache=True, nogil=True)
 def _ldl_solve2(Lp, Li, Lx, Lk, piv, X):
-    """:func:`_ldl_solve` for d = 2, written out."""
+    """:func:`_ldl_solve` for d = 2, written out: X (2 n, m) C contiguous, in place.
+
+    The same operations in the same order as the general kernel's (bitwise), with one
+    column (the Newton step) and four (the tangent's d^2) on paths of their own: the
+    column's unknowns of j held in registers (r > j in L, so no entry of them is
+    written meanwhile), and the pivot division done as soon as an unknown is final.
+    """
     n = len(Lp) - 1
     m = X.shape[1]
-    L = Lx.reshape(-1, 4)
+    L = Lx.reshape(-1)
+    if m == 1:
+        x = X.reshape(-1)
+        for j in range(n):
+            x0 = x[2 * j]
+            x1 = x[2 * j + 1] - Lk[j, 1, 0] * x0
+            for p in range(uint64(Lp[j]), uint64(Lp[j + 1])):
+                r = uint64(2) * uint64(Li[p])
+                q = uint64(4) * p
+                x[r] -= L[q] * x0 + L[q + uint64(1)] * x1
+                x[r + uint64(1)] -= L[q + uint64(2)] * x0 + L[q + uint64(3)] * x1
+            x[2 * j] = x0 / piv[2 * j]
+            x[2 * j + 1] = x1 / piv[2 * j + 1]
+        for j in range(n - 1, -1, -1):
+            a0, a1 = x[2 * j], x[2 * j + 1]
+            for p in range(uint64(Lp[j]), uint64(Lp[j + 1])):
+                r = uint64(2) * uint64(Li[p])
+                q = uint64(4) * p
+                x0, x1 = x[r], x[r + uint64(1)]
+                a0 -= L[q] * x0 + L[q + uint64(2)] * x1
+                a1 -= L[q + uint64(1)] * x0 + L[q + uint64(3)] * x1
+            x[2 * j] = a0 - Lk[j, 1, 0] * a1
+            x[2 * j + 1] = a1
+        return
+    if m == 4:
+        x = X.reshape(-1)
+        four, eight = uint64(4), uint64(8)
+        for j in range(n):
+            l10 = Lk[j, 1, 0]
+            for c in range(4):
+                x[8 * j + 4 + c] -= l10 * x[8 * j + c]
+            a, b = eight * uint64(j), eight * uint64(j) + four
+            for p in range(uint64(Lp[j]), uint64(Lp[j + 1])):
+                r = eight * uint64(Li[p])
+                q = four * p
+                _sub_rows4(x, r, a, b, L[q], L[q + uint64(1)])
+                _sub_rows4(x, r + four, a, b, L[q + uint64(2)], L[q + uint64(3)])
+            for c in range(4):
+                x[8 * j + c] /= piv[2 * j]
+                x[8 * j + 4 + c] /= piv[2 * j + 1]
+        for j in range(n - 1, -1, -1):
+            a, b = eight * uint64(j), eight * uint64(j) + four
+            for p in range(uint64(Lp[j]), uint64(Lp[j + 1])):
+                r = eight * uint64(Li[p])
+                q = four * p
+                _sub_rows4(x, a, r, r + four, L[q], L[q + uint64(2)])
+                _sub_rows4(x, b, r, r + four, L[q + uint64(1)], L[q + uint64(3)])
+            l10 = Lk[j, 1, 0]
+            for c in range(4):
+                x[8 * j + c] -= l10 * x[8 * j + 4 + c]
+        return
     for j in range(n):
         l10 = Lk[j, 1, 0]
         for c in range(m):
@@ -614,8 +722,8 @@ def _ldl_solve2(Lp, Li, Lx, Lk, piv, X):
             r = Li[p]
             for c in range(m):
                 x0, x1 = X[2 * j, c], X[2 * j + 1, c]
-                X[2 * r, c] -= L[p, 0] * x0 + L[p, 1] * x1
-                X[2 * r + 1, c] -= L[p, 2] * x0 + L[p, 3] * x1
+                X[2 * r, c] -= L[4 * p] * x0 + L[4 * p + 1] * x1
+                X[2 * r + 1, c] -= L[4 * p + 2] * x0 + L[4 * p + 3] * x1
     for q in range(2 * n):
         for c in range(m):
             X[q, c] /= piv[q]
@@ -624,8 +732,31 @@ def _ldl_solve2(Lp, Li, Lx, Lk, piv, X):
             r = Li[p]
             for c in range(m):
                 x0, x1 = X[2 * r, c], X[2 * r + 1, c]
-                X[2 * j, c] -= L[p, 0] * x0 + L[p, 2] * x1
-                X[2 * j + 1, c] -= L[p, 1] * x0 + L[p, 3] * x1
+                X[2 * j, c] -= L[4 * p] * x0 + L[4 * p + 2] * x1
+                X[2 * j + 1, c] -= L[4 * p + 1] * x0 + L[4 * p + 3] * x1
         l10 = Lk[j, 1, 0]
         for c in range(m):
             X[2 * j, c] -= l10 * X[2 * j + 1, c]
+
+
+@njit(cache=True, nogil=True)
+def _solve2(Lp, Li, Lx, Lk, piv, pos, held, B):
+    """:meth:`Factor.solve` for d = 2 compiled: B (2 N, m) in the particle layout p*2 + a,
+    permuted into the order, solved (:func:`_ldl_solve2`), permuted back, 0 on held
+    particles."""
+    N = len(pos)
+    m = B.shape[1]
+    X = np.empty((2 * N, m))
+    for p in range(N):
+        q = 2 * pos[p]
+        for c in range(m):
+            X[q, c] = B[2 * p, c]
+            X[q + 1, c] = B[2 * p + 1, c]
+    _ldl_solve2(Lp, Li, Lx, Lk, piv, X)
+    out = np.empty((2 * N, m))
+    for p in range(N):
+        q = 2 * pos[p]
+        for c in range(m):
+            out[2 * p, c] = 0.0 if held[p] else X[q, c]
+            out[2 * p + 1, c] = 0.0 if held[p] else X[q + 1, c]
+    return out
