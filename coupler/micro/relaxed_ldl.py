@@ -189,30 +189,11 @@ def factorise(
 
 @njit(cache=True, nogil=True)
 def _factorise(k, i, j, held, pos, kn, mu, pivot_floor):
-    """Compiled :func:`factorise`: the permuted blocks (self-images skipped, held
-    particles ``kn I``), the assembly and the LDL^T; pd as :attr:`Factor.positive_definite`."""
+    """Compiled :func:`factorise`: the assembly of the permuted blocks (self-images
+    skipped, held particles ``kn I``) and the LDL^T; pd as
+    :attr:`Factor.positive_definite`."""
     d = k.shape[1]
-    N = len(pos)
-    C = 0
-    for c in range(len(i)):
-        if i[c] != j[c]:
-            C += 1
-    kk = np.empty((C, d, d))
-    bi = np.empty(C, dtype=np.int64)
-    bj = np.empty(C, dtype=np.int64)
-    e = 0
-    for c in range(len(i)):
-        if i[c] != j[c]:
-            kk[e] = k[c]
-            bi[e] = -1 if held[i[c]] else pos[i[c]]
-            bj[e] = -1 if held[j[c]] else pos[j[c]]
-            e += 1
-    diag = np.empty(N * d)
-    for p in range(N):
-        v = kn if held[p] else mu
-        for a in range(d):
-            diag[pos[p] * d + a] = v
-    Ap, Ai, Ax = _assemble_blocks(kk, bi, bj, N, d, diag)
+    Ap, Ai, Ax = _assemble_blocks(k, i, j, held, pos, kn, mu)
     if d == 2:
         Lp, Li, Lx, Lk, D, ok = _ldl2(Ap, Ai, Ax)
     else:
@@ -230,35 +211,49 @@ def _factorise(k, i, j, held, pos, kn, mu, pivot_floor):
 
 
 @njit(cache=True, nogil=True)
-def _assemble_blocks(k, bi, bj, n_blocks, d, diag):
-    """Upper block triangle (block row <= block column) of K in block CSC, rows sorted.
+def _assemble_blocks(k, i, j, held, pos, kn, mu):
+    """Upper block triangle (block row <= block column) of the permuted K in block CSC,
+    rows sorted.
 
-    Block (p, p) gets +k_c, (q, q) +k_c, (p, q) and (q, p) -k_c for each contact
-    (p, q) = (bi, bj) (a -1 drops the terms of that side); ``diag`` (n_blocks d)
-    is added to the diagonal.  Every diagonal block is stored, last in its
-    column.  Returns (Ap, Ai, Ax): Ax[t] is the (d, d) block (row Ai[t], column).
-    Contacts are summed in contact order (bitwise reproducible).
+    Contact c between particles i[c] != j[c] (self-images are skipped) at block
+    positions (p, q) = (pos[i[c]], pos[j[c]]) adds +k_c to the blocks (p, p) and
+    (q, q), -k_c to (p, q) and (q, p); a held particle drops the terms of its side
+    and gets ``kn I`` (the others ``mu I``), added to the diagonal last.  Every
+    diagonal block is stored, last in its column.  Returns (Ap, Ai, Ax): Ax[t] is
+    the (d, d) block (row Ai[t], column).  Contacts are summed in contact order
+    (bitwise reproducible).
     """
-    C = len(bi)
-    count = np.ones(n_blocks, dtype=np.int64)
+    d = k.shape[1]
+    n = len(pos)
+    C = len(i)
+    bi = np.empty(C, dtype=np.int64)  # block of each side, -1 where held (or self-image)
+    bj = np.empty(C, dtype=np.int64)
+    count = np.ones(n, dtype=np.int64)
     for c in range(C):
-        p, q = bi[c], bj[c]
-        if p >= 0 and q >= 0 and p != q:
+        if i[c] == j[c]:
+            bi[c] = bj[c] = -1
+            continue
+        p = -1 if held[i[c]] else pos[i[c]]
+        q = -1 if held[j[c]] else pos[j[c]]
+        bi[c], bj[c] = p, q
+        if p >= 0 and q >= 0:
             count[max(p, q)] += 1  # block (min, max) lives in block column max
-    start = np.zeros(n_blocks + 1, dtype=np.int64)
-    for q in range(n_blocks):
+    start = np.empty(n + 1, dtype=np.int64)
+    start[0] = 0
+    for q in range(n):
         start[q + 1] = start[q] + count[q]
-    rows = np.empty(start[n_blocks], dtype=np.int64)
+    rows = np.empty(start[n], dtype=np.int64)
     fill = start[:-1].copy()
     for c in range(C):
         p, q = bi[c], bj[c]
-        if p >= 0 and q >= 0 and p != q:
+        if p >= 0 and q >= 0:
             hi = max(p, q)
             rows[fill[hi]] = min(p, q)
             fill[hi] += 1
-    Ap = np.zeros(n_blocks + 1, dtype=np.int64)
-    Ai = np.empty(start[n_blocks], dtype=np.int64)
-    for q in range(n_blocks):
+    Ap = np.empty(n + 1, dtype=np.int64)
+    Ap[0] = 0
+    Ai = np.empty(start[n], dtype=np.int64)
+    for q in range(n):
         # insertion sort of the (few) rows of column q, duplicates dropped, diagonal last
         a, b = start[q], fill[q]
         for t in range(a + 1, b):
@@ -275,31 +270,34 @@ def _assemble_blocks(k, bi, bj, n_blocks, d, diag):
                 u += 1
         Ai[u] = q
         Ap[q + 1] = u + 1
-    Ax = np.zeros((Ap[n_blocks], d, d))
+    dd = d * d
+    Ax = np.zeros((Ap[n], d, d))
+    X = Ax.reshape(-1)
+    K = k.reshape(-1)
     for c in range(C):
         p, q = bi[c], bj[c]
-        for side in range(3):
-            if side == 0:
-                r, col, s = p, p, 1.0
-            elif side == 1:
-                r, col, s = q, q, 1.0
-            else:
-                r, col, s = min(p, q), max(p, q), -1.0
-                if p == q:
-                    continue
-            if r < 0 or col < 0:
-                continue
+        if p >= 0:  # the diagonal blocks are last in their columns
+            t = (Ap[p + 1] - 1) * dd
+            for e in range(dd):
+                X[t + e] += K[c * dd + e]
+        if q >= 0:
+            t = (Ap[q + 1] - 1) * dd
+            for e in range(dd):
+                X[t + e] += K[c * dd + e]
+        if p >= 0 and q >= 0:
+            r, col = min(p, q), max(p, q)
             t = Ap[col]
             while Ai[t] != r:
                 t += 1
-            for a in range(d):
-                for b in range(d):
-                    Ax[t, a, b] += s * k[c, a, b]
-    for q in range(n_blocks):
-        t = Ap[q + 1] - 1
+            t *= dd
+            for e in range(dd):
+                X[t + e] -= K[c * dd + e]
+    for p in range(n):
+        v = kn if held[p] else mu
+        t = Ap[pos[p] + 1] - 1
         for a in range(d):
-            Ax[t, a, a] += diag[q * d + a]
-    return Ap, Ai, Ax[: Ap[n_blocks]]
+            Ax[t, a, a] += v
+    return Ap, Ai[: Ap[n]], Ax
 
 
 @njit(cache=True, nogil=True)
