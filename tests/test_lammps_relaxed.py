@@ -10,6 +10,7 @@ import pytest
 from coupler.micro import lammps_relaxed as LR
 from coupler.micro import make_engine
 from coupler.micro import relaxed as R
+from coupler.micro import relaxed_kernels as rk
 from coupler.micro.lammps_relaxed_engine import RelaxedLammpsEngine
 from coupler.rve import example_rve_path, load_rve
 from coupler.tensors import rotate_first_piola, rotate_tangent
@@ -427,6 +428,7 @@ def test_again_reads_bitwise_what_a_fresh_lammps_run_gives(rve, lmp, start):
         runs = lmp.runs
         h = lmp.again(fr, m, keys)  # no run: LAMMPS's arrays are m's run's
         t = lmp.again(fr, h)
+        own = lmp.held_of(t), lmp.again(fr, t, contact_keys(t.c))  # t's set held: no read
         assert lmp.runs == runs
         other = lmp.at(fr, w + 1e-9)  # another run: again() has to run again
         h2 = lmp.again(fr, m, keys)
@@ -442,6 +444,13 @@ def test_again_reads_bitwise_what_a_fresh_lammps_run_gives(rve, lmp, start):
         for name in ("i", "j", "image", "branch", "current_branch", "distance", "overlap"):
             assert np.array_equal(getattr(x.c, name), getattr(y.c, name))
     assert np.array_equal(t.pressure, t2.pressure)
+    for x, y in ((own[0], own[1]), (h, h)):
+        assert x.E == y.E and x.res == y.res
+        # the compiled held gradient: relaxed_kernels.gradient's sums, bitwise
+        assert np.array_equal(x.g, rk.gradient(rve.kn, y.c, rve.n_particles))
+        assert np.array_equal(x.g, y.g)
+        for name in ("i", "j", "image", "branch", "current_branch", "distance", "overlap"):
+            assert np.array_equal(getattr(x.c, name), getattr(y.c, name))
 
 
 def test_compiled_contact_read_equals_the_general_path(rve, lmp, start, monkeypatch):

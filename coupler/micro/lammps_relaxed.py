@@ -230,7 +230,7 @@ class _Minimiser:
                     raise InadmissibleState("warm start: the contact set cycles")
                 seen.add(new.tobytes())
                 keys, tight = new, False
-                held = self.lmp.again(self.fr, true, keys)
+                held = self.lmp.held_of(true)  # the new set is true's contacts
             else:
                 raise InadmissibleState("warm start: iteration budget")
         except (InadmissibleState, _RoundOff, _NotCovered) as exc:

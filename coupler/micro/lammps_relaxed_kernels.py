@@ -438,3 +438,28 @@ def list_contacts(
     order = np.argsort(ocode[:count])
     return oi[order], oj[order], oimage[order], oL[order], ol[order], odist[order], \
         oeps[order], count  # fmt: skip
+
+
+@njit(cache=True)
+def held_gradient(kn, i, j, l, dist, eps, n_particles):
+    """g = dE_S/dw (N, d) of a held set (docs/theory.md (14)): ``relaxed_kernels.gradient``
+    in one compiled loop, the same sums in the same order (``np.bincount`` of the
+    contact forces ``f_c = (-kn eps_c/|l_c|) l_c`` over j minus that over i, pairs only),
+    so bitwise the same."""
+    C, d = l.shape
+    gj = np.zeros((n_particles, d))
+    gi = np.zeros((n_particles, d))
+    for c in range(C):
+        a, b = i[c], j[c]
+        if a == b:
+            continue
+        q = -kn * (eps[c] / dist[c])
+        for r in range(d):
+            f = q * l[c, r]
+            gj[b, r] += f
+            gi[a, r] += f
+    g = np.empty((n_particles, d))
+    for p in range(n_particles):
+        for r in range(d):
+            g[p, r] = gj[p, r] - gi[p, r]
+    return g

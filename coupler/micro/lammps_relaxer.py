@@ -26,6 +26,7 @@ from coupler.micro.lammps_relaxed_kernels import (
     canonical_order,
     fluctuations_at,
     forces_at,
+    held_gradient,
     list_contacts,
     match_rows,
     neighbour_overlaps,
@@ -86,7 +87,8 @@ class _HeldModel:
         self.w = wp
         self.c = c
         self.E = rk.energy(kn, c)
-        self.g = rk.gradient(kn, c, n_particles)
+        # rk.gradient's sums, compiled (bitwise the same)
+        self.g = held_gradient(kn, c.i, c.j, c.current_branch, c.distance, c.overlap, n_particles)
         self.res = float(np.max(np.sqrt(np.einsum("pa,pa->p", self.g, self.g)), initial=0.0))
         self.run = -1
 
@@ -195,6 +197,13 @@ class LammpsRelaxer(LammpsEngine):
         if model.run == self.runs:
             return self._read(fr, model.w, held)
         return self.at(fr, model.w, held)
+
+    def held_of(self, model: _Model) -> _HeldModel:
+        """The held model of ``model``'s own contact set at its w' (no run, no read: its
+        contacts are exactly the rows :meth:`again` would find, in the same order)."""
+        m = _HeldModel(self.rve.kn, model.w, model.c, self.rve.n_particles)
+        m.run = model.run
+        return m
 
     def _read(self, fr: _Frame, wp: np.ndarray, held):
         m = self._model(fr, wp) if held is None else self._held_model(fr, wp, held)
