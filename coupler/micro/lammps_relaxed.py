@@ -11,8 +11,12 @@ For one F and a start w_n (the committed fluctuations, docs/theory.md (12)-(16))
    as natively): Newton on the smooth model of that set (its contacts keep
    ``kn eps^2 / 2`` on both sides of eps = 0; branch vectors of those neighbour-list
    entries from LAMMPS's positions), then the true set there, as
-   ``relaxed_newton._Minimiser.warm`` (the held solve is taken to the round-off floor of
-   LAMMPS's forces).  On the default RVE from a committed state at an increment of 1e-4
+   ``relaxed_newton._Minimiser.warm`` (each held set solved to ``min(WARM_LOOSE scale,
+   WARM_REDUCTION res at its start)``; the tight held solve is taken to the round-off
+   floor of LAMMPS's forces).  LAMMPS runs only for the line-search trials: the true
+   model at a held minimum is read from the run of that iterate
+   (``LammpsRelaxer.again``), and the next held set is its own contacts
+   (``LammpsRelaxer.held_of``).  On the default RVE from a committed state at an increment of 1e-4
    it cut 15-27 iterations with 700-1200 FIRE steps to 9-15 iterations without FIRE in 3
    of 4 directions.  A failure starts the usual path from w_n.
 3. **Newton** steps with LAMMPS's forces and neighbour list: g = -f (LAMMPS's per-atom
