@@ -112,6 +112,27 @@ def test_random_contact_sets_factorise_and_solve_bitwise_as_before(d):
     assert seen == {True, False}  # both kinds met
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_a_star_with_its_hub_first_fills_l_completely(d):
+    """Every block of L below the diagonal is nonzero: the row patterns outgrow the
+    store first allocated for them (4 blocks per upper block) and it grows."""
+    rng = np.random.default_rng(7)
+    n = 40
+    i = np.zeros(n - 1, dtype=np.int64)
+    j = np.arange(1, n)
+    k = np.einsum("ca,cb->cab", *(2 * [rng.standard_normal((n - 1, d))])) + np.eye(d)
+    pos = np.arange(n, dtype=np.int64)
+    held = np.zeros(n, dtype=bool)
+    assert check(k, i, j, held, pos, 1.0, 1e-3, rng)
+    f = ldl.factorise(k, i, j, held, pos, 1.0, 1e-3)
+    Ap, Ai = f.upper[:2]
+    Lp, Rp, Rj = ldl._row_patterns(Ap, Ai)
+    assert Lp[-1] == n * (n - 1) // 2 > 4 * Ap[-1] + n
+    assert Rp[-1] == Lp[-1] and np.array_equal(Lp, f.Lp)
+    for row in range(n):  # row k of L: every column before it, in increasing order
+        assert np.array_equal(Rj[Rp[row] : Rp[row + 1]], np.arange(row))
+
+
 def test_an_indefinite_matrix_stops_at_the_same_pivot():
     """One strongly negative contact deep in the order stops both at the same pivot."""
     rng = np.random.default_rng(5)

@@ -352,6 +352,57 @@ def _elimination_tree(Ap, Ai):
 
 
 @njit(cache=True, nogil=True)
+def _row_patterns(Ap, Ai):
+    """:func:`_elimination_tree` that also records the row patterns of L: the columns i
+    of the nonzero blocks L[k, i] of each block row k, in the (topological) order in
+    which the up-looking factorisation visits them, found by the same walks up the
+    tree (Davis 2005).  Returns (Lp, Rp, Rj): the column pointers of L, and row k's
+    pattern ``Rj[Rp[k]:Rp[k + 1]]``.  :func:`_ldl2` then walks no tree itself."""
+    n = len(Ap) - 1
+    parent = np.empty(n, dtype=np.int64)
+    flag = np.empty(n, dtype=np.int64)
+    lnz = np.zeros(n, dtype=np.int64)
+    stack = np.empty(n, dtype=np.int64)
+    Rp = np.empty(n + 1, dtype=np.int64)
+    Rj = np.empty(4 * Ap[n] + n, dtype=np.int64)
+    Rp[0] = 0
+    for k in range(n):
+        parent[k] = -1
+        flag[k] = k
+        top = n
+        for p in range(Ap[k], Ap[k + 1]):
+            i = Ai[p]
+            if i < k:
+                length = 0
+                while flag[i] != k:
+                    if parent[i] == -1:
+                        parent[i] = k
+                    lnz[i] += 1
+                    flag[i] = k
+                    stack[length] = i
+                    length += 1
+                    i = parent[i]
+                while length > 0:
+                    top -= 1
+                    length -= 1
+                    stack[top] = stack[length]
+        m = Rp[k]
+        if m + n - top > len(Rj):
+            grown = np.empty(2 * len(Rj) + n, dtype=np.int64)
+            grown[:m] = Rj[:m]
+            Rj = grown
+        for t in range(top, n):
+            Rj[m] = stack[t]
+            m += 1
+        Rp[k + 1] = m
+    Lp = np.empty(n + 1, dtype=np.int64)
+    Lp[0] = 0
+    for k in range(n):
+        Lp[k + 1] = Lp[k] + lnz[k]
+    return Lp, Rp, Rj
+
+
+@njit(cache=True, nogil=True)
 def _ldl(Ap, Ai, Ax):
     """LDL^T of the symmetric block matrix given by its upper block triangle (any d).
 
@@ -533,11 +584,10 @@ def _ldl2(Ap, Ai, Ax):
     """:func:`_ldl` for d = 2, written out (numba does not unroll the general loops over
     the blocks, which were then slower than a scalar LDL^T); the block updates of the
     inner loop are 4-wide vector operations (:func:`_sub_block`, bitwise those of the
-    scalar code).  Y and L are addressed flat: block t is entries 4 t .. 4 t + 3 (row
-    major)."""
+    scalar code); the row patterns come from the symbolic pass (:func:`_row_patterns`).
+    Y and L are addressed flat: block t is entries 4 t .. 4 t + 3 (row major)."""
     n = len(Ap) - 1
-    parent, Lp = _elimination_tree(Ap, Ai)
-    flag = np.full(n, -1, dtype=np.int64)
+    Lp, Rp, Rj = _row_patterns(Ap, Ai)
     lnz = np.zeros(n, dtype=np.int64)
     Li = np.empty(Lp[n], dtype=np.int64)
     Lx = np.empty((Lp[n], 2, 2))
@@ -546,11 +596,8 @@ def _ldl2(Ap, Ai, Ax):
     A = Ax.reshape(-1, 4)
     L = Lx.reshape(-1)
     Y = np.zeros(4 * n)
-    pattern = np.empty(n, dtype=np.int64)
     four = uint64(4)
     for k in range(n):
-        top = n
-        flag[k] = k
         lnz[k] = 0
         d00 = d01 = d10 = d11 = 0.0
         for p in range(Ap[k], Ap[k + 1]):
@@ -565,18 +612,8 @@ def _ldl2(Ap, Ai, Ax):
             Y[4 * i + 1] += A[p, 1]
             Y[4 * i + 2] += A[p, 2]
             Y[4 * i + 3] += A[p, 3]
-            length = 0
-            while flag[i] != k:
-                pattern[length] = i
-                length += 1
-                flag[i] = k
-                i = parent[i]
-            while length > 0:
-                top -= 1
-                length -= 1
-                pattern[top] = pattern[length]
-        while top < n:
-            i = pattern[top]
+        for t in range(Rp[k], Rp[k + 1]):
+            i = Rj[t]
             l10 = Lk[i, 1, 0]
             y0, y1 = Y[4 * i], Y[4 * i + 1]
             y2 = Y[4 * i + 2] - l10 * y0
@@ -596,7 +633,6 @@ def _ldl2(Ap, Ai, Ax):
             Li[p2] = k
             L[4 * p2], L[4 * p2 + 1], L[4 * p2 + 2], L[4 * p2 + 3] = k0, k1, k2, k3
             lnz[i] += 1
-            top += 1
         Lk[k, 0, 0] = Lk[k, 1, 1] = 1.0
         piv[2 * k] = d00
         if not d00 > 0.0:
