@@ -20,15 +20,20 @@ default RVE) and factorises a general LU.  Here:
   those of the d x d blocks, and each index addresses a block, while the
   arithmetic stays the scalar algorithm's (the unit lower factor and scalar
   pivots of each diagonal block, no explicit block inverses, which lose the
-  pivots of nearly singular blocks).  On the 700-disc default RVE that is 3-4x
+  pivots of nearly singular blocks).  On the 700-disc default RVE that was 3-4x
   faster than the scalar code (0.35-0.5 ms against 1.2-1.8 ms per factorisation,
-  1.4 M multiply-adds; d = 2 written out, other d in general loops).  Its
-  symbolic part runs per matrix, since the contact set changes between
-  iterations.  No pivoting: the pivots D give the inertia (Sylvester), which is
-  what the minimiser needs; a non-positive pivot stops it early (not positive
-  definite).
+  1.4 M multiply-adds; d = 2 written out, other d in general loops); with the
+  block updates of d = 2 as 4-wide vector operations (:func:`_sub_block`,
+  bitwise the scalar statements) and the row patterns recorded by the symbolic
+  pass (:func:`_row_patterns`), 0.21 ms instead of 0.38 (0.28-0.32 ms in all
+  with the assembly, loaded machine; docs/relaxed.md).  Its symbolic part runs per
+  matrix, since the contact set changes between iterations.  No pivoting: the
+  pivots D give the inertia (Sylvester), which is what the minimiser needs; a
+  non-positive pivot stops it early (not positive definite).
 * **Assembly** of the upper block triangle of the permuted K (compiled; blocks
   summed in contact order, so bitwise reproducible).
+* **Solves** (d = 2) compiled with the permutation, with one column (the Newton
+  step) and four (the tangent's d^2) on paths of their own.
 """
 
 from __future__ import annotations
