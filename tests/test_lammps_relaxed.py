@@ -362,9 +362,14 @@ class _RunCount:
     def __init__(self, monkeypatch):
         from coupler.micro import lammps_relaxer
 
-        self.trials = self.other = 0
+        self.trials = self.other = self.reads = 0
         self._in_search = False
         at, backtrack = lammps_relaxer.LammpsRelaxer.at, LR._Minimiser._backtrack
+        listed = lammps_relaxer.LammpsRelaxer._listed
+
+        def counted_listed(relaxer, *a, **k):
+            self.reads += 1
+            return listed(relaxer, *a, **k)
 
         def counted_at(relaxer, *a, **k):
             if self._in_search:
@@ -382,9 +387,10 @@ class _RunCount:
 
         monkeypatch.setattr(lammps_relaxer.LammpsRelaxer, "at", counted_at)
         monkeypatch.setattr(LR._Minimiser, "_backtrack", counted_backtrack)
+        monkeypatch.setattr(lammps_relaxer.LammpsRelaxer, "_listed", counted_listed)
 
     def reset(self):
-        self.trials = self.other = 0
+        self.trials = self.other = self.reads = 0
 
 
 @pytest.mark.parametrize("strain", [1e-5, 1e-4, 1e-3])
@@ -408,6 +414,9 @@ def test_warm_start_runs_lammps_only_for_line_search_trials_and_follows_the_nati
         assert x.warm_start and x.fire_steps == 0
         assert count.other == 2
         assert count.trials >= x.iterations
+        # one pass over LAMMPS's list per run (the held one finds the true contacts too),
+        # and one more for the committed set at the start
+        assert count.reads == count.trials + count.other + 1
         # native's path up to the round-off floor of LAMMPS's forces, where LAMMPS stops
         # (as natively at its own floor) one iteration earlier at most
         assert a.relaxation.iterations - 1 <= x.iterations <= a.relaxation.iterations

@@ -339,56 +339,56 @@ def list_contacts(
     ``canonical_order`` (the same operations, so the same numbers, bitwise).
 
     ``held`` (K, 2 + d) int64 (the rows of ``relaxed_newton.contact_keys``), or an empty
-    (0, 2 + d) array: every touching entry (eps >= 0); otherwise exactly the entries of
-    those rows, whatever the sign of eps, in the canonical order (a held set, the smooth
-    model E_S).
-
-    Returns ``(i, j, image, L, l, distance, overlap, found)``: ``found`` is the number
-    of entries returned, -1 where the packed codes do not fit (the caller then takes the
-    general path), and for a held set less than K where a held row is not in the list.
+    (0, 2 + d) array.  Returns ``(touching, held_rows, found)``: ``touching`` the
+    contacts (eps >= 0) and, for a held set, ``held_rows`` exactly the entries of those
+    rows whatever the sign of eps (a held set, the smooth model E_S), both in the
+    canonical order, each as ``(i, j, image, L, l, distance, overlap)``; ``found`` the
+    number of held rows met, less than K where a held row is not in the list, and -1
+    where the packed codes do not fit or a row is listed twice (the caller then takes
+    the general path).
     """
     ii, jj = _read_list(fn, handle, list_index, n_elements)
     x = positions_view(x_address, n_all)
     ids = ids_view(id_address, n_all)
     N, d = X.shape
     K = len(ii)
-    empty = np.zeros(0, dtype=np.int64)
-    if not _fits(N, d):
-        return empty, empty, np.zeros((0, d), np.int64), np.zeros((0, d)), np.zeros((0, d)), \
-            np.zeros(0), np.zeros(0), -1  # fmt: skip
-    is_held = len(held) > 0
-    # a held set: its codes, sorted, and the slot of each code
     H_n = len(held)
     hcode = np.empty(H_n, dtype=np.int64)
     image_t = np.empty(d, dtype=np.int64)
+    ok = _fits(N, d)
     for t in range(H_n):
         for r in range(d):
             image_t[r] = held[t, 2 + r]
         hcode[t] = _code(held[t, 0], held[t, 1], image_t, N)
         if hcode[t] < 0:
-            return empty, empty, np.zeros((0, d), np.int64), np.zeros((0, d)), \
-                np.zeros((0, d)), np.zeros(0), np.zeros(0), -1  # fmt: skip
+            ok = False
+    if not ok:
+        return _rows(0, d), _rows(0, d), -1
     ascending = True
     for t in range(1, H_n):
         if hcode[t] <= hcode[t - 1]:
             ascending = False
             break
     hsorted = hcode if ascending else np.sort(hcode)
-    M = H_n if is_held else K
-    oi = np.empty(M, dtype=np.int64)
-    oj = np.empty(M, dtype=np.int64)
-    oimage = np.zeros((M, d), dtype=np.int64)
-    oL = np.zeros((M, d))
-    ol = np.zeros((M, d))
-    odist = np.zeros(M)
-    oeps = np.zeros(M)
-    ocode = np.empty(M, dtype=np.int64)
-    filled = np.zeros(M, dtype=np.bool_)
+    # the held rows of particle i are hsorted[first[i]:first[i + 1]] (codes grow with i)
+    span = np.int64(N)
+    for _ in range(d):
+        span *= 2 * IMAGE_HALF
+    first = np.zeros(N + 1, dtype=np.int64)
+    for t in range(H_n):
+        first[hsorted[t] // span + 1] += 1
+    for p in range(N):
+        first[p + 1] += first[p]
+    touch = _rows(K, d)
+    rows = _rows(H_n, d)
+    tcode = np.empty(K, dtype=np.int64)
+    filled = np.zeros(H_n, dtype=np.bool_)
     l = np.empty(d)
     image = np.empty(d, dtype=np.int64)
     L = np.empty(d)
     u = np.empty(d)
     count = 0
+    found = 0
     for k in range(K):
         a0 = ii[k]
         b0 = jj[k]
@@ -398,46 +398,59 @@ def list_contacts(
             s += l[r] * l[r]
         dd = np.sqrt(s)
         e = radii[ids[a0] - 1] + radii[ids[b0] - 1] - dd
-        if not is_held and e < 0.0:
+        if H_n == 0 and e < 0.0:
             continue
         a, b, sign = _entry(ids[a0] - 1, ids[b0] - 1, l, wp, Fp_inverse, H, H_inverse, X, S,
                             image, L, u)  # fmt: skip
         code = _code(a, b, image, N)
         if code < 0:
-            return empty, empty, np.zeros((0, d), np.int64), np.zeros((0, d)), \
-                np.zeros((0, d)), np.zeros(0), np.zeros(0), -1  # fmt: skip
-        if is_held:
-            lo, hi = 0, H_n  # binary search: the first code >= code
-            while lo < hi:
-                mid = (lo + hi) >> 1
-                if hsorted[mid] < code:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            if lo >= H_n or hsorted[lo] != code:
-                continue
-            slot = lo
-            if filled[slot]:  # the same row twice in the list: the general path decides
-                return empty, empty, np.zeros((0, d), np.int64), np.zeros((0, d)), \
-                    np.zeros((0, d)), np.zeros(0), np.zeros(0), -1  # fmt: skip
-            filled[slot] = True
-        else:
-            slot = count
-        oi[slot] = a
-        oj[slot] = b
-        for r in range(d):
-            oimage[slot, r] = image[r]
-            oL[slot, r] = L[r]
-            ol[slot, r] = sign * l[r]
-        odist[slot] = dd
-        oeps[slot] = e
-        ocode[slot] = code
-        count += 1
-    if is_held:
-        return oi, oj, oimage, oL, ol, odist, oeps, count
-    order = np.argsort(ocode[:count])
-    return oi[order], oj[order], oimage[order], oL[order], ol[order], odist[order], \
-        oeps[order], count  # fmt: skip
+            return _rows(0, d), _rows(0, d), -1
+        if e >= 0.0:
+            _put(touch, count, a, b, image, L, l, sign, dd, e)
+            tcode[count] = code
+            count += 1
+        if H_n > 0:
+            lo = first[a]  # among the few held rows of particle a
+            while lo < first[a + 1] and hsorted[lo] < code:
+                lo += 1
+            if lo < first[a + 1] and hsorted[lo] == code:
+                if filled[lo]:  # the same row twice in the list: the general path decides
+                    return _rows(0, d), _rows(0, d), -1
+                filled[lo] = True
+                _put(rows, lo, a, b, image, L, l, sign, dd, e)
+                found += 1
+    order = np.argsort(tcode[:count])
+    ti, tj, timage, tL, tl, tdist, teps = touch
+    touching = (ti[order], tj[order], timage[order], tL[order], tl[order], tdist[order],
+                teps[order])  # fmt: skip
+    return touching, rows, found
+
+
+@njit(cache=True)
+def _rows(M, d):
+    """Empty contact columns ``(i, j, image, L, l, distance, overlap)`` for M rows."""
+    return (
+        np.empty(M, dtype=np.int64),
+        np.empty(M, dtype=np.int64),
+        np.empty((M, d), dtype=np.int64),
+        np.empty((M, d)),
+        np.empty((M, d)),
+        np.empty(M),
+        np.empty(M),
+    )
+
+
+@njit(cache=True)
+def _put(out, slot, a, b, image, L, l, sign, dd, e):
+    oi, oj, oimage, oL, ol, odist, oeps = out
+    oi[slot] = a
+    oj[slot] = b
+    for r in range(len(l)):
+        oimage[slot, r] = image[r]
+        oL[slot, r] = L[r]
+        ol[slot, r] = sign * l[r]
+    odist[slot] = dd
+    oeps[slot] = e
 
 
 @njit(cache=True)

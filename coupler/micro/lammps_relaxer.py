@@ -194,9 +194,14 @@ class LammpsRelaxer(LammpsEngine):
 
         The warm start reads the true model at the end of each held solve, and the held
         model of a new set, this way: one run instead of three."""
-        if model.run == self.runs:
-            return self._read(fr, model.w, held)
-        return self.at(fr, model.w, held)
+        if model.run != self.runs:
+            return self.at(fr, model.w, held)
+        touching = getattr(model, "touching", None)
+        if held is None and touching is not None:  # found by the held model's pass
+            m = self._model(fr, model.w, touching)
+            m.run = self.runs
+            return m
+        return self._read(fr, model.w, held)
 
     def held_of(self, model: _Model) -> _HeldModel:
         """The held model of ``model``'s own contact set at its w' (no run, no read: its
@@ -213,45 +218,52 @@ class LammpsRelaxer(LammpsEngine):
     def _held_model(self, fr: _Frame, wp: np.ndarray, held: np.ndarray) -> _HeldModel:
         n = self.rve.n_particles
         held = np.ascontiguousarray(held, dtype=np.int64)
-        c = self._listed(fr, wp, held) if len(held) else None
-        if c is None:  # the general path: every entry, canonical, then the held rows
+        listed = self._listed(fr, wp, held) if len(held) else None
+        if listed is None:  # the general path: every entry, canonical, then the held rows
             d = self.rve.dimension
             entries = neighbour_overlaps(*self._neighbour_list(), self.rve.radii, d, -np.inf)
             c = self._contacts(fr, wp, *entries)
             rows = match_rows(contact_keys(c), held)
             if np.any(rows < 0):
                 raise _NotCovered
-            c = rk.subset(c, rows)
-        elif len(c) < len(held):
+            return _HeldModel(self.rve.kn, wp, rk.subset(c, rows), n)
+        touching, c, found = listed
+        if found < len(held):
             raise _NotCovered
-        return _HeldModel(self.rve.kn, wp, c, n)
+        m = _HeldModel(self.rve.kn, wp, c, n)
+        m.touching = touching  # the true contacts of the same run (``again``)
+        return m
 
-    def _model(self, fr: _Frame, wp: np.ndarray) -> _Model:
+    def _model(self, fr: _Frame, wp: np.ndarray, c: rk.Contacts | None = None) -> _Model:
         ptr = self._pointers
         n, d = self.rve.n_particles, self.rve.dimension
         forces = forces_at(n, d, ptr.atom(b"f"), ptr.atom(b"id"))
-        c = self._listed(fr, wp, np.zeros((0, 2 + d), dtype=np.int64))
+        if c is None:
+            listed = self._listed(fr, wp, np.zeros((0, 2 + d), dtype=np.int64))
+            c = None if listed is None else listed[0]
         if c is None:
             p, q, l, dist, eps = neighbour_overlaps(*self._neighbour_list(), self.rve.radii, d)
             c = self._contacts(fr, wp, p, q, l, dist, eps)
         return _Model(self.rve.kn, wp, c, forces, self._pressure())
 
-    def _listed(self, fr, wp, held) -> rk.Contacts | None:
-        """The canonical contacts (every touching entry, or the ``held`` rows) in one compiled
-        pass (``lammps_relaxed_kernels.list_contacts``; the same numbers as
+    def _listed(self, fr, wp, held):
+        """``(touching, held rows, found)`` as canonical contacts in one compiled pass over
+        the list (``lammps_relaxed_kernels.list_contacts``; the same numbers as
         :meth:`_contacts`, bitwise); None where its packed codes do not fit (the general
-        path).  For a held set, fewer contacts than rows where a row is not in the list."""
+        path)."""
         rve = self.rve
         Hinv, S = self._image_rule
-        i, j, image, L, l, dist, eps, found = list_contacts(
+        touching, rows, found = list_contacts(
             *self._neighbour_list(), rve.radii, wp, fr.Fp_inverse, rve.cell, Hinv,
             rve.positions, S, held,
         )  # fmt: skip
         if found < 0:
             return None
-        if len(held) and found < len(held):
-            return rk.Contacts(*(a[:0] for a in (i, i, j, image, L, l, dist, eps)))
-        return rk.Contacts(np.arange(len(i)), i, j, image, L, l, dist, eps)
+
+        def contacts(cols):
+            return rk.Contacts(np.arange(len(cols[0])), *cols)
+
+        return contacts(touching), contacts(rows), found
 
     def _contacts(self, fr, wp, p, q, l, dist, eps) -> rk.Contacts:
         """Canonical contacts (LAMMPS frame) with the exact reference branch ``X_j - X_i + H n``
