@@ -414,9 +414,9 @@ def test_warm_start_runs_lammps_only_for_line_search_trials_and_follows_the_nati
         assert x.warm_start and x.fire_steps == 0
         assert count.other == 2
         assert count.trials >= x.iterations
-        # one pass over LAMMPS's list per run (the held one finds the true contacts too),
-        # and one more for the committed set at the start
-        assert count.reads == count.trials + count.other + 1
+        # one pass over LAMMPS's list per run (the held one finds the true contacts too,
+        # the start's the committed set's held model and the true one)
+        assert count.reads == count.trials + count.other
         # native's path up to the round-off floor of LAMMPS's forces, where LAMMPS stops
         # (as natively at its own floor) one iteration earlier at most
         assert a.relaxation.iterations - 1 <= x.iterations <= a.relaxation.iterations
@@ -517,3 +517,21 @@ def test_bench_increments_of_the_default_rve_take_the_native_warm_path_in_lammps
             assert count.other == 2
             assert rel(b.first_piola, a.first_piola) <= 1e-8
             assert rel(b.tangent, a.tangent) <= 1e-6
+
+
+def test_a_committed_contact_outside_the_list_starts_cold_as_without_a_contact_set(rve, lmp, start):
+    # the start reads the committed set's held model in the same pass as the true model;
+    # a row no list entry has ends the warm start there, and the relaxation is the cold one
+    from coupler.micro.state import MicroState
+
+    keys = np.asarray(start.state["contacts"]).copy()
+    keys[-1, 2:] = 7
+    F = np.eye(2) + 1e-4 * SHEAR
+    odd = LR.evaluate(lmp, F, start.state.replace(contacts=keys))
+    cold = LR.evaluate(
+        lmp, F, MicroState(fluctuation=start.state["fluctuation"], rattler=start.state["rattler"])
+    )
+    assert not odd.relaxation.warm_start and odd.relaxation.warm_iterations == 0
+    assert odd.first_piola.tobytes() == cold.first_piola.tobytes()
+    assert odd.tangent.tobytes() == cold.tangent.tobytes()
+    assert odd.state["fluctuation"].tobytes() == cold.state["fluctuation"].tobytes()

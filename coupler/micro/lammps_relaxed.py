@@ -130,11 +130,22 @@ def roundoff_floor(lmp: LammpsRelaxer, F) -> float:
 class _Minimiser:
     """One relaxation in LAMMPS at a fixed box (module docstring, steps 2-4)."""
 
-    def __init__(self, lmp: LammpsRelaxer, fr: _Frame, w0p: np.ndarray, tol: float):
+    def __init__(self, lmp: LammpsRelaxer, fr: _Frame, w0p: np.ndarray, tol: float, keys=None):
         self.lmp, self.fr = lmp, fr
         rve = lmp.rve
         self.kn, self.N, self.d = rve.kn, rve.n_particles, rve.dimension
-        self.model = lmp.at(fr, w0p)
+        #: the held model of the committed set ``keys`` at w0, from the same run and pass
+        #: as the true model (the warm start's first held model)
+        self.held0 = None
+        if keys is None:
+            self.model = lmp.at(fr, w0p)
+        else:
+            try:
+                self.held0 = lmp.at(fr, w0p, keys)
+            except _NotCovered:  # the warm start will fail on it again; the true model
+                self.model = lmp.current(fr, w0p)
+            else:
+                self.model = lmp.again(fr, self.held0)
         c = self.model.c
         self.scale = self.kn * float(np.mean(c.overlap)) if len(c) else 0.0
         self.tol = tol
@@ -202,7 +213,7 @@ class _Minimiser:
         w0 = self.model
         its, tight, seen, indefinite = 0, False, set(), 0
         try:
-            held = self.lmp.again(self.fr, w0, keys)
+            held = self.held0 if self.held0 is not None else self.lmp.again(self.fr, w0, keys)
             while its < WARM_ITERATIONS:
                 # tight: as far as LAMMPS's forces resolve (the round-off floor); else to
                 # WARM_LOOSE of the force scale and WARM_REDUCTION of the residual the held
@@ -409,9 +420,10 @@ def evaluate(
 
     def run():
         lmp.enter(fr)
-        m = _Minimiser(lmp, fr, w0 @ fr.Q, tol)
+        keys = np.asarray(state["contacts"], dtype=np.int64) if "contacts" in state else None
+        m = _Minimiser(lmp, fr, w0 @ fr.Q, tol, keys)
         if "contacts" in state and m.model.res > m.target:
-            m.warm(np.asarray(state["contacts"], dtype=np.int64))
+            m.warm(keys)
         rel, p6 = m.solve()
         lmp.leave(fr)
         return rel, p6

@@ -186,6 +186,11 @@ class LammpsRelaxer(LammpsEngine):
             self._list_index = self._lmp.find_pair_neighlist("granular")
         return self._read(fr, wp, held)
 
+    def current(self, fr: _Frame, wp: np.ndarray) -> _Model:
+        """The true model at w' from LAMMPS's arrays as the last run left them (the caller
+        knows that run was at w')."""
+        return self._read(fr, wp, None)
+
     def again(self, fr: _Frame, model, held: np.ndarray | None = None):
         """The model at ``model.w`` (true, or with ``held`` the held set's), read from the
         LAMMPS run that gave ``model`` where no run has come since (LAMMPS's positions,
