@@ -7,10 +7,10 @@ Cases and checks: :mod:`coupler.micro.extremes`.  The base RVE is the
 70-disc example RVE; ``--large k`` adds the default 700-disc RVE tiled k x k
 (k = 4: 11 200 discs; 0 to skip); a last row is the default RVE under shear 50.
 ``--kinematics relaxed``: the native relaxed RVE (coupler/micro/extremes_relaxed.py)
-on the same cases; its last row is the default RVE under shear 0.1 x 0.95 I (the
-battery runs the native relaxed engine only: its LAMMPS column reads "not in this
-battery").  A tangent check across a kink of E reads "not differentiable: ..."
-(coupler/micro/extremes_relaxed.py).
+on the same cases; its last row is the default RVE under shear 0.1 x 0.95 I.  A tangent
+check across a kink of E reads "not differentiable: ...".  With ``lammps`` in
+``--engines`` (the default) each row is also relaxed by the LAMMPS relaxed engine from
+the native row's start, and compared with it (coupler/micro/extremes_relaxed_lammps.py).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     p.add_argument("--only", default="", help="relaxed: only the cases whose label contains this")
     args = p.parse_args(argv)
     if args.kinematics == "relaxed":
-        return relaxed_table(args.large, args.only)
+        return relaxed_table(args.large, args.only, "lammps" in args.engines.split(","))
     engines = tuple(args.engines.split(","))
     default = load_rve(default_rve_path())
     large = tiled(default, args.large) if args.large else None
@@ -83,8 +83,9 @@ def _relaxed_cells(r) -> list[str]:
     ]
 
 
-def relaxed_table(large_k: int, only: str = "") -> int:
+def relaxed_table(large_k: int, only: str = "", lammps: bool = True) -> int:
     """The relaxed rows (module docstring)."""
+    from coupler.micro import extremes_relaxed_lammps as XL
     from coupler.micro.extremes_relaxed import RelaxedBattery
 
     default = load_rve(default_rve_path())
@@ -95,15 +96,22 @@ def relaxed_table(large_k: int, only: str = "") -> int:
     cases = [c for c in cases if only in c.label]
     print(
         "| case | path | contacts (rattlers; finite) | Newton its + FIRE steps | residual "
-        "| objectivity | A vs FD | A vs FD (branch) | W_rel / E(F, w_s) | s | LAMMPS |"
+        "| objectivity | A vs FD | A vs FD (branch) | W_rel / E(F, w_s) | s "
+        "| LAMMPS at F: its + FIRE, residual | LAMMPS vs native (same start) "
+        "| LAMMPS objectivity | LAMMPS s |"
     )
-    print("|---" * 11 + "|")
-    battery = RelaxedBattery()
-    for case in cases:
-        cells = _relaxed_cells(battery(case))
-        if len(cells) == 8:  # a failure spans the result columns
-            cells = [cells[0], "", "", "", "", "", "", "", cells[-1]]
-        print("| " + " | ".join([case.label, *cells, "not in this battery"]) + " |", flush=True)
+    print("|---" * 14 + "|")
+    battery = RelaxedBattery(lammps=lammps)
+    try:
+        for case in cases:
+            row = battery(case)
+            cells = _relaxed_cells(row)
+            if len(cells) == 8:  # a failure spans the result columns
+                cells = [cells[0], "", "", "", "", "", "", "", cells[-1]]
+            lmp = XL.lammps_cells(row.lammps) if lammps else ["not run (--engines)", "", "", ""]
+            print("| " + " | ".join([case.label, *cells, *lmp]) + " |", flush=True)
+    finally:
+        battery.close()
     return 0
 
 

@@ -90,7 +90,7 @@ def test_p_is_proportional_to_kn():
     assert np.max(np.abs(a - b)) <= 1e-14 * np.max(np.abs(a))
 
 
-# --- relaxed kinematics (coupler/micro/extremes_relaxed.py): native only, no LAMMPS ---
+# --- relaxed kinematics (coupler/micro/extremes_relaxed.py): native, no LAMMPS ---
 
 RELAXED_FAST = [
     "rotation 180 deg x 0.9 I",
@@ -242,3 +242,112 @@ def test_relaxed_tangent_of_compressed_chains_matches_central_differences(relaxe
     assert row.refusal is None and row.finite
     assert row.contacts == 70 and row.rattlers == 70
     assert row.tangent_fd <= 1e-6 and row.tangent_fd_branch <= 1e-6
+
+
+# --- the LAMMPS relaxed engine in the relaxed battery (coupler/micro/extremes_relaxed_lammps) ---
+
+LAMMPS_RELAXED_FAST = [
+    "rotation 180 deg x 0.9 I",
+    "cell smaller than a particle, 0.95 I",
+    "tension 1.5 I (opens every contact)",
+]
+
+
+@pytest.fixture(scope="module")
+def lammps_battery():
+    from coupler.micro.extremes_relaxed import RelaxedBattery
+
+    battery = RelaxedBattery(lammps=True)
+    yield battery
+    battery.close()
+
+
+@pytest.mark.lammps
+@pytest.mark.parametrize("label", LAMMPS_RELAXED_FAST)
+def test_lammps_relaxed_row_converges_and_agrees_with_native_from_the_same_start(
+    label, lammps_battery
+):
+    """The LAMMPS relaxation at F from the native row's start converges to the same minimum
+    (same load-bearing network and rattlers), P within 1e-8 and A_rel within 1e-6 of the
+    native relaxation (issue 12), and is objective."""
+    from coupler.micro.crosscheck_relaxed import TOLERANCE_A, TOLERANCE_P
+    from coupler.micro.extremes_relaxed_lammps import lammps_cells
+
+    row = lammps_battery(CASES[label])
+    assert row.refusal is None
+    lmp = row.lammps
+    assert lmp.failure is None and lmp.skipped is None
+    assert lmp.native and lmp.same_network
+    assert lmp.dev_P <= TOLERANCE_P and lmp.dev_A <= TOLERANCE_A
+    assert lmp.agrees and not lmp.other_minimum
+    assert lmp.residual <= 1e-12
+    assert lmp.contacts == row.contacts and lmp.rattlers == row.rattlers
+    assert lmp.objectivity <= 1e-12
+    cells = lammps_cells(lmp)
+    assert cells[0].startswith(f"converged: {lmp.iterations} + {lmp.fire_steps}, ")
+    assert "**" not in cells[1]
+
+
+@pytest.mark.lammps
+def test_lammps_relaxed_refuses_f_beyond_its_limits_in_one_line(lammps_battery):
+    """J = 1e-6: refused by the native contact search and by LAMMPS's limits of F alone
+    (neighbour pairs and ghost atoms), each in one line."""
+    from coupler.micro.extremes_relaxed_lammps import lammps_cells
+
+    row = lammps_battery(CASES["J = 1e-06"])
+    assert row.refusal and row.refusal.endswith("(F itself is refused: no path tried)")
+    lmp = row.lammps
+    assert lmp.failure.startswith("refused: ") and "\n" not in lmp.failure
+    assert "too extreme" in lmp.failure and "limits" in lmp.failure
+    assert lammps_cells(lmp)[0] == lmp.failure
+
+
+@pytest.mark.lammps
+def test_lammps_relaxed_failure_is_one_line_naming_the_reason(lammps_battery, monkeypatch):
+    """A LAMMPS relaxation that cannot converge (its Newton limit at 1) is the row's one-line
+    reason; the native columns are unaffected."""
+    from coupler.micro import lammps_relaxed
+    from coupler.micro.extremes_relaxed import check_relaxed
+    from coupler.micro.extremes_relaxed_lammps import lammps_cells
+
+    case = CASES["rotation 180 deg x 0.9 I"]
+    start = lammps_battery.start(case.rve)
+    monkeypatch.setattr(lammps_relaxed, "MAX_ITERATIONS", 1)
+    row = check_relaxed(case.rve, case.F, start, lammps_battery.relaxer(case.rve))
+    assert row.refusal is None and row.residual <= 1e-12
+    lmp = row.lammps
+    assert lmp.failure.startswith("LAMMPS relaxation did not converge in 1 Newton iterations")
+    assert "\n" not in lmp.failure and not lmp.agrees
+    assert lammps_cells(lmp)[0] == f"failed: {lmp.failure}"
+
+
+@pytest.mark.lammps
+def test_lammps_relaxed_row_over_the_contact_bound_is_skipped_with_its_reason(
+    lammps_battery, monkeypatch
+):
+    from coupler.micro import extremes_relaxed_lammps as XL
+
+    monkeypatch.setattr(XL, "MAX_CONTACTS", 100)
+    row = lammps_battery(CASES["rotation 180 deg x 0.9 I"])
+    assert row.lammps.skipped == (
+        "not run: 199 contacts natively, over 100 (a LAMMPS relaxation of that many would "
+        "be far over the row budget)"
+    )
+
+
+def test_lammps_relaxed_cells_say_another_minimum_and_mark_a_disagreement():
+    """A rearranged row in another minimum says so (not a failure); a deviation beyond the
+    tolerance, or another network without FIRE, is marked."""
+    from coupler.micro.extremes_relaxed_lammps import LammpsRow, lammps_cells
+
+    same = dict(native=True, iterations=3, fire_steps=0, residual=1e-14)
+    other = LammpsRow(**same, same_network=False, fire=True, energies=(2.0, 1.5),
+                      network=(150, 148), dev_P=0.3, dev_A=0.5)  # fmt: skip
+    assert other.other_minimum and not other.agrees
+    assert lammps_cells(other)[1].startswith(
+        "another minimum (rearranged): W_LAMMPS / W_native = 0.75, network 148 / 150"
+    )
+    off = LammpsRow(**same, same_network=True, dev_P=2e-8, dev_A=1e-9)
+    assert not off.agrees and lammps_cells(off)[1] == "**P 2.0e-08, A 1.0e-09**"
+    nofire = LammpsRow(**same, same_network=False, fire=False, network=(10, 11), dev_P=0.1)
+    assert not nofire.other_minimum and lammps_cells(nofire)[1].startswith("**disagrees**")

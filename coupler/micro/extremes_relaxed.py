@@ -43,7 +43,7 @@ neighbour list refuses F itself (a limit of F alone: every path ends there).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -89,6 +89,7 @@ class RelaxedRow:
     kink_pairs: int = 0
     tangent_note: str = ""
     branch_note: str = ""
+    lammps: object = None
 
 
 def polar(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -153,11 +154,30 @@ def _checked(what: str, rve: RVE, F, state, tangent=False):
         raise InadmissibleState(f"{what}: {exc}") from None
 
 
-def check_relaxed(rve: RVE, F: np.ndarray, start=None) -> RelaxedRow:
+def check_relaxed(rve: RVE, F: np.ndarray, start=None, lammps=None) -> RelaxedRow:
     """The relaxed checks of one case, or its refusal (module docstring).
 
-    ``start``: the relaxed F = I result of this RVE (computed if None).
+    ``start``: the relaxed F = I result of this RVE (computed if None).  ``lammps``: a
+    :class:`~coupler.micro.lammps_relaxer.LammpsRelaxer` of this RVE, to relax F in LAMMPS
+    too, from the same start (:mod:`coupler.micro.extremes_relaxed_lammps`; the row's
+    ``lammps``).
     """
+    at: dict = {}
+    row = _check_native(rve, F, start, at)
+    if lammps is None:
+        return row
+    from coupler.micro.extremes_relaxed_lammps import LammpsRow, check_lammps
+
+    if "start" not in at:
+        lrow = LammpsRow(failure="no start state (the native relaxation at F = I failed)")
+    else:
+        lrow = check_lammps(lammps, F, at["start"], at.get("result"))
+    return replace(row, lammps=lrow)
+
+
+def _check_native(rve: RVE, F: np.ndarray, start, at: dict) -> RelaxedRow:
+    """:func:`check_relaxed` natively; ``at`` receives the start of the relaxation at F
+    (``"start"``) and its result (``"result"``) where there are such."""
     t0 = time.perf_counter()
     try:
         if start is None:
@@ -166,6 +186,7 @@ def check_relaxed(rve: RVE, F: np.ndarray, start=None) -> RelaxedRow:
             except InadmissibleState as exc:
                 raise InadmissibleState(f"at F = I: {exc}") from None
         path = "direct"
+        at["start"] = start.state
         try:
             s, r = start.state, relaxed.evaluate(rve, F, start.state)
         except InadmissibleState as direct:
@@ -183,6 +204,7 @@ def check_relaxed(rve: RVE, F: np.ndarray, start=None) -> RelaxedRow:
                     failures.append(f"path of {n}: {exc}")
             if r is None:
                 raise InadmissibleState("; ".join(failures)) from None
+        at["start"], at["result"] = s, r
         Q = rotation(np.degrees(OBJECTIVITY_ANGLE))
         rq = _checked("objectivity check at QF", rve, Q @ F, _rotated(s, Q), True)
         plus_minus, h = _perturbed(F)
@@ -272,10 +294,16 @@ def _differences(what, rve, plus_minus, state, h, kinks, shape):
 
 
 class RelaxedBattery:
-    """:func:`check_relaxed` over cases, relaxing each RVE at F = I once (cached by id)."""
+    """:func:`check_relaxed` over cases, relaxing each RVE at F = I once (cached by id).
 
-    def __init__(self):
+    ``lammps=True``: each row is also relaxed by the LAMMPS relaxed engine from the same
+    start (one :class:`~coupler.micro.lammps_relaxer.LammpsRelaxer` per RVE, cached by id;
+    :meth:`close` ends them).
+    """
+
+    def __init__(self, lammps: bool = False):
         self._starts: dict[int, object] = {}
+        self._lammps: dict[int, object] | None = {} if lammps else None
 
     def start(self, rve: RVE):
         key = id(rve)
@@ -288,12 +316,34 @@ class RelaxedBattery:
                 self._starts[key] = f"at F = I: {exc}"
         return self._starts[key]
 
+    def relaxer(self, rve: RVE):
+        """The LAMMPS relaxer of ``rve`` (None without ``lammps``)."""
+        if self._lammps is None:
+            return None
+        key = id(rve)
+        if key not in self._lammps:
+            from coupler.micro.lammps_relaxer import LammpsRelaxer
+
+            self._lammps[key] = (rve, LammpsRelaxer(rve))  # rve kept: its id stays unique
+        return self._lammps[key][1]
+
     def __call__(self, case) -> RelaxedRow:
         t0 = time.perf_counter()
         start = self.start(case.rve)
         if isinstance(start, str):
-            return RelaxedRow(refusal=start, seconds=time.perf_counter() - t0)
-        return check_relaxed(case.rve, case.F, start)
+            row = RelaxedRow(refusal=start, seconds=time.perf_counter() - t0)
+            if self._lammps is not None:
+                from coupler.micro.extremes_relaxed_lammps import LammpsRow
+
+                row = replace(row, lammps=LammpsRow(failure=f"no start state ({start})"))
+            return row
+        return check_relaxed(case.rve, case.F, start, self.relaxer(case.rve))
+
+    def close(self) -> None:
+        for _, lmp in (self._lammps or {}).values():
+            lmp.close()
+        if self._lammps:
+            self._lammps.clear()
 
 
 __all__ = [
