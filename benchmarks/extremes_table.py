@@ -101,7 +101,7 @@ def relaxed_table(large_k: int, only: str = "", lammps: bool = True) -> int:
         "| LAMMPS objectivity | LAMMPS s |"
     )
     print("|---" * 14 + "|")
-    battery = RelaxedBattery(lammps=lammps)
+    battery = RelaxedBattery(lammps=lammps, isolated=True)
     try:
         for case in cases:
             row = battery(case)

@@ -289,6 +289,31 @@ def test_lammps_relaxed_row_converges_and_agrees_with_native_from_the_same_start
 
 
 @pytest.mark.lammps
+def test_lammps_relaxed_rearranging_row_agrees_or_names_another_minimum(lammps_battery):
+    """Shear gamma = 5 from the F = I state rearranges the packing (FIRE in both engines):
+    the two may land in different minima (on main at this test's writing: LAMMPS in one of
+    0.88 of the native energy, 147 against 156 load-bearing contacts).  Either the same
+    minimum within the tolerances, or another minimum that the row names, which the native
+    engine, relaxed from LAMMPS's minimum, confirms: it stays there, P within 1e-8 and A
+    within 1e-6 of LAMMPS."""
+    from coupler.micro.crosscheck_relaxed import TOLERANCE_A, TOLERANCE_P
+    from coupler.micro.extremes_relaxed_lammps import lammps_cells
+
+    row = lammps_battery(CASES["shear gamma = 5"])
+    assert row.refusal is None
+    lmp = row.lammps
+    assert lmp.failure is None and lmp.native and lmp.fire
+    if lmp.same_network:
+        assert lmp.agrees
+    else:
+        assert lmp.other_minimum
+        assert lmp.confirmed is not None, lmp.confirm_note
+        assert lmp.confirmed[0] <= TOLERANCE_P and lmp.confirmed[1] <= TOLERANCE_A
+        assert lammps_cells(lmp)[1].startswith("another minimum (rearranged)")
+        assert "**" not in lammps_cells(lmp)[1]
+
+
+@pytest.mark.lammps
 def test_lammps_relaxed_refuses_f_beyond_its_limits_in_one_line(lammps_battery):
     """J = 1e-6: refused by the native contact search and by LAMMPS's limits of F alone
     (neighbour pairs and ghost atoms), each in one line."""
@@ -342,11 +367,16 @@ def test_lammps_relaxed_cells_say_another_minimum_and_mark_a_disagreement():
 
     same = dict(native=True, iterations=3, fire_steps=0, residual=1e-14)
     other = LammpsRow(**same, same_network=False, fire=True, energies=(2.0, 1.5),
-                      network=(150, 148), dev_P=0.3, dev_A=0.5)  # fmt: skip
+                      network=(150, 148), dev_P=0.3, dev_A=0.5,
+                      confirmed=(1e-15, 2e-15))  # fmt: skip
     assert other.other_minimum and not other.agrees
-    assert lammps_cells(other)[1].startswith(
-        "another minimum (rearranged): W_LAMMPS / W_native = 0.75, network 148 / 150"
+    assert lammps_cells(other)[1] == (
+        "another minimum (rearranged): W_LAMMPS / W_native = 0.75, network 148 / 150 "
+        "(P 3.0e-01, A 5.0e-01); native from LAMMPS's minimum stays in it: P 1.0e-15, A 2.0e-15"
     )
+    left = LammpsRow(**same, same_network=False, fire=True, energies=(2.0, 1.5),
+                     confirm_note="native from LAMMPS's minimum left it")  # fmt: skip
+    assert lammps_cells(left)[1].endswith("; **native from LAMMPS's minimum left it**")
     off = LammpsRow(**same, same_network=True, dev_P=2e-8, dev_A=1e-9)
     assert not off.agrees and lammps_cells(off)[1] == "**P 2.0e-08, A 1.0e-09**"
     nofire = LammpsRow(**same, same_network=False, fire=False, network=(10, 11), dev_P=0.1)

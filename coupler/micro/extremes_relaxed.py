@@ -297,13 +297,20 @@ class RelaxedBattery:
     """:func:`check_relaxed` over cases, relaxing each RVE at F = I once (cached by id).
 
     ``lammps=True``: each row is also relaxed by the LAMMPS relaxed engine from the same
-    start (one :class:`~coupler.micro.lammps_relaxer.LammpsRelaxer` per RVE, cached by id;
+    start (one :class:`~coupler.micro.extremes_relaxed_lammps.BudgetedRelaxer` per RVE,
+    cached by id; ``isolated``: in a spawned worker process instead, ended where one LAMMPS
+    call overruns the row budget, ``extremes_relaxed_lammps.LammpsWorker``;
     :meth:`close` ends them).
     """
 
-    def __init__(self, lammps: bool = False):
+    def __init__(self, lammps: bool = False, isolated: bool = False):
         self._starts: dict[int, object] = {}
         self._lammps: dict[int, object] | None = {} if lammps else None
+        self._worker = None
+        if lammps and isolated:
+            from coupler.micro.extremes_relaxed_lammps import LammpsWorker
+
+            self._worker = LammpsWorker()
 
     def start(self, rve: RVE):
         key = id(rve)
@@ -320,11 +327,13 @@ class RelaxedBattery:
         """The LAMMPS relaxer of ``rve`` (None without ``lammps``)."""
         if self._lammps is None:
             return None
+        if self._worker is not None:
+            return self._worker.bound(rve)
         key = id(rve)
         if key not in self._lammps:
-            from coupler.micro.lammps_relaxer import LammpsRelaxer
+            from coupler.micro.extremes_relaxed_lammps import BudgetedRelaxer
 
-            self._lammps[key] = (rve, LammpsRelaxer(rve))  # rve kept: its id stays unique
+            self._lammps[key] = (rve, BudgetedRelaxer(rve))  # rve kept: its id stays unique
         return self._lammps[key][1]
 
     def __call__(self, case) -> RelaxedRow:
@@ -344,6 +353,8 @@ class RelaxedBattery:
             lmp.close()
         if self._lammps:
             self._lammps.clear()
+        if self._worker is not None:
+            self._worker.end()
 
 
 __all__ = [

@@ -17,20 +17,27 @@ Per row:
   and ``TOLERANCE_A`` = 1e-6.  Where both converged to minima with different networks
   after a rearrangement (FIRE in either engine) the row says "another minimum" with the
   energies and the network sizes: from one start, two minimisers through a
-  rearrangement need not end in the same minimum.  A different network without FIRE is
-  a disagreement;
+  rearrangement need not end in the same minimum.  There the native engine is then
+  relaxed from LAMMPS's minimum (its w and contact set): where it stays in it (the same
+  network and rattlers), the deviations of P and A of that pair say whether both engines
+  agree on LAMMPS's minimum.  A different network without FIRE is a disagreement;
 * LAMMPS objectivity: relaxed in LAMMPS at ``QF`` from ``w_s Q^T`` against ``Q P(F)``
   and the rotated A (Q by 0.7 rad), while the row has run less than ``ROW_BUDGET_S``.
 
-A row whose native relaxation at F has more than ``MAX_CONTACTS`` contacts is skipped
-with that reason (J = 1e-3: 121 215 contacts, 5.4 minutes natively; LAMMPS reads and
-orders its whole neighbour list at every evaluation).
+Bounded time (with a :class:`BudgetedRelaxer`, as ``extremes_relaxed.RelaxedBattery``
+uses): the LAMMPS relaxation at F stops, with that reason, at its first evaluation after
+``ROW_BUDGET_S``; the objectivity check gets what is left of it.  A row whose native
+relaxation at F has more than ``MAX_CONTACTS`` contacts is skipped with that reason
+(J = 1e-3: 121 215 contacts, 2-5 minutes natively under load; LAMMPS reads and orders
+its whole neighbour list at every evaluation).
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from multiprocessing import TimeoutError
 
 import numpy as np
 
@@ -38,12 +45,47 @@ from coupler.errors import InadmissibleState, InputError
 from coupler.micro import lammps_relaxed as LR
 from coupler.micro.crosscheck import relative_deviation
 from coupler.micro.crosscheck_relaxed import TOLERANCE_A, TOLERANCE_P, compare
+from coupler.micro.lammps_relaxer import LammpsRelaxer
+from coupler.micro.state import MicroState
 from coupler.tensors import rotate_first_piola, rotate_tangent
 
-#: the LAMMPS objectivity check is not run once the LAMMPS part of a row has run this long [s]
+#: the LAMMPS relaxation of a row stops at its first evaluation after this many seconds, and
+#: the objectivity check is not run once the LAMMPS part of the row has run this long [s]
 ROW_BUDGET_S = 60.0
 #: rows whose native relaxation at F has more contacts than this are not relaxed in LAMMPS
 MAX_CONTACTS = 20_000
+
+
+class BudgetedRelaxer(LammpsRelaxer):
+    """A :class:`~coupler.micro.lammps_relaxer.LammpsRelaxer` whose evaluations (``at``) and
+    FIRE runs (``fire``) raise :class:`~coupler.errors.InadmissibleState` once
+    ``time.perf_counter()`` is past :attr:`deadline`: the battery's bound on one row (the
+    minimiser's own bounds are its iteration and FIRE-step limits).  One FIRE run, once
+    started, runs to its end."""
+
+    deadline = float("inf")
+    budget = ROW_BUDGET_S
+
+    def start_row(self, budget: float) -> None:
+        self.budget, self.evaluations, self.fire_runs = budget, 0, 0
+        self.deadline = time.perf_counter() + budget
+
+    def _check(self) -> None:
+        if time.perf_counter() > self.deadline:
+            raise InadmissibleState(
+                f"LAMMPS relaxation stopped at the row budget of {self.budget:g} s "
+                f"({self.evaluations} evaluations and {self.fire_runs} FIRE runs by then)"
+            )
+
+    def at(self, fr, wp, held=None):
+        self._check()
+        self.evaluations += 1
+        return super().at(fr, wp, held)
+
+    def fire(self, *args, **kwargs):
+        self._check()
+        self.fire_runs += 1
+        return super().fire(*args, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -55,7 +97,10 @@ class LammpsRow:
     the native relaxation at F (NaN without one); ``same_network``: the same load-bearing
     network and rattlers; ``fire``: FIRE steps in either engine; ``energies``: W of
     (native, LAMMPS) [Pa]; ``network``: load-bearing contacts of (native, LAMMPS);
-    ``objectivity``: NaN where not run (``objectivity_note`` says why).
+    ``objectivity``: NaN where not run (``objectivity_note`` says why).  ``confirmed``: in
+    another minimum, the native relaxation from LAMMPS's minimum stayed in it (same network
+    and rattlers): its deviations (P, A) from LAMMPS; else None and ``confirm_note`` says
+    what it did.
     """
 
     failure: str | None = None
@@ -75,6 +120,8 @@ class LammpsRow:
     objectivity: float = float("nan")
     objectivity_note: str = ""
     seconds: float = 0.0
+    confirmed: tuple[float, float] | None = None
+    confirm_note: str = ""
 
     @property
     def other_minimum(self) -> bool:
@@ -93,25 +140,28 @@ class LammpsRow:
         )
 
 
-def check_lammps(lmp: LR.LammpsRelaxer, F: np.ndarray, start, native=None) -> LammpsRow:
+def check_lammps(lmp, F: np.ndarray, start, native=None) -> LammpsRow:
     """Relax in LAMMPS at F from the state ``start``; compare with ``native`` (the native
     result at F from the same start, None where it failed).  Never raises for a failure of
-    the relaxation: the row holds its one-line reason."""
+    the relaxation: the row holds its one-line reason.
+
+    ``lmp``: a :class:`~coupler.micro.lammps_relaxer.LammpsRelaxer` of the RVE (in this
+    process), or a :class:`Worker` handle of it (:meth:`LammpsWorker.bound`).
+    """
     t0 = time.perf_counter()
     if native is not None and native.contacts > MAX_CONTACTS:
         return LammpsRow(
             skipped=f"not run: {native.contacts} contacts natively, over {MAX_CONTACTS} "
             "(a LAMMPS relaxation of that many would be far over the row budget)"
         )
-    try:
-        lmp.frame(F)  # the engine's limits of F alone (box, neighbour pairs, ghosts)
-    except (InadmissibleState, InputError) as exc:
-        return LammpsRow(failure=f"refused: {exc}", seconds=time.perf_counter() - t0)
-    try:
-        b = LR.evaluate(lmp, F, start, tangent=True)
-    except (InadmissibleState, InputError) as exc:
-        return LammpsRow(failure=str(exc), seconds=time.perf_counter() - t0)
-    fields = dict(
+    if isinstance(lmp, Worker):
+        failure, b, fields = lmp(F, start)
+    else:
+        failure, b, fields = lammps_side(lmp, F, start)
+    seconds = fields.pop("seconds", time.perf_counter() - t0)
+    if failure is not None:
+        return LammpsRow(failure=failure, seconds=seconds)
+    fields.update(
         iterations=b.iterations,
         fire_steps=b.relaxation.fire_steps,
         residual=b.relaxation.residual,
@@ -129,8 +179,112 @@ def check_lammps(lmp: LR.LammpsRelaxer, F: np.ndarray, start, native=None) -> La
             energies=(native.energy, b.energy),
             network=c.network,
         )
-    fields.update(_objectivity(lmp, F, start, b, t0))
-    return LammpsRow(seconds=time.perf_counter() - t0, **fields)
+        if not c.same_network and max(c.fire_steps) > 0:
+            fields.update(_confirm(lmp.rve, F, b))
+    return LammpsRow(seconds=seconds, **fields)
+
+
+def lammps_side(lmp: LammpsRelaxer, F: np.ndarray, start):
+    """The LAMMPS part of a row: ``(failure, result, fields)`` -- the one-line reason (None
+    where the relaxation at F converged), the LAMMPS result at F, and the objectivity
+    fields of :class:`LammpsRow` with ``"seconds"``, the time of this part [s]."""
+    t0 = time.perf_counter()
+    try:
+        lmp.frame(F)  # the engine's limits of F alone (box, neighbour pairs, ghosts)
+    except (InadmissibleState, InputError) as exc:
+        return f"refused: {exc}", None, {"seconds": time.perf_counter() - t0}
+    if isinstance(lmp, BudgetedRelaxer):
+        lmp.start_row(ROW_BUDGET_S)
+    try:
+        b = LR.evaluate(lmp, F, start, tangent=True)
+    except (InadmissibleState, InputError) as exc:
+        return str(exc), None, {"seconds": time.perf_counter() - t0}
+    fields = _objectivity(lmp, F, start, b, t0)
+    return None, b, {**fields, "seconds": time.perf_counter() - t0}
+
+
+#: a worker still in one LAMMPS call this long after ROW_BUDGET_S is ended [s]
+KILL_MARGIN_S = 30.0
+
+
+class Worker:
+    """``(failure, result, fields)`` of :func:`lammps_side` for one RVE, in the process of a
+    :class:`LammpsWorker`, ended where it has not answered ``ROW_BUDGET_S`` +
+    ``KILL_MARGIN_S`` after the call (one LAMMPS call, a FIRE run of up to
+    ``lammps_relaxed.MAX_FIRE_STEPS`` steps, cannot be stopped from Python)."""
+
+    def __init__(self, owner: LammpsWorker, rve):
+        self.owner, self.rve = owner, rve
+
+    def __call__(self, F, start):
+        pool = self.owner.pool()
+        job = pool.apply_async(_in_worker, (self.rve, F, dict(start.arrays)))
+        limit = ROW_BUDGET_S + KILL_MARGIN_S
+        try:
+            failure, b, state, fields = job.get(timeout=limit)
+        except TimeoutError:
+            self.owner.end()
+            return (
+                f"LAMMPS relaxation stopped at the row budget: one LAMMPS call (a run or a "
+                f"FIRE run of up to {LR.MAX_FIRE_STEPS} steps) still running after "
+                f"{limit:g} s; its process was ended",
+                None,
+                {},
+            )
+        if b is not None:
+            b = replace(b, state=MicroState(**state))
+        return failure, b, fields
+
+
+class LammpsWorker:
+    """One spawned process that runs the LAMMPS side of the battery's rows (:class:`Worker`),
+    started again after it was ended."""
+
+    def __init__(self):
+        self._pool = None
+
+    def pool(self):
+        if self._pool is None:
+            self._pool = multiprocessing.get_context("spawn").Pool(1)
+        return self._pool
+
+    def bound(self, rve) -> Worker:
+        return Worker(self, rve)
+
+    def end(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+
+
+def _in_worker(rve, F, arrays):
+    lmp = BudgetedRelaxer(rve)
+    try:
+        failure, b, fields = lammps_side(lmp, F, MicroState(**arrays))
+    finally:
+        lmp.close()
+    if b is None:
+        return failure, None, None, fields
+    return failure, replace(b, state=None), dict(b.state.arrays), fields
+
+
+def _confirm(rve, F, b) -> dict:
+    """Another minimum: relax natively at F from LAMMPS's minimum (its w and contact set);
+    where the native engine stays in it, both engines agree on that minimum."""
+    from coupler.micro import relaxed
+
+    try:
+        a = relaxed.evaluate(rve, F, b.state, tangent=True)
+    except (InadmissibleState, InputError) as exc:
+        return {"confirm_note": f"native from LAMMPS's minimum: {exc}"}
+    c = compare("", F, a, b)
+    if not c.same_network:
+        return {
+            "confirm_note": f"native from LAMMPS's minimum left it (network {c.network[0]} "
+            f"/ {c.network[1]} of LAMMPS's)"
+        }
+    return {"confirmed": (c.first_piola, c.tangent)}
 
 
 def _objectivity(lmp, F, start, b, t0) -> dict:
@@ -141,6 +295,8 @@ def _objectivity(lmp, F, start, b, t0) -> dict:
         return {"objectivity_note": f"not run (row over {ROW_BUDGET_S:g} s)"}
     Q = rotation(np.degrees(OBJECTIVITY_ANGLE))
     s = start.replace(fluctuation=np.asarray(start["fluctuation"]) @ Q.T)
+    if isinstance(lmp, BudgetedRelaxer):
+        lmp.start_row(ROW_BUDGET_S - elapsed)
     try:
         q = LR.evaluate(lmp, Q @ F, s, tangent=True)
     except (InadmissibleState, InputError) as exc:
@@ -168,9 +324,18 @@ def lammps_cells(row: LammpsRow | None) -> list[str]:
     elif row.other_minimum:
         Wn, Wl = row.energies
         ratio = f"{Wl / Wn:.6g}" if Wn > 0 else f"{Wl:.3g} Pa vs 0"
+        if row.confirmed is not None:
+            same = (
+                f"native from LAMMPS's minimum stays in it: P {row.confirmed[0]:.1e}, "
+                f"A {row.confirmed[1]:.1e}"
+            )
+            if max(row.confirmed[0] / TOLERANCE_P, row.confirmed[1] / TOLERANCE_A) > 1.0:
+                same = f"**{same}**"
+        else:
+            same = f"**{row.confirm_note}**"
         versus = (
             f"another minimum (rearranged): W_LAMMPS / W_native = {ratio}, network "
-            f"{row.network[1]} / {row.network[0]} (P {row.dev_P:.1e}, A {row.dev_A:.1e})"
+            f"{row.network[1]} / {row.network[0]} (P {row.dev_P:.1e}, A {row.dev_A:.1e}); " + same
         )
     elif not row.same_network:
         versus = (
@@ -184,4 +349,15 @@ def lammps_cells(row: LammpsRow | None) -> list[str]:
     return [at_F, versus, obj, t]
 
 
-__all__ = ["MAX_CONTACTS", "ROW_BUDGET_S", "LammpsRow", "check_lammps", "lammps_cells"]
+__all__ = [
+    "BudgetedRelaxer",
+    "KILL_MARGIN_S",
+    "LammpsWorker",
+    "MAX_CONTACTS",
+    "ROW_BUDGET_S",
+    "LammpsRow",
+    "Worker",
+    "check_lammps",
+    "lammps_cells",
+    "lammps_side",
+]
