@@ -381,3 +381,44 @@ def test_lammps_relaxed_cells_say_another_minimum_and_mark_a_disagreement():
     assert not off.agrees and lammps_cells(off)[1] == "**P 2.0e-08, A 1.0e-09**"
     nofire = LammpsRow(**same, same_network=False, fire=False, network=(10, 11), dev_P=0.1)
     assert not nofire.other_minimum and lammps_cells(nofire)[1].startswith("**disagrees**")
+
+
+@pytest.mark.lammps
+def test_lammps_relaxed_worker_gives_the_in_process_row_and_is_ended_past_the_budget(
+    lammps_battery, monkeypatch
+):
+    """The table's worker process (extremes_table.py) answers a row bitwise as in process;
+    a call still running past ROW_BUDGET_S + KILL_MARGIN_S (here 0 + 0.001 s) ends the
+    worker and the row says so in one line."""
+    from coupler.micro import extremes_relaxed_lammps as XL
+
+    case = CASES["rotation 180 deg x 0.9 I"]
+    start = lammps_battery.start(case.rve)
+    worker = XL.LammpsWorker()
+    try:
+        row = XL.check_lammps(worker.bound(case.rve), case.F, start.state)
+        here = XL.check_lammps(lammps_battery.relaxer(case.rve), case.F, start.state)
+        assert row.failure is None and row.residual <= 1e-12
+        for name in ("iterations", "fire_steps", "residual", "contacts", "objectivity"):
+            assert getattr(row, name) == getattr(here, name)
+        monkeypatch.setattr(XL, "ROW_BUDGET_S", 0.0)
+        monkeypatch.setattr(XL, "KILL_MARGIN_S", 0.001)
+        stopped = XL.check_lammps(worker.bound(case.rve), case.F, start.state)
+        assert stopped.failure.startswith("LAMMPS relaxation stopped at the row budget: ")
+        assert stopped.failure.endswith("still running after 0.001 s; its process was ended")
+        assert worker._pool is None
+    finally:
+        worker.end()
+
+
+@pytest.mark.lammps
+def test_lammps_relaxed_row_stops_at_its_budget_in_one_line(lammps_battery, monkeypatch):
+    from coupler.micro import extremes_relaxed_lammps as XL
+
+    case = CASES["rotation 180 deg x 0.9 I"]
+    start = lammps_battery.start(case.rve)
+    monkeypatch.setattr(XL, "ROW_BUDGET_S", 0.0)
+    row = XL.check_lammps(lammps_battery.relaxer(case.rve), case.F, start.state)
+    assert row.failure == (
+        "LAMMPS relaxation stopped at the row budget of 0 s (0 evaluations and 0 FIRE runs by then)"
+    )
