@@ -314,6 +314,26 @@ def test_lammps_relaxed_rearranging_row_agrees_or_names_another_minimum(lammps_b
 
 
 @pytest.mark.lammps
+def test_lammps_relaxed_state_without_a_native_answer_is_checked_natively(lammps_battery):
+    """The touching lattice under shear 1.3: the native relaxation has no answer (its minimum
+    has no tangent).  LAMMPS's state is handed to the native engine: the row either fails in
+    one line, or says whether the native engine stays there.  On main at this test's writing
+    LAMMPS stops at w = 0 (every disc a link of a compressed chain, so a rattler) and the
+    native engine leaves it for a state of 0.46 of its energy (docs/extremes.md)."""
+    from coupler.micro.extremes_relaxed_lammps import lammps_cells
+
+    row = lammps_battery(CASES["lattice, exactly touching, shear 1.3"])
+    assert row.refusal
+    lmp = row.lammps
+    assert not lmp.native
+    if lmp.failure is not None:
+        assert "\n" not in lmp.failure
+    elif lmp.confirmed is None:
+        assert lmp.confirm_note.startswith("native from LAMMPS's state")
+        assert lammps_cells(lmp)[1] == f"no native answer; **{lmp.confirm_note}**"
+
+
+@pytest.mark.lammps
 def test_lammps_relaxed_refuses_f_beyond_its_limits_in_one_line(lammps_battery):
     """J = 1e-6: refused by the native contact search and by LAMMPS's limits of F alone
     (neighbour pairs and ghost atoms), each in one line."""
@@ -379,6 +399,13 @@ def test_lammps_relaxed_cells_say_another_minimum_and_mark_a_disagreement():
     assert lammps_cells(left)[1].endswith("; **native from LAMMPS's minimum left it**")
     off = LammpsRow(**same, same_network=True, dev_P=2e-8, dev_A=1e-9)
     assert not off.agrees and lammps_cells(off)[1] == "**P 2.0e-08, A 1.0e-09**"
+    alone = dict(iterations=0, fire_steps=0, residual=1e-14)
+    stays = LammpsRow(**alone, confirmed=(float("nan"), float("nan")))
+    assert lammps_cells(stays)[1] == "no native answer; native from LAMMPS's state stays in it"
+    leaves = LammpsRow(**alone, confirm_note="native from LAMMPS's state leaves it: ...")
+    assert lammps_cells(leaves)[1] == (
+        "no native answer; **native from LAMMPS's state leaves it: ...**"
+    )
     nofire = LammpsRow(**same, same_network=False, fire=False, network=(10, 11), dev_P=0.1)
     assert not nofire.other_minimum and lammps_cells(nofire)[1].startswith("**disagrees**")
 

@@ -21,6 +21,9 @@ Per row:
   relaxed from LAMMPS's minimum (its w and contact set): where it stays in it (the same
   network and rattlers), the deviations of P and A of that pair say whether both engines
   agree on LAMMPS's minimum.  A different network without FIRE is a disagreement;
+  Where the native relaxation at F has no answer, the native engine is relaxed (without
+  the tangent) from LAMMPS's final state: where it leaves it (another network or rattlers,
+  or W lower by more than 1e-8), the row says so;
 * LAMMPS objectivity: relaxed in LAMMPS at ``QF`` from ``w_s Q^T`` against ``Q P(F)``
   and the rotated A (Q by 0.7 rad), while the row has run less than ``ROW_BUDGET_S``.
 
@@ -181,6 +184,8 @@ def check_lammps(lmp, F: np.ndarray, start, native=None) -> LammpsRow:
         )
         if not c.same_network and max(c.fire_steps) > 0:
             fields.update(_confirm(lmp.rve, F, b))
+    else:
+        fields.update(_native_from(lmp.rve, F, b))
     return LammpsRow(seconds=seconds, **fields)
 
 
@@ -287,6 +292,28 @@ def _confirm(rve, F, b) -> dict:
     return {"confirmed": (c.first_piola, c.tangent)}
 
 
+def _native_from(rve, F, b) -> dict:
+    """No native answer: relax natively at F from LAMMPS's final state (no tangent); where
+    the native engine leaves it (another network, or E lower by more than 1e-8), LAMMPS's
+    state is not a minimum the native engine accepts."""
+    from coupler.micro import relaxed
+    from coupler.micro.crosscheck_relaxed import _network
+
+    try:
+        a = relaxed.evaluate(rve, F, b.state, tangent=False)
+    except (InadmissibleState, InputError) as exc:
+        return {"confirm_note": f"native from LAMMPS's state: {exc}"}
+    na, nb = _network(a), _network(b)
+    same = na == nb and np.array_equal(a.state["rattler"], b.state["rattler"])
+    if same and abs(a.energy - b.energy) <= 1e-8 * abs(b.energy):
+        return {"confirmed": (float("nan"), float("nan"))}
+    ratio = f"{a.energy / b.energy:.3g}" if b.energy > 0 else f"{a.energy:.3g} Pa"
+    return {
+        "confirm_note": f"native from LAMMPS's state leaves it: W_native / W_LAMMPS = {ratio}, "
+        f"network {len(na)} / {len(nb)}, rattlers {a.rattlers} / {b.rattlers}"
+    }
+
+
 def _objectivity(lmp, F, start, b, t0) -> dict:
     from coupler.micro.extremes import OBJECTIVITY_ANGLE, rotation
 
@@ -320,7 +347,10 @@ def lammps_cells(row: LammpsRow | None) -> list[str]:
         return [what + row.failure, "", "", t]
     at_F = f"converged: {row.iterations} + {row.fire_steps}, {row.residual:.0e}"
     if not row.native:
-        versus = "no native answer"
+        if row.confirmed is not None:
+            versus = "no native answer; native from LAMMPS's state stays in it"
+        else:
+            versus = f"no native answer; **{row.confirm_note}**"
     elif row.other_minimum:
         Wn, Wl = row.energies
         ratio = f"{Wl / Wn:.6g}" if Wn > 0 else f"{Wl:.3g} Pa vs 0"
