@@ -6,6 +6,7 @@ line search (a creeping Newton path at contact onset that ended in the iteration
 import numpy as np
 import pytest
 
+from coupler.errors import InadmissibleState
 from coupler.micro import relaxed as R
 from coupler.micro import relaxed_kernels as rk
 from coupler.micro import relaxed_ldl as ldl
@@ -318,3 +319,32 @@ def test_max_distance_gives_the_bits_of_the_numpy_norm(d):
     a, b = rng.standard_normal((2, 50, d)) * 1e-6
     assert max_distance(a, b) == np.linalg.norm(a - b, axis=1).max()
     assert max_distance(a[:0], b[:0]) == 0.0
+
+
+def test_compiled_newton_direction_gives_the_bits_of_the_general_path(rve, loaded, monkeypatch):
+    """``newton_direction`` for d = 2 is one compiled call (``_newton_direction2``): the same
+    p and shift, bitwise, as the general path, unshifted, with rattlers, shifted where K is
+    indefinite, and the same one-line failure where no shift up to the bound helps."""
+    nb, F, w = loaded
+    N = rve.n_particles
+    model = RN._Model(rve.kn, nb, F, w, N)
+    order = ldl.particle_order(N, model.c.i, model.c.j)
+    rattler = np.zeros(N, dtype=bool)
+    rattler[[3, 11, 40]] = True
+    for ratt in (None, rattler):
+        for mu0 in (0.0, 1e-3 * rve.kn):
+            got = RN.newton_direction(model, N, 2, mu0, ratt, order)
+            want = RN._newton_direction(
+                model, N, 2, mu0, np.zeros(N, dtype=bool) if ratt is None else ratt, order
+            )
+            assert got[1] == want[1] and np.array_equal(got[0], want[0])
+    # a compressed state far from equilibrium: K indefinite, a shift is needed
+    kick = 0.02 * nb.gap * np.sin(np.arange(2 * N)).reshape(N, 2)
+    squeezed = RN._Model(rve.kn, nb, 0.97 * F, w + kick, N)
+    got = RN.newton_direction(squeezed, N, 2, 0.0, None, order)
+    want = RN._newton_direction(squeezed, N, 2, 0.0, np.zeros(N, dtype=bool), order)
+    assert got[1] > 1e-9 * rve.kn  # shifted
+    assert got[1] == want[1] and np.array_equal(got[0], want[0])
+    monkeypatch.setattr(ldl, "PIVOT_FLOOR", 2.0)  # no factorisation counts as definite
+    with pytest.raises(InadmissibleState, match="not positive definite even at the bound"):
+        RN.newton_direction(model, N, 2, 0.0, None, order)

@@ -221,6 +221,36 @@ def newton_direction(
     from the contacts if None).  Returns (p, mu).
     """
     c = model.c
+    if order is None:
+        order = ldl.particle_order(n_particles, c.i, c.j)
+    rattler = np.zeros(n_particles, dtype=np.bool_) if rattler is None else rattler
+    if d == 2:  # all of it compiled (the same operations as below, so the same bits)
+        p, mu, ok, mu_bound = _newton_direction2(
+            float(model.kn),
+            c.current_branch,
+            c.distance,
+            c.overlap,
+            np.ascontiguousarray(c.i, dtype=np.int64),
+            np.ascontiguousarray(c.j, dtype=np.int64),
+            np.ascontiguousarray(rattler, dtype=np.bool_),
+            np.ascontiguousarray(model.g, dtype=float),
+            np.ascontiguousarray(order, dtype=np.int64),
+            float(mu0),
+            ldl.PIVOT_FLOOR,
+        )
+        if ok:
+            return p, mu
+        raise InadmissibleState(
+            f"relaxation: K_ww + mu I is not positive definite even at the bound mu = "
+            f"{mu_bound / model.kn:.3g} kn"
+        )
+    return _newton_direction(model, n_particles, d, mu0, rattler, order)
+
+
+def _newton_direction(model, n_particles, d, mu0, rattler, order):
+    """:func:`newton_direction` in numpy and the factorisation's wrappers (any d; the
+    reference of the compiled d = 2 path, ``_newton_direction2``)."""
+    c = model.c
     dof, n_dof, _ = system_dofs(c, n_particles)
     p = np.zeros((n_particles, d))
     if n_dof == 0:
@@ -232,12 +262,10 @@ def newton_direction(
         c.overlap,
         c.i,
         c.j,
-        np.zeros(n_particles, dtype=np.bool_) if rattler is None else rattler,
+        rattler,
     )
     mu_bound = 2.0 * model.kn * row_max * (1.0 + 1e-6) + 1e-10 * model.kn
     held = dof < 0
-    if order is None:
-        order = ldl.particle_order(n_particles, c.i, c.j)
     rhs = -model.g.ravel()
     first = max(mu0, 1e-10 * model.kn)
     tries = [first] + [x for x in (1e-2 * mu_bound, 1e-1 * mu_bound, mu_bound) if x > first]
@@ -250,6 +278,38 @@ def newton_direction(
         f"relaxation: K_ww + mu I is not positive definite even at the bound mu = "
         f"{mu_bound / model.kn:.3g} kn"
     )
+
+
+@njit(cache=True, nogil=True)
+def _newton_direction2(kn, l, dist, eps, i, j, rattler, g, pos, mu0, pivot_floor):
+    """:func:`newton_direction` for d = 2 in one compiled call: (p, mu, ok, mu_bound); ok
+    False where no shift up to the bound gives a positive definite K + mu I."""
+    n_particles = len(rattler)
+    dof, n_dof, _ = _system_dofs(i, j, n_particles, np.zeros(n_particles, dtype=np.bool_))
+    p = np.zeros((n_particles, 2))
+    if n_dof == 0:
+        return p, 0.0, True, 0.0
+    k, row_max = _newton_stiffness(kn, l, dist, eps, i, j, rattler)
+    mu_bound = 2.0 * kn * row_max * (1.0 + 1e-6) + 1e-10 * kn
+    held = dof < 0
+    first = max(mu0, 1e-10 * kn)
+    tries = [first]
+    for x in (1e-2 * mu_bound, 1e-1 * mu_bound, mu_bound):
+        if x > first:
+            tries.append(x)
+    for mu in tries:
+        _, _, _, Lp, Li, Lx, Lk, D, pd = ldl._factorise(k, i, j, held, pos, kn, mu, pivot_floor)
+        if pd:
+            rhs = np.empty((2 * n_particles, 1))
+            for q in range(n_particles):
+                for a in range(2):
+                    rhs[2 * q + a, 0] = 0.0 if held[q] else -g[q, a]
+            x = ldl._solve2(Lp, Li, Lx, Lk, D, pos, held, rhs)
+            for q in range(n_particles):
+                for a in range(2):
+                    p[q, a] = x[2 * q + a, 0]
+            return p, mu, True, mu_bound
+    return p, 0.0, False, mu_bound
 
 
 @njit(cache=True, nogil=True)
