@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from coupler.errors import InadmissibleState
 from coupler.micro import lammps_relaxed as LR
 from coupler.micro import make_engine
 from coupler.micro import relaxed as R
@@ -535,3 +536,32 @@ def test_a_committed_contact_outside_the_list_starts_cold_as_without_a_contact_s
     assert odd.first_piola.tobytes() == cold.first_piola.tobytes()
     assert odd.tangent.tobytes() == cold.tangent.tobytes()
     assert odd.state["fluctuation"].tobytes() == cold.state["fluctuation"].tobytes()
+
+
+def test_a_compressed_chain_saddle_is_left_as_natively():
+    """The touching lattice under shear 1.3 (the stability battery's row): at w = 0 every
+    disc is a link of a compressed chain, so a rattler by its contact count, but it carries
+    force.  The strict-minimum check holds out only force-free particles, as natively: LAMMPS
+    leaves the saddle and reaches the native minimum (W to 1e-12, w to round-off).  Holding
+    the rattlers instead, it stopped at w = 0 with W = 51 790 Pa against 24 035 Pa."""
+    from coupler.micro.extremes import micro_cases
+
+    cases = {c.label: c for c in micro_cases(load_rve(example_rve_path()), None)}
+    case = cases["lattice, exactly touching, shear 1.3"]
+    rve = case.rve
+    start = R.evaluate(rve, np.eye(2), R.initial_state(rve), tangent=False)
+    native = R.evaluate(rve, case.F, start.state, tangent=False)
+    with LR.LammpsRelaxer(rve) as lmp:
+        got = LR.evaluate(lmp, case.F, start.state, tangent=False)
+        # the minimum is not strict once the contacts at eps ~ 0 within LAMMPS's round-off
+        # are left out, as natively: no tangent, in the same line (counting those contacts,
+        # LAMMPS gave A_1212 = -6.3e6 Pa)
+        with pytest.raises(InadmissibleState) as lammps_error:
+            LR.evaluate(lmp, case.F, start.state, tangent=True)
+    with pytest.raises(InadmissibleState) as native_error:
+        R.evaluate(rve, case.F, start.state, tangent=True)
+    assert str(lammps_error.value) == str(native_error.value)
+    assert abs(got.energy - native.energy) <= 1e-12 * native.energy
+    scale = float(np.abs(native.state["fluctuation"]).max())
+    assert scale > 0.0  # w = 0 is the saddle
+    assert np.abs(got.state["fluctuation"] - native.state["fluctuation"]).max() <= 1e-9 * scale

@@ -85,6 +85,7 @@ from coupler.micro.relaxed_newton import (
     WARM_REDUCTION,
     Relaxation,
     contact_keys,
+    force_free,
     negative_curvature,
     newton_direction,
 )
@@ -275,9 +276,16 @@ class _Minimiser:
         """K_ww of the non-rattlers positive definite (keeps the factorisation for the
         tangent); at a saddle, a step along the negative curvature and False."""
         c = self.model.c
-        rattler = self._rattlers(c)
-        # over the network (as the tangent (16) takes it), so that the tangent reuses it
-        nc, self.factor = negative_curvature(self.kn, c, self.N, self.d, rattler, self.lmp.order)
+        # as natively (``relaxed_newton._Minimiser._finished``), only force-free particles
+        # are held out: a rattler that carries force (a link of a compressed chain) is a
+        # saddle to leave, not a particle to hold (holding the rattlers, the touching
+        # lattice under shear 1.3, every disc such a link, was taken for a minimum at w = 0
+        # with 2.2x the energy of the state native relaxation leaves it for); the tangent
+        # reuses the factor where its network is the same (``relaxed.condensed_tangent``).
+        # Force-free as far as LAMMPS resolves an overlap (its round-off from absolute
+        # coordinates, ``self.floor / kn``): a contact at eps ~ 1e-18 m is no force
+        hold = force_free(c, self.N, self.floor / self.kn)
+        nc, self.factor = negative_curvature(self.kn, c, self.N, self.d, hold, self.lmp.order)
         if nc is None:
             return True
         v, lam = nc
@@ -436,10 +444,17 @@ def _result(lmp, fr, rel, p6, state, tangent) -> RelaxedResult:
     rve = lmp.rve
     V = rve.volume
     c = rel.contacts
-    rattler = find_rattlers(c, rve.n_particles, rve.dimension)
+    # the rattlers and the tangent over the contacts that bear as far as LAMMPS resolves an
+    # overlap (its round-off from absolute coordinates, not the native few ulps of r_i + r_j:
+    # a contact at eps ~ 1e-18 m carries no force; counted, it stiffened the touching lattice
+    # under shear 1.3 into a tangent with A_1212 < 0 where the native engine, which leaves
+    # such contacts out, finds no strict minimum)
+    resolved = c.overlap > _floor(rve.kn, fr.x_max) / rve.kn
+    cb = c if resolved.all() else rk.subset(c, resolved)
+    rattler = find_rattlers(cb, rve.n_particles, rve.dimension)
     A_rel = A_w = None
     if tangent:
-        A_rel, A_w = condensed_tangent(rve.kn, c, rattler, V, rel.factor, lmp.order)
+        A_rel, A_w = condensed_tangent(rve.kn, cb, rattler, V, rel.factor, lmp.order)
         Q = fr.Q[None]
         A_rel, A_w = rotate_tangent(Q, A_rel[None])[0], rotate_tangent(Q, A_w[None])[0]
     P = lmp._virial_first_piola(fr.Fp[None], p6[None], fr.boxes)[0]

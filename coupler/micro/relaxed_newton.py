@@ -455,10 +455,11 @@ def stall_floor(kn: float, nb, c: rk.Contacts, n_particles: int) -> float:
     return factor * ROUNDOFF_FLOOR * np.finfo(float).eps * kn * nb.rsum_max
 
 
-def force_free(c: rk.Contacts, n_particles: int) -> np.ndarray:
+def force_free(c: rk.Contacts, n_particles: int, floor: float | None = None) -> np.ndarray:
     """Mask of the particles without a contact to another particle above round-off
-    (:func:`bearing`): they carry no force."""
-    m = c.pair & bearing(c)
+    (:func:`bearing`, or an overlap above ``floor`` [m] where the overlaps carry a larger
+    round-off, as LAMMPS's from absolute coordinates): they carry no force."""
+    m = c.pair & (bearing(c) if floor is None else c.overlap > floor)
     count = np.bincount(c.i[m], minlength=n_particles) + np.bincount(c.j[m], minlength=n_particles)
     return count == 0
 
