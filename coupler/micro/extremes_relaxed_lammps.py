@@ -68,6 +68,7 @@ class BudgetedRelaxer(LammpsRelaxer):
 
     deadline = float("inf")
     budget = ROW_BUDGET_S
+    evaluations = fire_runs = 0
 
     def start_row(self, budget: float) -> None:
         self.budget, self.evaluations, self.fire_runs = budget, 0, 0
