@@ -317,9 +317,10 @@ def test_lammps_relaxed_rearranging_row_agrees_or_names_another_minimum(lammps_b
 def test_lammps_relaxed_state_without_a_native_answer_is_checked_natively(lammps_battery):
     """The touching lattice under shear 1.3: the native relaxation has no answer (its minimum
     has no tangent).  LAMMPS's state is handed to the native engine: the row either fails in
-    one line, or says whether the native engine stays there.  On main at this test's writing
-    LAMMPS stops at w = 0 (every disc a link of a compressed chain, so a rattler) and the
-    native engine leaves it for a state of 0.46 of its energy (docs/extremes.md)."""
+    one line, or says whether the native engine stays there.  Before 68eccd8 LAMMPS stopped at
+    w = 0 (every disc a link of a compressed chain, so a rattler) and the native engine left
+    it for a state of 0.46 of its energy; since, LAMMPS fails there in one line, as native
+    (docs/extremes.md)."""
     from coupler.micro.extremes_relaxed_lammps import lammps_cells
 
     row = lammps_battery(CASES["lattice, exactly touching, shear 1.3"])
