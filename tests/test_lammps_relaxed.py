@@ -565,3 +565,22 @@ def test_a_compressed_chain_saddle_is_left_as_natively():
     scale = float(np.abs(native.state["fluctuation"]).max())
     assert scale > 0.0  # w = 0 is the saddle
     assert np.abs(got.state["fluctuation"] - native.state["fluctuation"]).max() <= 1e-9 * scale
+
+
+def test_f_beyond_the_relaxed_contact_search_is_refused_by_both_engines_alike():
+    """The thin box diag(5e-4, 2) of the stability battery: the native relaxed list cannot
+    be built (a limit of F alone), and the LAMMPS relaxed engine refuses the same F in the
+    same line before it runs, where its own limits had taken it into a FIRE run that had not
+    ended after 6 minutes."""
+    from coupler.micro.extremes import micro_cases
+
+    cases = {c.label: c for c in micro_cases(load_rve(example_rve_path()), None)}
+    case = cases["thin box diag(5e-4, 2) (thinner than the cutoff)"]
+    rve = case.rve
+    start = R.evaluate(rve, np.eye(2), R.initial_state(rve), tangent=False)
+    with pytest.raises(InadmissibleState) as native:
+        R.evaluate(rve, case.F, start.state, tangent=False)
+    with LR.LammpsRelaxer(rve) as lmp, pytest.raises(InadmissibleState) as lammps:
+        LR.evaluate(lmp, case.F, start.state, tangent=False)
+    assert str(lammps.value) == str(native.value)
+    assert str(native.value).startswith("sigma_min(F) = 0.0004 is too extreme")

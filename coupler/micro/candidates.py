@@ -81,6 +81,26 @@ def _half_space_images(bounds: np.ndarray) -> list[tuple[int, ...]]:
     return out
 
 
+def check_search(rve: RVE, stretch_limit: float) -> float:
+    """The search radius of :func:`build_candidates` for ``stretch_limit``; raises
+    :class:`InadmissibleState` (one line) where that search would visit more than
+    ``MAX_CANDIDATES`` pair/images.  A function of the RVE's size and cell alone, so an
+    engine that does not search (LAMMPS) can refuse the same F first."""
+    if not stretch_limit > 0.0:
+        raise ValueError("stretch_limit must be > 0")
+    d = rve.dimension
+    radius_cut = 2.0 * rve.radii.max() * (1.0 + REACH_SLACK) / stretch_limit
+    n = len(rve.positions)
+    ball = np.pi * radius_cut**2 if d == 2 else 4.0 / 3.0 * np.pi * radius_cut**3
+    expected = 0.5 * n * n * ball / rve.volume
+    if expected > MAX_CANDIDATES:
+        raise InadmissibleState(
+            f"sigma_min(F) = {stretch_limit:.3g} is too extreme for this RVE: the contact search "
+            f"would visit about {expected:.2g} pair/images (limit {MAX_CANDIDATES:.0e})"
+        )
+    return float(radius_cut)
+
+
 def build_candidates(rve: RVE, stretch_limit: float) -> Candidates:
     """All pair/image candidates with reach ``t <= 1/stretch_limit``.
 
@@ -98,23 +118,13 @@ def build_candidates(rve: RVE, stretch_limit: float) -> Candidates:
         ``stretch_limit`` is so small that the search would exceed
         ``MAX_CANDIDATES`` pair/images (the F it serves cannot be evaluated).
     """
-    if not stretch_limit > 0.0:
-        raise ValueError("stretch_limit must be > 0")
-    X, r, H = rve.positions, rve.radii, rve.cell
+    radius_cut = check_search(rve, stretch_limit)
+    X, H = rve.positions, rve.cell
     d = rve.dimension
     t_max = (1.0 + REACH_SLACK) / stretch_limit
-    radius_cut = 2.0 * r.max() * t_max
     # |(H^-1 L)_k| <= |row k of H^-1| |L|; fractional differences lie in (-1, 1)
     row_norms = np.linalg.norm(np.linalg.inv(H), axis=1)
     bounds = np.ceil(row_norms * radius_cut + 1.0).astype(int)
-    n = len(X)
-    ball = np.pi * radius_cut**2 if d == 2 else 4.0 / 3.0 * np.pi * radius_cut**3
-    expected = 0.5 * n * n * ball / rve.volume
-    if expected > MAX_CANDIDATES:
-        raise InadmissibleState(
-            f"sigma_min(F) = {stretch_limit:.3g} is too extreme for this RVE: the contact search "
-            f"would visit about {expected:.2g} pair/images (limit {MAX_CANDIDATES:.0e})"
-        )
     tree = cKDTree(X)
     chunks_i, chunks_j, chunks_n = [], [], []
     for n in _half_space_images(bounds):

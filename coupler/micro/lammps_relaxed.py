@@ -69,10 +69,12 @@ from coupler.micro import relaxed_kernels as rk
 from coupler.micro.crosscheck import LAMMPS_OVERLAP_ULPS
 from coupler.micro.lammps_relaxer import LammpsRelaxer, _Frame, _Model, _NotCovered
 from coupler.micro.relaxed import (
+    GAP_RADII,
     RelaxedResult,
     condensed_tangent,
     find_rattlers,
 )
+from coupler.micro.relaxed_neighbours import check_relaxed_reach
 from coupler.micro.relaxed_newton import (
     ARMIJO,
     FLAT_CURVATURE,
@@ -422,6 +424,10 @@ def evaluate(
             f"for this RVE, got shape {w0.shape}"
         )
 
+    # the native relaxed engine's limit of F alone (its contact search cannot serve F), so
+    # that both relaxed engines answer the same F: LAMMPS's own limits took the thin box
+    # diag(5e-4, 2), whose FIRE run had not ended after 6 minutes
+    check_relaxed_reach(rve, F, GAP_RADII * float(rve.radii.min()))
     # the box and its limits first: a larger "neigh_modify one" than the instance has
     # restarts it, which the guarded run then does before it uses the instance
     fr = lmp.frame(F)

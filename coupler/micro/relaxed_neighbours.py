@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from coupler.micro.candidates import build_candidates
+from coupler.micro.candidates import build_candidates, check_search
 from coupler.rve import RVE
 from coupler.tensors import smallest_singular_value
 
@@ -118,6 +118,23 @@ def _canonical(i, j, image):
     )
 
 
+def relaxed_reach(rve: RVE, F: np.ndarray, gap: float) -> float:
+    """The stretch limit the list's candidate search serves at F: ``sigma_min(F)`` reduced
+    by the gap, ``sigma_min(F) / (1 + gap / (2 r_min))``."""
+    rs_min = 2.0 * float(rve.radii.min())
+    return float(smallest_singular_value(np.asarray(F, dtype=float)[None])[0]) / (
+        1.0 + gap / rs_min
+    )
+
+
+def check_relaxed_reach(rve: RVE, F: np.ndarray, gap: float) -> None:
+    """Refuse, in one line (:class:`~coupler.errors.InadmissibleState`), an F whose list
+    :func:`build_neighbours` could not build (``candidates.check_search``): a limit of F
+    alone, which the LAMMPS relaxed engine applies too, so both relaxed engines answer the
+    same F."""
+    check_search(rve, relaxed_reach(rve, F, gap))
+
+
 def build_neighbours(rve: RVE, F: np.ndarray, w: np.ndarray, gap: float) -> NeighbourList:
     """Every pair/image with ``|F L + w_j - w_i| <= r_i + r_j + gap``.
 
@@ -144,9 +161,7 @@ def build_neighbours(rve: RVE, F: np.ndarray, w: np.ndarray, gap: float) -> Neig
     shift[upper] += 1
     Xw = frac @ H.T
     pulled = RVE(Xw, rve.radii, H, rve.kn)
-    rs_min = 2.0 * float(rve.radii.min())
-    smin = float(smallest_singular_value(F[None])[0])
-    cand = build_candidates(pulled, smin / (1.0 + gap / rs_min))
+    cand = build_candidates(pulled, relaxed_reach(rve, F, gap))
     # L' = Xw_j - Xw_i + H n'  ==  X1_j - X1_i + H (n' - k_j + k_i)
     image = cand.image - shift[cand.j] + shift[cand.i]
     i, j = cand.i, cand.j
