@@ -18,3 +18,11 @@ def _private_user_data_dir(tmp_path_factory):
         os.environ.pop("XDG_DATA_HOME", None)
     else:
         os.environ["XDG_DATA_HOME"] = old
+
+
+@pytest.fixture(scope="module")
+def rve():
+    """The 70-disc example RVE, once per module (modules that change it define their own)."""
+    from coupler.rve import example_rve_path, load_rve
+
+    return load_rve(example_rve_path())

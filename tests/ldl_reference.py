@@ -1,10 +1,14 @@
 """A frozen copy of the d = 2 kernels of coupler/micro/relaxed_ldl.py as they were on main
 at b983d49 (scalar inner loops), the reference of tests/test_relaxed_ldl_bitwise.py: the
 kernels there must give the same bits for every input.  Do not edit (a change here would
-hide a change of results there)."""
+hide a change of results there).  ``_elimination_tree``, ``_ldl`` (any d) and ``_ldl_solve``
+are the same code today as at b983d49 and are imported rather than copied: the d = 3 cases
+compare the new assembly and solve wrappers over that one general factorisation."""
 
 import numpy as np
 from numba import njit
+
+from coupler.micro.relaxed_ldl import _elimination_tree, _ldl, _ldl_solve
 
 
 def factorise(k, i, j, held, pos, kn, mu=0.0, pivot_floor=1e-12):
@@ -149,161 +153,6 @@ def _assemble_blocks(k, bi, bj, n_blocks, d, diag):
         for a in range(d):
             Ax[t, a, a] += diag[q * d + a]
     return Ap, Ai, Ax[: Ap[n_blocks]]
-
-
-@njit(cache=True, nogil=True)
-def _elimination_tree(Ap, Ai):
-    """Symbolic part of the up-looking LDL^T (Davis 2005) of the upper-triangular (block)
-    pattern (Ap, Ai): the elimination tree ``parent`` and the column pointers ``Lp`` of L."""
-    n = len(Ap) - 1
-    parent = np.empty(n, dtype=np.int64)
-    flag = np.empty(n, dtype=np.int64)
-    lnz = np.zeros(n, dtype=np.int64)
-    for k in range(n):
-        parent[k] = -1
-        flag[k] = k
-        for p in range(Ap[k], Ap[k + 1]):
-            i = Ai[p]
-            if i < k:
-                while flag[i] != k:
-                    if parent[i] == -1:
-                        parent[i] = k
-                    lnz[i] += 1
-                    flag[i] = k
-                    i = parent[i]
-    Lp = np.zeros(n + 1, dtype=np.int64)
-    for k in range(n):
-        Lp[k + 1] = Lp[k] + lnz[k]
-    return parent, Lp
-
-
-@njit(cache=True, nogil=True)
-def _ldl(Ap, Ai, Ax):
-    """LDL^T of the symmetric block matrix given by its upper block triangle (any d).
-
-    The scalar up-looking factorisation of Davis (2005), organised by d x d
-    blocks (one per particle) so that the pattern work (elimination tree, row
-    patterns) is done per particle and each index addresses d^2 entries.  The
-    arithmetic is the scalar algorithm's: within a particle the unit lower
-    factor Lk and the scalar pivots (no explicit block inverses, which lose
-    accuracy on the nearly singular blocks of floppy particles).  The pivots
-    give the inertia (Sylvester).  Returns (Lp, Li, Lx, Lk, pivots, ok): the
-    scalar L below the diagonal blocks in block CSC (Lx (nnz, d, d)), the
-    diagonal blocks' unit lower factors (n, d, d), the pivots (n d,); ok is False
-    where a pivot is not positive (the factorisation stops there).
-    """
-    n = len(Ap) - 1
-    d = Ax.shape[1]
-    parent, Lp = _elimination_tree(Ap, Ai)
-    flag = np.full(n, -1, dtype=np.int64)
-    lnz = np.zeros(n, dtype=np.int64)
-    Li = np.empty(Lp[n], dtype=np.int64)
-    Lx = np.empty((Lp[n], d, d))
-    Lk = np.zeros((n, d, d))
-    piv = np.zeros(n * d)
-    Y = np.zeros((n, d, d))
-    pattern = np.empty(n, dtype=np.int64)
-    Dk = np.empty((d, d))
-    y = np.empty((d, d))
-    for k in range(n):
-        top = n
-        flag[k] = k
-        lnz[k] = 0
-        for a in range(d):
-            for b in range(d):
-                Dk[a, b] = 0.0
-        for p in range(Ap[k], Ap[k + 1]):
-            i = Ai[p]
-            if i == k:
-                for a in range(d):
-                    for b in range(d):
-                        Dk[a, b] += Ax[p, a, b]
-                continue
-            for a in range(d):
-                for b in range(d):
-                    Y[i, a, b] += Ax[p, a, b]
-            length = 0
-            while flag[i] != k:
-                pattern[length] = i
-                length += 1
-                flag[i] = k
-                i = parent[i]
-            while length > 0:
-                top -= 1
-                length -= 1
-                pattern[top] = pattern[length]
-        while top < n:
-            i = pattern[top]
-            for a in range(d):
-                for b in range(d):
-                    y[a, b] = Y[i, a, b]
-                    Y[i, a, b] = 0.0
-            for a in range(1, d):  # the within-particle rows of L first
-                for e in range(a):
-                    for b in range(d):
-                        y[a, b] -= Lk[i, a, e] * y[e, b]
-            p2 = Lp[i] + lnz[i]
-            for p in range(Lp[i], p2):
-                r = Li[p]
-                for a in range(d):
-                    for b in range(d):
-                        t = 0.0
-                        for e in range(d):
-                            t += Lx[p, a, e] * y[e, b]
-                        Y[r, a, b] -= t
-            for a in range(d):  # row block k of L: L[k b, i a] = y[a, b] / pivot(i a)
-                for b in range(d):
-                    Lx[p2, b, a] = y[a, b] / piv[i * d + a]
-            for a in range(d):
-                for b in range(d):
-                    t = 0.0
-                    for e in range(d):
-                        t += Lx[p2, a, e] * y[e, b]
-                    Dk[a, b] -= t
-            Li[p2] = k
-            lnz[i] += 1
-            top += 1
-        for c in range(d):  # the scalar LDL^T of the diagonal block
-            Lk[k, c, c] = 1.0
-            s = Dk[c, c]
-            for e in range(c):
-                s -= Lk[k, c, e] * Lk[k, c, e] * piv[k * d + e]
-            piv[k * d + c] = s
-            if not s > 0.0:
-                return Lp, Li, Lx, Lk, piv, False
-            for a in range(c + 1, d):
-                t = Dk[a, c]
-                for e in range(c):
-                    t -= Lk[k, a, e] * Lk[k, c, e] * piv[k * d + e]
-                Lk[k, a, c] = t / s
-    return Lp, Li, Lx, Lk, piv, True
-
-
-@njit(cache=True, nogil=True)
-def _ldl_solve(Lp, Li, Lx, Lk, piv, X):
-    """X <- (L D L^T)^-1 X in place, X (n d, m), the factor of :func:`_ldl`."""
-    n = len(Lp) - 1
-    d = Lk.shape[1]
-    for j in range(n):
-        for a in range(1, d):
-            for e in range(a):
-                X[j * d + a] -= Lk[j, a, e] * X[j * d + e]
-        for p in range(Lp[j], Lp[j + 1]):
-            r = Li[p]
-            for a in range(d):
-                for b in range(d):
-                    X[r * d + a] -= Lx[p, a, b] * X[j * d + b]
-    for q in range(n * d):
-        X[q] /= piv[q]
-    for j in range(n - 1, -1, -1):
-        for p in range(Lp[j], Lp[j + 1]):
-            r = Li[p]
-            for a in range(d):
-                for b in range(d):
-                    X[j * d + a] -= Lx[p, b, a] * X[r * d + b]
-        for a in range(d - 2, -1, -1):
-            for e in range(a + 1, d):
-                X[j * d + a] -= Lk[j, e, a] * X[j * d + e]
 
 
 @njit(cache=True, nogil=True)

@@ -8,12 +8,6 @@ from coupler.errors import InputError
 from coupler.micro import ENGINES, make_engine
 from coupler.micro import registry as R
 from coupler.micro.native import NativeEngine
-from coupler.rve import example_rve_path, load_rve
-
-
-@pytest.fixture(scope="module")
-def rve():
-    return load_rve(example_rve_path())
 
 
 def test_every_registered_engine_loads_its_class_lazily():

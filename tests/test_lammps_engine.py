@@ -23,11 +23,6 @@ F_SHEARED = np.array([[0.97, 0.21], [-0.04, 0.99]])
 
 
 @pytest.fixture(scope="module")
-def rve():
-    return load_rve(example_rve_path())
-
-
-@pytest.fixture(scope="module")
 def engines(rve):
     with NativeEngine(rve) as native, LammpsEngine(rve) as lammps:
         yield native, lammps

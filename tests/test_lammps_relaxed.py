@@ -31,11 +31,6 @@ def rel(a, b):
 
 
 @pytest.fixture(scope="module")
-def rve():
-    return load_rve(example_rve_path())
-
-
-@pytest.fixture(scope="module")
 def lmp(rve):
     with LR.LammpsRelaxer(rve) as relaxer:
         yield relaxer
@@ -538,18 +533,23 @@ def test_a_committed_contact_outside_the_list_starts_cold_as_without_a_contact_s
     assert odd.state["fluctuation"].tobytes() == cold.state["fluctuation"].tobytes()
 
 
+def _battery_case(label):
+    """A case of the stability battery (coupler/micro/extremes.py) on the example RVE: the
+    case, its RVE and the RVE relaxed natively at F = I (the battery's start)."""
+    from coupler.micro.extremes import micro_cases
+
+    case = {c.label: c for c in micro_cases(load_rve(example_rve_path()), None)}[label]
+    start = R.evaluate(case.rve, np.eye(2), R.initial_state(case.rve), tangent=False)
+    return case, case.rve, start
+
+
 def test_a_compressed_chain_saddle_is_left_as_natively():
     """The touching lattice under shear 1.3 (the stability battery's row): at w = 0 every
     disc is a link of a compressed chain, so a rattler by its contact count, but it carries
     force.  The strict-minimum check holds out only force-free particles, as natively: LAMMPS
     leaves the saddle and reaches the native minimum (W to 1e-12, w to round-off).  Holding
     the rattlers instead, it stopped at w = 0 with W = 51 790 Pa against 24 035 Pa."""
-    from coupler.micro.extremes import micro_cases
-
-    cases = {c.label: c for c in micro_cases(load_rve(example_rve_path()), None)}
-    case = cases["lattice, exactly touching, shear 1.3"]
-    rve = case.rve
-    start = R.evaluate(rve, np.eye(2), R.initial_state(rve), tangent=False)
+    case, rve, start = _battery_case("lattice, exactly touching, shear 1.3")
     native = R.evaluate(rve, case.F, start.state, tangent=False)
     with LR.LammpsRelaxer(rve) as lmp:
         got = LR.evaluate(lmp, case.F, start.state, tangent=False)
@@ -572,12 +572,7 @@ def test_f_beyond_the_relaxed_contact_search_is_refused_by_both_engines_alike():
     be built (a limit of F alone), and the LAMMPS relaxed engine refuses the same F in the
     same line before it runs, where its own limits had taken it into a FIRE run that had not
     ended after 6 minutes."""
-    from coupler.micro.extremes import micro_cases
-
-    cases = {c.label: c for c in micro_cases(load_rve(example_rve_path()), None)}
-    case = cases["thin box diag(5e-4, 2) (thinner than the cutoff)"]
-    rve = case.rve
-    start = R.evaluate(rve, np.eye(2), R.initial_state(rve), tangent=False)
+    case, rve, start = _battery_case("thin box diag(5e-4, 2) (thinner than the cutoff)")
     with pytest.raises(InadmissibleState) as native:
         R.evaluate(rve, case.F, start.state, tangent=False)
     with LR.LammpsRelaxer(rve) as lmp, pytest.raises(InadmissibleState) as lammps:

@@ -12,15 +12,9 @@ from coupler.macro.material_point import (
     mixed_path,
 )
 from coupler.micro import make_engine
-from coupler.rve import example_rve_path, load_rve
 from coupler.tensors import cauchy_from_first_piola, cauchy_tangent
 
 STRAINS = np.linspace(0.0, 0.04, 5)
-
-
-@pytest.fixture(scope="module")
-def rve():
-    return load_rve(example_rve_path())
 
 
 @pytest.fixture(scope="module")

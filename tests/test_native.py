@@ -16,11 +16,6 @@ def rotation(theta):
 
 
 @pytest.fixture(scope="module")
-def rve():
-    return load_rve(example_rve_path())
-
-
-@pytest.fixture(scope="module")
 def engine(rve):
     return NativeEngine(rve)
 

@@ -27,11 +27,6 @@ def rel(a, b):
 
 
 @pytest.fixture(scope="module")
-def rve():
-    return load_rve(example_rve_path())
-
-
-@pytest.fixture(scope="module")
 def start(rve):
     """The example RVE relaxed at F = I from its file positions."""
     return R.evaluate(rve, np.eye(2), R.initial_state(rve))

@@ -11,18 +11,13 @@ from coupler.micro import relaxed as R
 from coupler.micro import relaxed_kernels as rk
 from coupler.micro import relaxed_ldl as ldl
 from coupler.micro import relaxed_newton as RN
-from coupler.rve import default_rve_path, example_rve_path, load_rve
+from coupler.rve import default_rve_path, load_rve
 
 SHEAR = np.array([[0.3, 1.0], [0.0, -0.2]])
 
 
 def rel(a, b):
     return np.max(np.abs(a - b)) / np.max(np.abs(b))
-
-
-@pytest.fixture(scope="module")
-def rve():
-    return load_rve(example_rve_path())
 
 
 @pytest.fixture(scope="module")

@@ -124,6 +124,18 @@ def forces_at(n, d, f_address, id_address):
 
 
 @njit(cache=True)
+def _pair(x, ids, radii, a, b, l):
+    """Branch ``l = x_b - x_a`` (written into ``l``), ``|l|`` and the overlap
+    ``r_a + r_b - |l|`` of the list entry (a, b) (local atom indices, ids 1-based)."""
+    s = 0.0
+    for r in range(len(l)):
+        l[r] = x[b, r] - x[a, r]
+        s += l[r] * l[r]
+    dd = np.sqrt(s)
+    return dd, radii[ids[a] - 1] + radii[ids[b] - 1] - dd
+
+
+@njit(cache=True)
 def _overlaps(ii, jj, ids, x, radii, d, eps_min):
     K = len(ii)
     p = np.empty(K, dtype=np.int64)
@@ -136,12 +148,7 @@ def _overlaps(ii, jj, ids, x, radii, d, eps_min):
     for k in range(K):
         a = ii[k]
         b = jj[k]
-        s = 0.0
-        for r in range(d):
-            l[r] = x[b, r] - x[a, r]
-            s += l[r] * l[r]
-        dd = np.sqrt(s)
-        e = radii[ids[a] - 1] + radii[ids[b] - 1] - dd
+        dd, e = _pair(x, ids, radii, a, b, l)
         if e < eps_min:
             continue
         p[count] = ids[a] - 1
@@ -392,12 +399,7 @@ def list_contacts(
     for k in range(K):
         a0 = ii[k]
         b0 = jj[k]
-        s = 0.0
-        for r in range(d):
-            l[r] = x[b0, r] - x[a0, r]
-            s += l[r] * l[r]
-        dd = np.sqrt(s)
-        e = radii[ids[a0] - 1] + radii[ids[b0] - 1] - dd
+        dd, e = _pair(x, ids, radii, a0, b0, l)
         if H_n == 0 and e < 0.0:
             continue
         a, b, sign = _entry(ids[a0] - 1, ids[b0] - 1, l, wp, Fp_inverse, H, H_inverse, X, S,
