@@ -333,6 +333,39 @@ def test_fire_kernel_matches_the_numpy_kernels(rve):
     assert rel(rve.kn * g, want) <= 1e-12
 
 
+def test_fire_kernels_written_out_for_2d_are_bitwise_the_general_loops(rve):
+    """The d = 2 FIRE kernels (relaxed_fire.py) against the general loops on the same
+    input: E, g, the step's powers and the update, the same bits; with rows placed within
+    ulps of touching on both sides (the sqrt the 2D kernel skips is on rows apart only)."""
+    from coupler.micro import relaxed_fire as RF
+
+    rng = np.random.default_rng(9)
+    w = 3e-6 * rng.standard_normal((rve.n_particles, 2))
+    F = np.eye(2) + 4e-3 * SHEAR
+    nb = R.build_neighbours(rve, F, w, 1e-4)
+    cases = [(nb.branch, nb.i, nb.j, nb.radius_sum, F, w)]
+    K = 4000  # rows at |l| = (r_i + r_j)(1 + k eps), k in -40..40
+    rsum = rng.uniform(1e-4, 3e-4, K)
+    ang = rng.uniform(0.0, 2 * np.pi, K)
+    dist = rsum * (1.0 + rng.integers(-40, 41, K) * np.finfo(float).eps)
+    branch = np.column_stack([dist * np.cos(ang), dist * np.sin(ang)])
+    i, j = np.arange(K) % 7, 7 + np.arange(K) % 11
+    cases.append((branch, i, j, rsum, np.eye(2), np.zeros((18, 2))))
+    for branch, i, j, rsum, F, w in cases:
+        g2, gn = np.empty_like(w), np.empty_like(w)
+        E2 = RF._energy_gradient2(branch, i, j, rsum, F, w, g2)
+        En = RF._energy_gradient_nd(branch, i, j, rsum, F, w, gn)
+        assert E2 == En and E2 > 0.0
+        assert np.array_equal(g2, gn)
+    v = rng.standard_normal(w.shape)
+    g = rng.standard_normal(w.shape)
+    assert RF._powers(g, v) == RF._powers_nd(g, v)
+    w_b = w + 1e-7 * rng.standard_normal(w.shape)
+    wa, va, wb, vb = w.copy(), v.copy(), w.copy(), v.copy()
+    assert RF._move(wa, va, g, w_b, 0.3) == RF._move_nd(wb, vb, g, w_b, 0.3)
+    assert np.array_equal(wa, wb) and np.array_equal(va, vb)
+
+
 def test_rearranging_increment_converges_through_fire_with_a_consistent_tangent(rve, start):
     F = np.eye(2) + 2e-2 * SHEAR  # Newton alone does not get there in 10 iterations
     res = R.evaluate(rve, F, start.state)

@@ -152,6 +152,37 @@ def test_contact_model_equals_the_numpy_formulas(rve, loaded):
     assert np.any(ch.overlap < 0.0)
 
 
+def test_contact_model_written_out_for_2d_is_bitwise_the_general_loop(rve, loaded):
+    """The d = 2 path of the compiled contact model (rows apart skipped without their
+    sqrt) against the general loops: every output, the same bits, for the true set and a
+    held one; and with rows within ulps of touching on both sides."""
+    nb, F, w = loaded
+    rng = np.random.default_rng(4)
+    K = 3000
+    rsum = rng.uniform(1e-4, 3e-4, K)
+    ang = rng.uniform(0.0, 2 * np.pi, K)
+    dist = rsum * (1.0 + rng.integers(-40, 41, K) * np.finfo(float).eps)
+    near = (
+        np.column_stack([dist * np.cos(ang), dist * np.sin(ang)]),
+        np.arange(K) % 7,
+        7 + np.arange(K) % 11,
+        np.zeros((K, 2), dtype=np.int64),
+        rsum,
+        np.eye(2),
+        np.zeros((18, 2)),
+    )
+    lists = [(nb.branch, nb.i, nb.j, nb.image, nb.radius_sum, F, w), near]
+    for branch, i, j, image, rs, F_, w_ in lists:
+        args = (branch, i.astype(np.int64), j.astype(np.int64), image, rs, F_, w_)
+        N = len(w_)
+        for rows, held in [(np.zeros(0, np.int64), False), (np.arange(0, len(i), 3), True)]:
+            two = rk._contact_model(*args, rows, held, rve.kn, N)
+            general = rk._contact_model_nd(*args, rows, held, rve.kn, N)
+            assert len(two[0]) > 0
+            for a, b in zip(two, general, strict=True):
+                assert np.array_equal(a, b)
+
+
 def test_stiffnesses_equal_the_numpy_formulas(rve, loaded):
     nb, F, w = loaded
     c = rk.touching(nb, F, w)

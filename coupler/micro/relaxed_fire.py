@@ -25,8 +25,18 @@ N_MIN, F_INC, F_DEC, ALPHA_START, F_ALPHA = 5, 1.1, 0.5, 0.1, 0.99
 def energy_gradient(branch, i, j, rsum, F, w, g):
     """E / kn and g / kn of every touching pair/image of a neighbour list (docs/theory.md (14)).
 
-    ``g`` (N, d) is overwritten.  Self-image contacts enter E only.
+    ``g`` (N, d) is overwritten.  Self-image contacts enter E only.  d = 2 runs
+    :func:`_energy_gradient2` (written out: numba does not unroll the loops over d,
+    and FIRE's steps took 1.8x as long), bitwise :func:`_energy_gradient_nd`.
     """
+    if F.shape[0] == 2:
+        return _energy_gradient2(branch, i, j, rsum, F, w, g)
+    return _energy_gradient_nd(branch, i, j, rsum, F, w, g)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _energy_gradient_nd(branch, i, j, rsum, F, w, g):
+    """:func:`energy_gradient` for any d (general loops)."""
     d = F.shape[0]
     g[:] = 0.0
     E = 0.0
@@ -53,6 +63,127 @@ def energy_gradient(branch, i, j, rsum, F, w, g):
     return E
 
 
+#: a row with |l|^2 above (r_i + r_j)^2 (1 + this) is apart for certain (the rounding of
+#: the square and of sqrt is a few ulps): its sqrt is skipped
+_APART = 1e-15
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _energy_gradient2(branch, i, j, rsum, F, w, g):
+    """:func:`energy_gradient` for d = 2, written out: the operations of
+    :func:`_energy_gradient_nd` in the same order (the same bits), and no sqrt on rows with
+    ``|l|^2 > (r_i + r_j)^2 (1 + _APART)`` (apart for certain: skipped there as well)."""
+    F00, F01, F10, F11 = F[0, 0], F[0, 1], F[1, 0], F[1, 1]
+    g[:] = 0.0
+    E = 0.0
+    for c in range(len(i)):
+        a, b = i[c], j[c]
+        b0, b1 = branch[c, 0], branch[c, 1]
+        l0 = w[b, 0] - w[a, 0]
+        l0 += F00 * b0
+        l0 += F01 * b1
+        l1 = w[b, 1] - w[a, 1]
+        l1 += F10 * b0
+        l1 += F11 * b1
+        s = l0 * l0
+        s += l1 * l1
+        r = rsum[c]
+        if s > r * r * (1.0 + _APART):
+            continue
+        dist = np.sqrt(s)
+        eps = r - dist
+        if eps < 0.0:
+            continue
+        E += 0.5 * eps * eps
+        if a == b:
+            continue
+        f0 = -eps * l0 / dist
+        f1 = -eps * l1 / dist
+        g[b, 0] += f0
+        g[a, 0] -= f0
+        g[b, 1] += f1
+        g[a, 1] -= f1
+    return E
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _powers(g, v):
+    """(max_p |g_p|^2, -g.v, v.v, g.g) of one FIRE step, each summed particle by particle
+    (d = 2 written out: the same operations in the same order)."""
+    N, d = g.shape
+    fmax, power, vv, ff = 0.0, 0.0, 0.0, 0.0
+    if d == 2:
+        for p in range(N):
+            g0, g1, v0, v1 = g[p, 0], g[p, 1], v[p, 0], v[p, 1]
+            s = 0.0
+            s += g0 * g0
+            s += g1 * g1
+            power -= g0 * v0
+            power -= g1 * v1
+            vv += v0 * v0
+            vv += v1 * v1
+            ff += s
+            fmax = max(fmax, s)
+        return fmax, power, vv, ff
+    return _powers_nd(g, v)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _powers_nd(g, v):
+    """:func:`_powers` for any d (general loops)."""
+    N, d = g.shape
+    fmax, power, vv, ff = 0.0, 0.0, 0.0, 0.0
+    for p in range(N):
+        s = 0.0
+        for a in range(d):
+            s += g[p, a] * g[p, a]
+            power -= g[p, a] * v[p, a]
+            vv += v[p, a] * v[p, a]
+        ff += s
+        fmax = max(fmax, s)
+    return fmax, power, vv, ff
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _move(w, v, g, w_b, dt):
+    """The FIRE update ``v -= dt g``, ``w += dt v`` in place; returns max_p |w_p - w_b,p|^2
+    (d = 2 written out: the same operations in the same order)."""
+    N, d = w.shape
+    far = 0.0
+    if d == 2:
+        for p in range(N):
+            v0 = v[p, 0] - dt * g[p, 0]
+            v1 = v[p, 1] - dt * g[p, 1]
+            v[p, 0], v[p, 1] = v0, v1
+            w0 = w[p, 0] + dt * v0
+            w1 = w[p, 1] + dt * v1
+            w[p, 0], w[p, 1] = w0, w1
+            e0 = w0 - w_b[p, 0]
+            e1 = w1 - w_b[p, 1]
+            s = 0.0
+            s += e0 * e0
+            s += e1 * e1
+            far = max(far, s)
+        return far
+    return _move_nd(w, v, g, w_b, dt)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _move_nd(w, v, g, w_b, dt):
+    """:func:`_move` for any d (general loops)."""
+    N, d = w.shape
+    far = 0.0
+    for p in range(N):
+        s = 0.0
+        for a in range(d):
+            v[p, a] -= dt * g[p, a]
+            w[p, a] += dt * v[p, a]
+            e = w[p, a] - w_b[p, a]
+            s += e * e
+        far = max(far, s)
+    return far
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _fire_run(branch, i, j, rsum, F, w, v, g, control, target, max_steps, w_b, slack):
     """FIRE steps on one neighbour list, compiled (the loop of :func:`fire`).
@@ -66,45 +197,28 @@ def _fire_run(branch, i, j, rsum, F, w, v, g, control, target, max_steps, w_b, s
     dt, alpha, n_pos = control[0], control[1], int(control[2])
     steps = 0
     status = 2
+    W, V, G = w.reshape(-1), v.reshape(-1), g.reshape(-1)
     while steps < max_steps:
         energy_gradient(branch, i, j, rsum, F, w, g)
-        fmax, power, vv, ff = 0.0, 0.0, 0.0, 0.0
-        for p in range(N):
-            s = 0.0
-            for a in range(d):
-                s += g[p, a] * g[p, a]
-                power -= g[p, a] * v[p, a]
-                vv += v[p, a] * v[p, a]
-            ff += s
-            fmax = max(fmax, s)
+        fmax, power, vv, ff = _powers(g, v)
         if np.sqrt(fmax) <= target:
             status = 0
             break
         if power > 0.0:
             scale = alpha * np.sqrt(vv) / np.sqrt(ff)
-            for p in range(N):
-                for a in range(d):
-                    v[p, a] = (1.0 - alpha) * v[p, a] - scale * g[p, a]
+            for q in range(N * d):
+                V[q] = (1.0 - alpha) * V[q] - scale * G[q]
             n_pos += 1
             if n_pos > N_MIN:
                 dt = min(dt * F_INC, DT_MAX)
                 alpha *= F_ALPHA
         else:
-            for p in range(N):
-                for a in range(d):
-                    w[p, a] -= 0.5 * dt * v[p, a]
-                    v[p, a] = 0.0
+            for q in range(N * d):
+                W[q] -= 0.5 * dt * V[q]
+                V[q] = 0.0
             dt *= F_DEC
             alpha, n_pos = ALPHA_START, 0
-        far = 0.0
-        for p in range(N):
-            s = 0.0
-            for a in range(d):
-                v[p, a] -= dt * g[p, a]
-                w[p, a] += dt * v[p, a]
-                e = w[p, a] - w_b[p, a]
-                s += e * e
-            far = max(far, s)
+        far = _move(w, v, g, w_b, dt)
         steps += 1
         if 2.0 * np.sqrt(far) >= slack:
             status = 1

@@ -110,10 +110,47 @@ def contact_model(kn: float, nb, F: np.ndarray, w: np.ndarray, n_particles: int,
     return Contacts(sel, i, j, image, L, l, dist, eps), E, g, res
 
 
+#: a list row with |l|^2 above (r_i + r_j)^2 (1 + this) is apart for certain (the
+#: rounding of the square and of sqrt is a few ulps): its sqrt is skipped
+APART = 1e-15
+
+
 @njit(cache=True, nogil=True)
 def _contact_model(branch, ci, cj, cimage, rsum, F, w, rows, held, kn, n_particles):
     """Compiled :func:`contact_model`: l = F L + w_j - w_i (13), |l|, eps, then E and g
-    summed in list order."""
+    summed in list order.  d = 2 written out (:func:`_branches2`, :func:`_forces2`: the
+    same operations in the same order, so the same bits; numba does not unroll the loops
+    over d)."""
+    d = F.shape[0]
+    m = len(rows) if held else len(ci)
+    sel = np.empty(m, dtype=np.int64)
+    l = np.empty((m, d))
+    dist = np.empty(m)
+    eps = np.empty(m)
+    if d == 2:
+        cnt = _branches2(branch, ci, cj, rsum, F, w, rows, held, sel, l, dist, eps)
+        g = np.zeros((n_particles, d))
+        E, res = _forces2(ci, cj, sel, l, dist, eps, cnt, kn, g) if n_particles > 0 else (0.0, 0.0)
+        sel = sel[:cnt].copy()
+        return (
+            sel,
+            ci[sel],
+            cj[sel],
+            cimage[sel],
+            branch[sel],
+            l[:cnt].copy(),
+            dist[:cnt].copy(),
+            eps[:cnt].copy(),
+            E,
+            g,
+            res,
+        )
+    return _contact_model_nd(branch, ci, cj, cimage, rsum, F, w, rows, held, kn, n_particles)
+
+
+@njit(cache=True, nogil=True)
+def _contact_model_nd(branch, ci, cj, cimage, rsum, F, w, rows, held, kn, n_particles):
+    """:func:`_contact_model` for any d (general loops)."""
     d = F.shape[0]
     m = len(rows) if held else len(ci)
     sel = np.empty(m, dtype=np.int64)
@@ -174,6 +211,67 @@ def _contact_model(branch, ci, cj, cimage, rsum, F, w, rows, held, kn, n_particl
         g,
         res,
     )
+
+
+@njit(cache=True, nogil=True)
+def _branches2(branch, ci, cj, rsum, F, w, rows, held, sel, l, dist, eps):
+    """The row loop of :func:`_contact_model` for d = 2; returns the count selected.  A row
+    apart for certain (``APART``) is not selected without its sqrt."""
+    F00, F01, F10, F11 = F[0, 0], F[0, 1], F[1, 0], F[1, 1]
+    m = len(rows) if held else len(ci)
+    cnt = 0
+    for t in range(m):
+        r = rows[t] if held else t
+        a, b = ci[r], cj[r]
+        b0, b1 = branch[r, 0], branch[r, 1]
+        v0 = w[b, 0] - w[a, 0]
+        v0 += F00 * b0
+        v0 += F01 * b1
+        v1 = w[b, 1] - w[a, 1]
+        v1 += F10 * b0
+        v1 += F11 * b1
+        s = 0.0
+        s += v0 * v0
+        s += v1 * v1
+        rs = rsum[r]
+        if not held and s > rs * rs * (1.0 + APART):
+            continue
+        dd = np.sqrt(s)
+        e = rs - dd
+        if held or e >= 0.0:
+            sel[cnt] = r
+            l[cnt, 0] = v0
+            l[cnt, 1] = v1
+            dist[cnt] = dd
+            eps[cnt] = e
+            cnt += 1
+    return cnt
+
+
+@njit(cache=True, nogil=True)
+def _forces2(ci, cj, sel, l, dist, eps, cnt, kn, g):
+    """E and g (into ``g``, zeros) of the first ``cnt`` contacts, and max_p |g_p|, for d = 2
+    (the sums of :func:`_contact_model` in the same order)."""
+    E = 0.0
+    for c in range(cnt):
+        E += eps[c] * eps[c]
+        a, b = ci[sel[c]], cj[sel[c]]
+        if a != b:
+            q = -kn * eps[c] / dist[c]
+            f0 = q * l[c, 0]
+            f1 = q * l[c, 1]
+            g[b, 0] += f0
+            g[a, 0] -= f0
+            g[b, 1] += f1
+            g[a, 1] -= f1
+    E *= 0.5 * kn
+    res = 0.0
+    for p in range(g.shape[0]):
+        s = 0.0
+        s += g[p, 0] * g[p, 0]
+        s += g[p, 1] * g[p, 1]
+        res = max(res, np.sqrt(s))
+    return E, res
 
 
 def energy(kn: float, c: Contacts) -> float:
