@@ -183,6 +183,30 @@ def test_contact_model_written_out_for_2d_is_bitwise_the_general_loop(rve, loade
                 assert np.array_equal(a, b)
 
 
+def test_stiffness_and_assembly_written_out_for_2d_are_bitwise_the_general_loops(rve, loaded):
+    """k_c and the block sums of K_ww: the d = 2 paths against the general loops on the
+    same contacts, the same bits."""
+    nb, F, w = loaded
+    c = rk.touching(nb, F, w)
+    args = (rve.kn, c.current_branch, c.distance, c.overlap)
+    k = rk._contact_stiffness(*args)
+    assert np.array_equal(k, rk._contact_stiffness_nd(*args))
+    held = np.zeros(rve.n_particles, dtype=bool)
+    held[[0, 5]] = True
+    pos = np.random.default_rng(2).permutation(rve.n_particles).astype(np.int64)
+    i, j = c.i.astype(np.int64), c.j.astype(np.int64)
+    Ap, Ai, Ax = ldl._assemble_blocks(k, i, j, held, pos, rve.kn, 0.0)
+    bi = np.where(held[i] | (i == j), -1, pos[i])
+    bj = np.where(held[j] | (i == j), -1, pos[j])
+    X2, Xn = np.zeros(Ax.size), np.zeros(Ax.size)
+    ldl._sum_blocks2(X2, k.reshape(-1), bi, bj, Ap, Ai)
+    ldl._sum_blocks_nd(Xn, k.reshape(-1), bi, bj, Ap, Ai, 4)
+    assert np.array_equal(X2, Xn) and np.any(X2 != 0.0)
+    full = X2.reshape(Ax.shape).copy()  # + kn I on the held particles' blocks (mu = 0)
+    full[Ap[pos[held] + 1] - 1] += rve.kn * np.eye(2)
+    assert np.array_equal(full, Ax)
+
+
 def test_stiffnesses_equal_the_numpy_formulas(rve, loaded):
     nb, F, w = loaded
     c = rk.touching(nb, F, w)

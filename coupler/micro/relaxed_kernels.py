@@ -310,6 +310,25 @@ def contact_stiffness(kn: float, c: Contacts) -> np.ndarray:
 def _contact_stiffness(kn, l, dist, eps):
     C, d = l.shape
     k = np.empty((C, d, d))
+    if d == 2:  # written out: the same operations in the same order
+        for c in range(C):
+            q = 1.0 / dist[c]
+            a_ = (eps[c] + dist[c]) * q * q * q
+            b_ = eps[c] * q
+            l0, l1 = l[c, 0], l[c, 1]
+            k[c, 0, 0] = kn * (a_ * l0 * l0 - b_)
+            k[c, 0, 1] = kn * (a_ * l0 * l1)
+            k[c, 1, 0] = kn * (a_ * l1 * l0)
+            k[c, 1, 1] = kn * (a_ * l1 * l1 - b_)
+        return k
+    return _contact_stiffness_nd(kn, l, dist, eps)
+
+
+@njit(cache=True, nogil=True)
+def _contact_stiffness_nd(kn, l, dist, eps):
+    """:func:`_contact_stiffness` for any d (general loops)."""
+    C, d = l.shape
+    k = np.empty((C, d, d))
     for c in range(C):
         q = 1.0 / dist[c]
         a_ = (eps[c] + dist[c]) * q * q * q  # (r_i + r_j)/|l| times 1/|l|^2 for n n = l l/|l|^2

@@ -279,6 +279,27 @@ def _assemble_blocks(k, i, j, held, pos, kn, mu):
     Ax = np.zeros((Ap[n], d, d))
     X = Ax.reshape(-1)
     K = k.reshape(-1)
+    if d == 2:  # written out (numba does not unroll the loops over the entries)
+        _sum_blocks2(X, K, bi, bj, Ap, Ai)
+        for p in range(n):
+            v = kn if held[p] else mu
+            t = Ap[pos[p] + 1] - 1
+            Ax[t, 0, 0] += v
+            Ax[t, 1, 1] += v
+        return Ap, Ai[: Ap[n]], Ax
+    _sum_blocks_nd(X, K, bi, bj, Ap, Ai, dd)
+    for p in range(n):
+        v = kn if held[p] else mu
+        t = Ap[pos[p] + 1] - 1
+        for a in range(d):
+            Ax[t, a, a] += v
+    return Ap, Ai[: Ap[n]], Ax
+
+
+@njit(cache=True, nogil=True)
+def _sum_blocks_nd(X, K, bi, bj, Ap, Ai, dd):
+    """The contact loop of :func:`_assemble_blocks` for any d (dd = d^2 entries a block)."""
+    C = len(bi)
     for c in range(C):
         p, q = bi[c], bj[c]
         if p >= 0:  # the diagonal blocks are last in their columns
@@ -297,12 +318,37 @@ def _assemble_blocks(k, i, j, held, pos, kn, mu):
             t *= dd
             for e in range(dd):
                 X[t + e] -= K[c * dd + e]
-    for p in range(n):
-        v = kn if held[p] else mu
-        t = Ap[pos[p] + 1] - 1
-        for a in range(d):
-            Ax[t, a, a] += v
-    return Ap, Ai[: Ap[n]], Ax
+
+
+@njit(cache=True, nogil=True)
+def _sum_blocks2(X, K, bi, bj, Ap, Ai):
+    """The contact loop of :func:`_assemble_blocks` for d = 2 (the same sums in the same
+    order): +k_c on the diagonal blocks of both sides, -k_c on their coupling block."""
+    for c in range(len(bi)):
+        p, q = bi[c], bj[c]
+        k0, k1, k2, k3 = K[4 * c], K[4 * c + 1], K[4 * c + 2], K[4 * c + 3]
+        if p >= 0:
+            t = (Ap[p + 1] - 1) * 4
+            X[t] += k0
+            X[t + 1] += k1
+            X[t + 2] += k2
+            X[t + 3] += k3
+        if q >= 0:
+            t = (Ap[q + 1] - 1) * 4
+            X[t] += k0
+            X[t + 1] += k1
+            X[t + 2] += k2
+            X[t + 3] += k3
+        if p >= 0 and q >= 0:
+            r, col = min(p, q), max(p, q)
+            t = Ap[col]
+            while Ai[t] != r:
+                t += 1
+            t *= 4
+            X[t] -= k0
+            X[t + 1] -= k1
+            X[t + 2] -= k2
+            X[t + 3] -= k3
 
 
 @njit(cache=True, nogil=True)
