@@ -177,7 +177,7 @@ def test_contact_model_written_out_for_2d_is_bitwise_the_general_loop(rve, loade
         N = len(w_)
         for rows, held in [(np.zeros(0, np.int64), False), (np.arange(0, len(i), 3), True)]:
             two = rk._contact_model(*args, rows, held, rve.kn, N)
-            general = rk._contact_model_nd(*args, rows, held, rve.kn, N)
+            general = rk._contact_model(*args, rows, held, rve.kn, N, True)
             assert len(two[0]) > 0
             for a, b in zip(two, general, strict=True):
                 assert np.array_equal(a, b)

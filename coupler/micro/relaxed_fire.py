@@ -17,6 +17,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from coupler.micro.relaxed_kernels import APART, branch2
+
 DT_START, DT_MAX = 0.1, 0.5
 N_MIN, F_INC, F_DEC, ALPHA_START, F_ALPHA = 5, 1.1, 0.5, 0.1, 0.99
 
@@ -63,32 +65,19 @@ def _energy_gradient_nd(branch, i, j, rsum, F, w, g):
     return E
 
 
-#: a row with |l|^2 above (r_i + r_j)^2 (1 + this) is apart for certain (the rounding of
-#: the square and of sqrt is a few ulps): its sqrt is skipped
-_APART = 1e-15
-
-
 @njit(cache=True, nogil=True, error_model="numpy")
 def _energy_gradient2(branch, i, j, rsum, F, w, g):
     """:func:`energy_gradient` for d = 2, written out: the operations of
     :func:`_energy_gradient_nd` in the same order (the same bits), and no sqrt on rows with
-    ``|l|^2 > (r_i + r_j)^2 (1 + _APART)`` (apart for certain: skipped there as well)."""
+    ``|l|^2 > (r_i + r_j)^2 (1 + APART)`` (apart for certain: skipped there as well)."""
     F00, F01, F10, F11 = F[0, 0], F[0, 1], F[1, 0], F[1, 1]
     g[:] = 0.0
     E = 0.0
     for c in range(len(i)):
         a, b = i[c], j[c]
-        b0, b1 = branch[c, 0], branch[c, 1]
-        l0 = w[b, 0] - w[a, 0]
-        l0 += F00 * b0
-        l0 += F01 * b1
-        l1 = w[b, 1] - w[a, 1]
-        l1 += F10 * b0
-        l1 += F11 * b1
-        s = l0 * l0
-        s += l1 * l1
+        l0, l1, s = branch2(w, a, b, branch[c, 0], branch[c, 1], F00, F01, F10, F11)
         r = rsum[c]
-        if s > r * r * (1.0 + _APART):
+        if s > r * r * (1.0 + APART):
             continue
         dist = np.sqrt(s)
         eps = r - dist

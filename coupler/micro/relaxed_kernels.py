@@ -116,47 +116,50 @@ APART = 1e-15
 
 
 @njit(cache=True, nogil=True)
-def _contact_model(branch, ci, cj, cimage, rsum, F, w, rows, held, kn, n_particles):
+def _contact_model(branch, ci, cj, cimage, rsum, F, w, rows, held, kn, n_particles, general=False):
     """Compiled :func:`contact_model`: l = F L + w_j - w_i (13), |l|, eps, then E and g
     summed in list order.  d = 2 written out (:func:`_branches2`, :func:`_forces2`: the
     same operations in the same order, so the same bits; numba does not unroll the loops
-    over d)."""
+    over d); ``general``: the general loops for every d (the reference of the tests)."""
     d = F.shape[0]
     m = len(rows) if held else len(ci)
     sel = np.empty(m, dtype=np.int64)
     l = np.empty((m, d))
     dist = np.empty(m)
     eps = np.empty(m)
-    if d == 2:
+    two = d == 2 and not general
+    if two:
         cnt = _branches2(branch, ci, cj, rsum, F, w, rows, held, sel, l, dist, eps)
-        g = np.zeros((n_particles, d))
-        E, res = _forces2(ci, cj, sel, l, dist, eps, cnt, kn, g) if n_particles > 0 else (0.0, 0.0)
-        sel = sel[:cnt].copy()
-        return (
-            sel,
-            ci[sel],
-            cj[sel],
-            cimage[sel],
-            branch[sel],
-            l[:cnt].copy(),
-            dist[:cnt].copy(),
-            eps[:cnt].copy(),
-            E,
-            g,
-            res,
-        )
-    return _contact_model_nd(branch, ci, cj, cimage, rsum, F, w, rows, held, kn, n_particles)
+    else:
+        cnt = _branches_nd(branch, ci, cj, rsum, F, w, rows, held, sel, l, dist, eps)
+    g = np.zeros((n_particles, d))
+    E = res = 0.0
+    if n_particles > 0:
+        if two:
+            E, res = _forces2(ci, cj, sel, l, dist, eps, cnt, kn, g)
+        else:
+            E, res = _forces_nd(ci, cj, sel, l, dist, eps, cnt, kn, g)
+    sel = sel[:cnt].copy()
+    return (
+        sel,
+        ci[sel],
+        cj[sel],
+        cimage[sel],
+        branch[sel],
+        l[:cnt].copy(),
+        dist[:cnt].copy(),
+        eps[:cnt].copy(),
+        E,
+        g,
+        res,
+    )
 
 
 @njit(cache=True, nogil=True)
-def _contact_model_nd(branch, ci, cj, cimage, rsum, F, w, rows, held, kn, n_particles):
-    """:func:`_contact_model` for any d (general loops)."""
+def _branches_nd(branch, ci, cj, rsum, F, w, rows, held, sel, l, dist, eps):
+    """The row loop of :func:`_contact_model` for any d; returns the count selected."""
     d = F.shape[0]
     m = len(rows) if held else len(ci)
-    sel = np.empty(m, dtype=np.int64)
-    l = np.empty((m, d))
-    dist = np.empty(m)
-    eps = np.empty(m)
     lc = np.empty(d)
     cnt = 0
     for t in range(m):
@@ -178,39 +181,47 @@ def _contact_model_nd(branch, ci, cj, cimage, rsum, F, w, rows, held, kn, n_part
             dist[cnt] = dd
             eps[cnt] = e
             cnt += 1
-    g = np.zeros((n_particles, d))
+    return cnt
+
+
+@njit(cache=True, nogil=True)
+def _forces_nd(ci, cj, sel, l, dist, eps, cnt, kn, g):
+    """E, g (into ``g``, zeros) and max_p |g_p| of the first ``cnt`` contacts, any d."""
+    d = l.shape[1]
     E = 0.0
-    res = 0.0
-    if n_particles > 0:
-        for c in range(cnt):
-            E += eps[c] * eps[c]
-            a, b = ci[sel[c]], cj[sel[c]]
-            if a != b:
-                q = -kn * eps[c] / dist[c]
-                for x in range(d):
-                    f = q * l[c, x]
-                    g[b, x] += f
-                    g[a, x] -= f
-        E *= 0.5 * kn
-        for p in range(n_particles):
-            s = 0.0
+    for c in range(cnt):
+        E += eps[c] * eps[c]
+        a, b = ci[sel[c]], cj[sel[c]]
+        if a != b:
+            q = -kn * eps[c] / dist[c]
             for x in range(d):
-                s += g[p, x] * g[p, x]
-            res = max(res, np.sqrt(s))
-    sel = sel[:cnt].copy()
-    return (
-        sel,
-        ci[sel],
-        cj[sel],
-        cimage[sel],
-        branch[sel],
-        l[:cnt].copy(),
-        dist[:cnt].copy(),
-        eps[:cnt].copy(),
-        E,
-        g,
-        res,
-    )
+                f = q * l[c, x]
+                g[b, x] += f
+                g[a, x] -= f
+    E *= 0.5 * kn
+    res = 0.0
+    for p in range(g.shape[0]):
+        s = 0.0
+        for x in range(d):
+            s += g[p, x] * g[p, x]
+        res = max(res, np.sqrt(s))
+    return E, res
+
+
+@njit(cache=True, nogil=True, inline="always")
+def branch2(w, a, b, b0, b1, F00, F01, F10, F11):
+    """``(l0, l1, |l|^2)`` of l = w_b - w_a + F L (13) for d = 2, in the operations and order
+    of the general loops (``_branches_nd``): the same bits."""
+    l0 = w[b, 0] - w[a, 0]
+    l0 += F00 * b0
+    l0 += F01 * b1
+    l1 = w[b, 1] - w[a, 1]
+    l1 += F10 * b0
+    l1 += F11 * b1
+    s = 0.0
+    s += l0 * l0
+    s += l1 * l1
+    return l0, l1, s
 
 
 @njit(cache=True, nogil=True)
@@ -223,16 +234,7 @@ def _branches2(branch, ci, cj, rsum, F, w, rows, held, sel, l, dist, eps):
     for t in range(m):
         r = rows[t] if held else t
         a, b = ci[r], cj[r]
-        b0, b1 = branch[r, 0], branch[r, 1]
-        v0 = w[b, 0] - w[a, 0]
-        v0 += F00 * b0
-        v0 += F01 * b1
-        v1 = w[b, 1] - w[a, 1]
-        v1 += F10 * b0
-        v1 += F11 * b1
-        s = 0.0
-        s += v0 * v0
-        s += v1 * v1
+        v0, v1, s = branch2(w, a, b, branch[r, 0], branch[r, 1], F00, F01, F10, F11)
         rs = rsum[r]
         if not held and s > rs * rs * (1.0 + APART):
             continue

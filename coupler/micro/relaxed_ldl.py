@@ -320,6 +320,15 @@ def _sum_blocks_nd(X, K, bi, bj, Ap, Ai, dd):
                 X[t + e] -= K[c * dd + e]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _add4(X, t, k0, k1, k2, k3):
+    """X[t:t+4] += (k0, k1, k2, k3)."""
+    X[t] += k0
+    X[t + 1] += k1
+    X[t + 2] += k2
+    X[t + 3] += k3
+
+
 @njit(cache=True, nogil=True)
 def _sum_blocks2(X, K, bi, bj, Ap, Ai):
     """The contact loop of :func:`_assemble_blocks` for d = 2 (the same sums in the same
@@ -328,27 +337,15 @@ def _sum_blocks2(X, K, bi, bj, Ap, Ai):
         p, q = bi[c], bj[c]
         k0, k1, k2, k3 = K[4 * c], K[4 * c + 1], K[4 * c + 2], K[4 * c + 3]
         if p >= 0:
-            t = (Ap[p + 1] - 1) * 4
-            X[t] += k0
-            X[t + 1] += k1
-            X[t + 2] += k2
-            X[t + 3] += k3
+            _add4(X, (Ap[p + 1] - 1) * 4, k0, k1, k2, k3)
         if q >= 0:
-            t = (Ap[q + 1] - 1) * 4
-            X[t] += k0
-            X[t + 1] += k1
-            X[t + 2] += k2
-            X[t + 3] += k3
+            _add4(X, (Ap[q + 1] - 1) * 4, k0, k1, k2, k3)
         if p >= 0 and q >= 0:
             r, col = min(p, q), max(p, q)
             t = Ap[col]
             while Ai[t] != r:
                 t += 1
-            t *= 4
-            X[t] -= k0
-            X[t + 1] -= k1
-            X[t + 2] -= k2
-            X[t + 3] -= k3
+            _add4(X, 4 * t, -k0, -k1, -k2, -k3)
 
 
 @njit(cache=True, nogil=True)
