@@ -1,7 +1,7 @@
 """Relaxed RVE: cost of one relaxation (with the tangent) per Gauss point; JSON lines.
 
     python benchmarks/bench_relaxed.py [--engine native|lammps] [--rve default | --particles N]
-                                       [--increments 1e-4,1e-3,1e-2] [--directions 4]
+                                       [--increments 1e-4,1e-3,1e-2] [--directions 16]
                                        [--repeats 3]
 
 Protocol (``workflows/benchsuite/relaxed.py``): the engine relaxes the RVE at F = I,
@@ -33,7 +33,7 @@ def main(argv=None) -> int:
     which.add_argument("--rve", default="default")
     which.add_argument("--particles", type=int, default=None)
     p.add_argument("--increments", default="1e-4,1e-3,1e-2")
-    p.add_argument("--directions", type=int, default=4)
+    p.add_argument("--directions", type=int, default=16)
     p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args(argv)
     if args.particles is not None:

@@ -72,8 +72,9 @@ ANCHORS = [
         "iteration",
         "ms_per_gp": [40.0, 76.0],
         "note": "recorded from its publications, not measured here; it converges linearly "
-        "(relative tolerance 1e-2); this tool's RVEs are affine (Taylor) until the relaxed "
-        "RVE exists, so the comparison bounds cost, not like for like",
+        "(relative tolerance 1e-2) with the sum of contact stiffnesses as its tangent; the "
+        "relaxed rows here relax to 1e-12 of the force scale and include the condensed "
+        "consistent tangent A_rel",
     }
 ]
 
@@ -96,7 +97,9 @@ FULL = {
     "order_gp": 200,
     "trials": 3,
     "relaxed_sizes": (70, 350, 700),
-    "relaxed_directions": 4,
+    # 16: over 4 directions the default RVE's 1e-4 increment looked more elastic than it is
+    # (5 of 16 go through FIRE natively, 7 in LAMMPS; docs/relaxed.md "Measured")
+    "relaxed_directions": 16,
     "relaxed_trials": 2,
 }
 
