@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from compare import rel
 
 from coupler.errors import InadmissibleState
 from coupler.micro import lammps_relaxed as LR
@@ -24,10 +25,6 @@ SHEAR = np.array([[0.3, 1.0], [0.0, -0.2]])
 def rotation(theta):
     c, s = np.cos(theta), np.sin(theta)
     return np.array([[c, -s], [s, c]])
-
-
-def rel(a, b):
-    return np.max(np.abs(a - b)) / np.max(np.abs(b))
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,7 @@ forms."""
 import numpy as np
 import pytest
 from brute_force import brute_force_response
+from compare import rel
 
 from coupler.micro.native import NativeEngine
 from coupler.rve import RVE, example_rve_path, load_rve
@@ -28,10 +29,6 @@ def random_F(rng, m, J_min=0.6):
         if J_min <= np.linalg.det(F) <= 1.05:
             out.append(F)
     return np.array(out)
-
-
-def rel(a, b):
-    return np.max(np.abs(a - b)) / np.max(np.abs(b))
 
 
 def test_matches_brute_force_on_random_F_to_round_off(rve, engine):

@@ -3,6 +3,7 @@ objectivity, purity, convergence at contact onset."""
 
 import numpy as np
 import pytest
+from compare import rel
 
 from coupler.errors import InadmissibleState
 from coupler.micro import relaxed as R
@@ -20,10 +21,6 @@ SHEAR = np.array([[0.3, 1.0], [0.0, -0.2]])
 def rotation(theta):
     c, s = np.cos(theta), np.sin(theta)
     return np.array([[c, -s], [s, c]])
-
-
-def rel(a, b):
-    return np.max(np.abs(a - b)) / np.max(np.abs(b))
 
 
 @pytest.fixture(scope="module")

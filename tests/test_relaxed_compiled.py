@@ -5,6 +5,7 @@ line search (a creeping Newton path at contact onset that ended in the iteration
 
 import numpy as np
 import pytest
+from compare import rel
 
 from coupler.errors import InadmissibleState
 from coupler.micro import relaxed as R
@@ -14,10 +15,6 @@ from coupler.micro import relaxed_newton as RN
 from coupler.rve import default_rve_path, load_rve
 
 SHEAR = np.array([[0.3, 1.0], [0.0, -0.2]])
-
-
-def rel(a, b):
-    return np.max(np.abs(a - b)) / np.max(np.abs(b))
 
 
 @pytest.fixture(scope="module")
