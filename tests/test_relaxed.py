@@ -3,7 +3,7 @@ objectivity, purity, convergence at contact onset."""
 
 import numpy as np
 import pytest
-from compare import rel
+from compare import near_touching_offsets, rel
 
 from coupler.errors import InadmissibleState
 from coupler.micro import relaxed as R
@@ -344,7 +344,7 @@ def test_fire_kernels_written_out_for_2d_are_bitwise_the_general_loops(rve):
     K = 4000  # rows at |l| = (r_i + r_j)(1 + k eps), k in -40..40
     rsum = rng.uniform(1e-4, 3e-4, K)
     ang = rng.uniform(0.0, 2 * np.pi, K)
-    dist = rsum * (1.0 + rng.integers(-40, 41, K) * np.finfo(float).eps)
+    dist = rsum * (1.0 + near_touching_offsets(rng, K))
     branch = np.column_stack([dist * np.cos(ang), dist * np.sin(ang)])
     i, j = np.arange(K) % 7, 7 + np.arange(K) % 11
     cases.append((branch, i, j, rsum, np.eye(2), np.zeros((18, 2))))

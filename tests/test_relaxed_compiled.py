@@ -5,7 +5,7 @@ line search (a creeping Newton path at contact onset that ended in the iteration
 
 import numpy as np
 import pytest
-from compare import rel
+from compare import near_touching_offsets, rel
 
 from coupler.errors import InadmissibleState
 from coupler.micro import relaxed as R
@@ -158,7 +158,7 @@ def test_contact_model_written_out_for_2d_is_bitwise_the_general_loop(rve, loade
     K = 3000
     rsum = rng.uniform(1e-4, 3e-4, K)
     ang = rng.uniform(0.0, 2 * np.pi, K)
-    dist = rsum * (1.0 + rng.integers(-40, 41, K) * np.finfo(float).eps)
+    dist = rsum * (1.0 + near_touching_offsets(rng, K))
     near = (
         np.column_stack([dist * np.cos(ang), dist * np.sin(ang)]),
         np.arange(K) % 7,

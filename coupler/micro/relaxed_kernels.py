@@ -110,9 +110,11 @@ def contact_model(kn: float, nb, F: np.ndarray, w: np.ndarray, n_particles: int,
     return Contacts(sel, i, j, image, L, l, dist, eps), E, g, res
 
 
-#: a list row with |l|^2 above (r_i + r_j)^2 (1 + this) is apart for certain (the
-#: rounding of the square and of sqrt is a few ulps): its sqrt is skipped
-APART = 1e-15
+#: a list row with |l|^2 above (r_i + r_j)^2 (1 + this) is apart for certain, and its sqrt
+#: is skipped: the computed threshold is at least (r_i + r_j)^2 (1 + 1e-14 - 3 ulps), so
+#: the rounded |l| exceeds r_i + r_j by about 20 ulps, and eps < 0 there as in the general
+#: loops (a margin of 1e-15, tried first, left about one ulp)
+APART = 1e-14
 
 
 @njit(cache=True, nogil=True)
