@@ -138,6 +138,8 @@ class LammpsEngine:
     name = "lammps"
     #: neighbour-list skin as a fraction of the largest radius sum (subclasses may widen it)
     skin_fraction = SKIN_FRACTION
+    #: the pair style (rve_setup.lmp) whose neighbour list the engine reads
+    pair_list = "granular"
 
     def __init__(
         self,
@@ -313,7 +315,7 @@ class LammpsEngine:
         )
         run_command_list(lmp, self._run_commands)
         if self._list_index is None:
-            self._list_index = lmp.find_pair_neighlist("granular")
+            self._list_index = lmp.find_pair_neighlist(self.pair_list)
 
     def _restore_bins(self) -> None:
         """The RVE's own binning again, after an F with plain bins or nsq (``rve_own_bins.lmp``)."""

@@ -100,6 +100,8 @@ class LammpsRelaxer(LammpsEngine):
     """
 
     skin_fraction = RELAXED_SKIN_FRACTION
+    #: the pair style of rve_relaxed_setup.lmp, whose neighbour list is read
+    pair_list = "gran/hooke"
     #: LAMMPS runs (and box changes, FIRE) so far: a model read after run k has
     #: ``run == k``, and while ``runs`` is still k LAMMPS's arrays are those of that run
     runs = 0
@@ -109,6 +111,7 @@ class LammpsRelaxer(LammpsEngine):
         rve = self.rve
         t_unit = float(np.sqrt(1.0 / rve.kn))
         commands = load_template("rve_relaxed_setup").render_commands(
+            kn=float(rve.kn),
             dmax=FIRE_DMAX_RADII * float(rve.radii.min()),
             tmax=fire_params.DT_MAX / fire_params.DT_START,
             timestep=fire_params.DT_START * t_unit,
@@ -183,7 +186,7 @@ class LammpsRelaxer(LammpsEngine):
         run_command_list(self._lmp, self._run_commands)
         self.runs += 1
         if self._list_index is None:
-            self._list_index = self._lmp.find_pair_neighlist("granular")
+            self._list_index = self._lmp.find_pair_neighlist(self.pair_list)
         return self._read(fr, wp, held)
 
     def current(self, fr: _Frame, wp: np.ndarray) -> _Model:
