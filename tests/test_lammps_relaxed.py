@@ -417,6 +417,13 @@ def test_warm_start_runs_lammps_only_for_line_search_trials_and_follows_the_nati
         assert rel(b.tangent, a.tangent) <= 1e-6
 
 
+def _assert_same_model(x, y):
+    """Two models (true or held) with the same E, residual, g and contacts, bitwise."""
+    assert x.E == y.E and x.res == y.res and np.array_equal(x.g, y.g)
+    for name in ("i", "j", "image", "branch", "current_branch", "distance", "overlap"):
+        assert np.array_equal(getattr(x.c, name), getattr(y.c, name))
+
+
 def test_again_reads_bitwise_what_a_fresh_lammps_run_gives(rve, lmp, start):
     from coupler.micro.relaxed_newton import contact_keys
 
@@ -442,17 +449,13 @@ def test_again_reads_bitwise_what_a_fresh_lammps_run_gives(rve, lmp, start):
     assert len(h.c) == len(keys) and np.any(h.c.overlap < 0.0)
     assert np.array_equal(contact_keys(h.c), keys)
     for x, y in ((h, h2), (t, t2), (m, t2)):
-        assert x.E == y.E and x.res == y.res and np.array_equal(x.g, y.g)
-        for name in ("i", "j", "image", "branch", "current_branch", "distance", "overlap"):
-            assert np.array_equal(getattr(x.c, name), getattr(y.c, name))
+        _assert_same_model(x, y)
     assert np.array_equal(t.pressure, t2.pressure)
     for x, y in ((own[0], own[1]), (h, h)):
         assert x.E == y.E and x.res == y.res
         # the compiled held gradient: relaxed_kernels.gradient's sums, bitwise
         assert np.array_equal(x.g, rk.gradient(rve.kn, y.c, rve.n_particles))
-        assert np.array_equal(x.g, y.g)
-        for name in ("i", "j", "image", "branch", "current_branch", "distance", "overlap"):
-            assert np.array_equal(getattr(x.c, name), getattr(y.c, name))
+        _assert_same_model(x, y)
 
 
 def test_compiled_contact_read_equals_the_general_path(rve, lmp, start, monkeypatch):
@@ -477,9 +480,7 @@ def test_compiled_contact_read_equals_the_general_path(rve, lmp, start, monkeypa
     finally:
         lmp.leave(fr)
     for x, y in zip(fast, slow, strict=True):
-        assert x.E == y.E and np.array_equal(x.g, y.g)
-        for name in ("i", "j", "image", "branch", "current_branch", "distance", "overlap"):
-            assert np.array_equal(getattr(x.c, name), getattr(y.c, name))
+        _assert_same_model(x, y)
 
 
 @pytest.mark.slow

@@ -203,35 +203,11 @@ def canonical_entries(p, q, l, wp, Fp_inverse, H, H_inverse, X, S):
     lo = np.empty((K, d))
     u = np.empty(d)
     for k in range(K):
-        a, b = p[k], q[k]
-        for r in range(d):
-            v = 0.0
-            for c in range(d):
-                v += Fp_inverse[r, c] * (l[k, c] - (wp[b, c] - wp[a, c]))
-            u[r] = v
-        lead = 0
-        for r in range(d):
-            v = 0.0
-            for c in range(d):
-                v += H_inverse[r, c] * u[c]
-            n = np.int64(np.rint(v - (S[b, r] - S[a, r])))
-            image[k, r] = n
-            if lead == 0 and n != 0:
-                lead = 1 if n > 0 else -1
-        flip = lead < 0 or (lead == 0 and a > b)
-        s = -1.0 if flip else 1.0
-        if flip:
-            a, b = b, a
-            for r in range(d):
-                image[k, r] = -image[k, r]
-        i[k], j[k] = a, b
+        i[k], j[k], s = _entry(
+            p[k], q[k], l[k], wp, Fp_inverse, H, H_inverse, X, S, image[k], L[k], u
+        )
         for r in range(d):
             lo[k, r] = s * l[k, r]
-        for r in range(d):
-            v = X[b, r] - X[a, r]
-            for c in range(d):
-                v = v + image[k, c] * H[r, c]
-            L[k, r] = v
     return i, j, image, L, lo
 
 
@@ -306,8 +282,8 @@ def _code(i, j, image, n_particles):
 @njit(cache=True)
 def _entry(a, b, l, wp, Fp_inverse, H, H_inverse, X, S, image, L, u):
     """Canonical orientation, image and exact reference branch of one list entry p -> q
-    with branch ``l`` (``canonical_entries``, the same operations): fills ``image`` and
-    ``L`` (``u``: scratch), returns ``(i, j, sign of l)``."""
+    with branch ``l`` (for :func:`canonical_entries` and :func:`list_contacts`): fills
+    ``image`` and ``L`` (``u``: scratch), returns ``(i, j, sign of l)``."""
     d = len(l)
     for r in range(d):
         v = 0.0
