@@ -122,3 +122,15 @@ def test_kinematics_option_sets_each_scene_types_own_key(name):
         scene = scenes.load(kind, path, scene_overrides(args, kind))
         assert kind.kinematics_key == "solver.kinematics"
         assert scene["solver.kinematics"] == want
+
+
+@pytest.mark.parametrize("value", ["0.0", "-1e-3"])
+def test_footing_steps_that_add_no_load_converge(value, tmp_path, capsys):
+    """A zero (or tiny) footing force: the footing steps add no load and converge at the
+    residual floor (coupler/macro/newton.py) instead of failing with a limit load of 0."""
+    scene = tmp_path / "small.toml"
+    scene.write_text(SMALL)
+    assert main(["run", str(scene), "--set", f"footing.force={value}"]) == 0
+    out = capsys.readouterr().out
+    assert "step  2/2  load 1.000" in out
+    assert ("residual at round-off" in out) == (value != "0.0")

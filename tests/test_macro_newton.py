@@ -154,3 +154,30 @@ def test_macro_solver_never_imports_lammps():
         " for m in sys.modules))"
     )
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+@pytest.mark.parametrize(
+    "gravity, force, history",
+    [(G, 0.0, [[0.0]] * 2), (G, -1e-3, [2] * 2), (1e-300, FORCE, None)],
+)
+def test_a_step_that_adds_no_load_converges_at_the_residual_floor(gravity, force, history):
+    """e_k is relative to the step's first iteration, which is round-off when the step
+    adds no load: the residual floor (relative to the problem's force scale) ends such a
+    step at once (e_1 = 0) or after one correction, at the state it started from; a
+    weight of 1e-300 is a dead-load step that adds no load either."""
+    from macro_small import native_engine, small_mesh
+
+    from workflows.scenes.slope.problem import slope_system
+
+    system = slope_system(small_mesh(), native_engine(), rho=RHO, gravity=gravity, force=force)
+    results = run_small(system, footing_steps=2)
+    if history is None:  # the weight's step: nothing to do; the footing steps as usual
+        assert results[0].energy_norm == [0.0]
+        assert all(r.energy_norm[-1] <= 1e-20 for r in results[1:])
+        return
+    start = results[0].state.z
+    for res, want in zip(results[1:], history, strict=True):
+        assert res.cuts == 0
+        assert res.energy_norm == want if isinstance(want, list) else len(res.energy_norm) == want
+        assert np.abs(res.state.z - start).max() <= 1e-9 * np.abs(start).max()
+        assert np.linalg.norm(res.state.R) <= 1e-12 * system.force_scale(res.state)

@@ -162,14 +162,19 @@ def step_data(system: MacroSystem, index: int, res: IncrementResult, factor, wal
     )
 
 
-def progress_line(step: StepData, last: int, damped: int, describe=None) -> str:
-    """``step  k/n  load ...  it ...  e ...`` with the scene's own text after the cuts."""
+def progress_line(step: StepData, last: int, damped: int, describe=None, floor=None) -> str:
+    """``step  k/n  load ...  it ...  e ...`` with the scene's own text after the cuts.
+
+    A last e_k above ``floor`` (``NewtonSettings.floor``) is a step that converged at the
+    residual floor (it added almost no load, coupler/macro/newton.py): the line says so."""
     F = step.F.reshape(-1, 2, 2)
     xc = "-" if step.crosscheck_deviation is None else f"{step.crosscheck_deviation:.1e}"
     extra = "" if describe is None else f"{describe(step)}  "
+    e = step.energy_norm[-1]
+    at_floor = " (residual at round-off)" if floor is not None and e > floor else ""
     return (
         f"step {step.index:2d}/{last}  load {step.load_factor:5.3f}  "
-        f"it {len(step.energy_norm):2d}  e {step.energy_norm[-1]:.1e}  cuts {step.cuts}  "
+        f"it {len(step.energy_norm):2d}  e {e:.1e}{at_floor}  cuts {step.cuts}  "
         f"damped {damped}  {extra}"
         f"sigma_min {smallest_singular_value(F).min():.3f}  "
         f"open {int(np.sum(step.contacts == 0))}  xcheck {xc}  {step.wall_time:.1f} s"
@@ -260,7 +265,7 @@ def solve_steps(
             micro_step(system.engine, step, damped)
         step.wall_time = time.perf_counter() - t0
         run.steps.append(step)
-        progress(progress_line(step, last, damped, describe))
+        progress(progress_line(step, last, damped, describe, settings.newton.floor))
         if after_step is not None:
             after_step(state, step)
 

@@ -13,6 +13,16 @@ in R is absolute, so after a small cut increment e_k bottoms out higher.)  After
 correction is applied and the state re-evaluated once (its response
 starts the next load step, so each iteration costs one engine call).
 
+The residual floor: round-off in R is about 1e-15..1e-14 of the problem's force scale S
+(:meth:`~coupler.macro.system.MacroSystem.force_scale`: the internal or external nodal
+forces at the step's start), so e_k cannot fall below about (1e-14 S / |R_1|)^2.  A step
+that adds no load (or almost none: a zero footing force, a weight of 1e-300) starts at
+that round-off and e_k never falls.  Hence: a step whose first residual |R_1| is at most
+``residual_floor`` S (default 1e-12) has converged before any correction (its history is
+``[0.0]``, as for R_1 = 0); a step whose |R_1| is at most ``residual_floor`` S / sqrt(floor)
+(where e_k cannot reach ``floor``) has converged once |R_k| <= ``residual_floor`` S.  Any
+other step converges by e_k alone, as before.
+
 Line search: a full step is taken unless it makes det F <= 0 somewhere or
 the directional derivative ``|Δz · R(z + α Δz)|`` exceeds ``|Δz · R(z)|``;
 then α is halved (at most ``halvings`` times).  If Newton still fails, the
@@ -44,6 +54,7 @@ class NewtonSettings:
     halvings: int = 5
     max_cuts: int = 8
     divergence: float = 1e8
+    residual_floor: float = 1e-12
 
 
 @dataclass
@@ -110,6 +121,13 @@ def newton_solve(
     Raises ConvergenceError.
     """
     e1 = None
+    floor = settings.residual_floor * system.force_scale(state)  # [N/m], module docstring
+    residual = float(np.linalg.norm(state.R))
+    if residual <= floor:  # the step adds no load: in equilibrium to round-off already
+        history.append(0.0)
+        return state
+    # e_k cannot reach settings.floor: the residual floor decides
+    tiny = residual <= floor / np.sqrt(settings.floor)
     for k in range(settings.max_iterations):
         dz = _solve(system, state)
         g0 = float(dz @ state.R)
@@ -123,7 +141,8 @@ def newton_solve(
         if not e < settings.divergence:
             raise ConvergenceError(f"diverged (e = {e:.3g}); {system.worst_point(state)}")
         stalled = k > 0 and e <= settings.floor and e * settings.stall > history[-2]
-        if e <= settings.tolerance or stalled:
+        at_floor = tiny and k > 0 and np.linalg.norm(state.R) <= floor
+        if e <= settings.tolerance or stalled or at_floor:
             return system.evaluate(state.z + dz, state.load, tangent=tangent)
         state = _line_search(system, state, dz, g0, settings, alphas)
     raise ConvergenceError(

@@ -212,6 +212,17 @@ class MacroSystem:
             ext = ext + load.factor(ld.schedule) * ld.forces
         return ext
 
+    def force_scale(self, state: State) -> float:
+        """The size of the forces at ``state`` [N/m]: the larger of |f_int| and |f_ext| plus
+        the rigid bodies' dead forces (2-norms over the nodes).  Round-off in the residual
+        is relative to it (the residual floor of ``coupler.macro.newton``)."""
+        ext = self.external(state.load)
+        dead = sum(
+            abs(state.load.factor(ld.schedule)) * float(np.linalg.norm(ld.force))
+            for ld in self.body_loads
+        )
+        return float(max(np.linalg.norm(state.r_full + ext), np.linalg.norm(ext) + dead))
+
     def _moves_boundary(self, a: LoadState | None, b: LoadState) -> bool:
         a = LoadState() if a is None else a
         return any(a[name] != b[name] for name in self.kinematic_schedules)
