@@ -64,6 +64,13 @@ def test_engine_table_options_reach_the_engine(tmp_path, capsys):
         (["run", "biaxial", "--set", "solver.kinematics='plastic'"], "solver.kinematics"),
         (["run", "slope", "--set", "loading.footing_steps='a'"], "loading.footing_steps"),
         (["run", "biaxial", "--restart", "--out", "x"], "keeps no checkpoint"),
+        # an override is checked as the file's key is (one merge, workflows/scene_file.py)
+        (["run", "slope", "--set", "loading.footing_step=5"], "unknown key loading.footing_step"),
+        (["run", "footing", "--set", "loading.step=5"], "unknown key loading.step"),
+        (["run", "biaxial", "--set", "mesh.n=5"], "unknown key mesh.n"),
+        (["run", "slope", "--set", "nosection.key=1"], "unknown section [nosection]"),
+        (["run", "footing", "--set", "nosection.key=1"], "unknown section [nosection]"),
+        (["run", "biaxial", "--set", "nosection.key=1"], "unknown section [nosection]"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys, tmp_path, monkeypatch):
@@ -134,3 +141,20 @@ def test_footing_steps_that_add_no_load_converge(value, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "step  2/2  load 1.000" in out
     assert ("residual at round-off" in out) == (value != "0.0")
+
+
+@pytest.mark.parametrize("name", ["slope", "biaxial", "footing"])
+def test_an_override_is_refused_as_the_same_key_in_a_file(name, tmp_path):
+    """The same typo, in a scene file and as an override: the same one-line refusal."""
+    from coupler.errors import InputError
+    from workflows import scenes
+
+    kind = scenes.SCENES[name]
+    key = "loading.footing_step" if name == "slope" else "loading.step"
+    path = tmp_path / "typo.toml"
+    path.write_text(f'scene = "{name}"\n[loading]\n{key.split(".")[1]} = 5\n')
+    with pytest.raises(InputError, match=f"unknown key {key} ") as in_file:
+        scenes.load(kind, path)
+    with pytest.raises(InputError, match=f"override: unknown key {key} ") as in_override:
+        scenes.load(kind, None, {key: 5})
+    assert str(in_file.value).split(": ")[-1] == str(in_override.value).split(": ")[-1]

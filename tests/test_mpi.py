@@ -443,6 +443,15 @@ def test_two_rank_run_of_a_slope_file_equals_the_serial_slope_bitwise(scene, ser
     assert sa.pop("source") != sb.pop("source") and sa == sb
 
 
+@pytest.mark.mpi
+@pytest.mark.parametrize("name", ["slope", "footing"])
+def test_a_bad_override_under_mpi_is_one_line_and_exit_2(name, tmp_path):
+    cmd = [sys.executable, "-m", "workflows.cli", "run", name, "--set", "nosection.key=1"]
+    res = _run([_mpiexec(), "-n", "2", *cmd], timeout=120)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert "unknown section [nosection]" in res.stderr and "Traceback" not in res.stderr
+
+
 # -- commands that do not run under MPI ---------------------------------------------------
 
 

@@ -9,7 +9,9 @@ a tuple of allowed strings, or ``("number", "rve")``-style tuples mixing "number
 with allowed strings.  A schema key the defaults leave out is optional (checked
 only when given).  Unknown sections or keys and
 wrong kinds are one-line :class:`~coupler.errors.InputError` s naming the key,
-e.g. ``scene my.toml: loading.steps: must be an integer, got 'a'``.
+e.g. ``scene my.toml: loading.steps: must be an integer, got 'a'``; overrides
+(``twoscale run --set``) go through the same checks as the file's tables
+(:func:`merge_tables`): ``scene my.toml: override: unknown key loading.step ...``.
 """
 
 from __future__ import annotations
@@ -45,25 +47,44 @@ def read_scene_file(path, schema: dict, defaults: dict, overrides: dict | None =
     raw = {} if path is None else read_toml(Path(path), src)
     data = copy.deepcopy(defaults)
     raw.pop("scene", None)  # the name of the scene, read by the caller
-    for section, table in raw.items():
-        if section not in schema:
-            raise InputError(f"{src}: unknown section [{section}] (known: {', '.join(schema)})")
-        if not isinstance(table, dict):
-            raise InputError(f"{src}: {section} must be a table [{section}]")
-        for key, value in table.items():
-            if key not in schema[section]:
-                raise InputError(
-                    f"{src}: unknown key {section}.{key} (known: {', '.join(schema[section])})"
-                )
-            data[section][key] = value
-    for key, value in (overrides or {}).items():
-        section, name = key.split(".")
-        data[section][name] = value
+    merge_tables(data, raw, schema, src)
+    merge_tables(data, override_tables(overrides, src), schema, f"{src}: override")
     for section, keys in schema.items():
         for key, kind in keys.items():
             if key in data[section]:  # a key the defaults leave out is optional
                 check_kind(data[section][key], kind, f"{src}: {section}.{key}")
     return data
+
+
+def merge_tables(data: dict, raw: dict, schema: dict, where: str, open_sections=()) -> None:
+    """Put ``raw``'s tables (section -> key -> value: a scene file's, or the overrides of
+    :func:`override_tables`) into ``data``, the same checks for both: an unknown section,
+    a section that is not a table and a key ``schema`` does not know (outside
+    ``open_sections``, whose keys are checked elsewhere) are one-line InputErrors
+    starting with ``where``."""
+    for section, table in raw.items():
+        if section not in schema:
+            raise InputError(f"{where}: unknown section [{section}] (known: {', '.join(schema)})")
+        if not isinstance(table, dict):
+            raise InputError(f"{where}: {section} must be a table [{section}]")
+        for key, value in table.items():
+            if key not in schema[section] and section not in open_sections:
+                raise InputError(
+                    f"{where}: unknown key {section}.{key} (known: {', '.join(schema[section])})"
+                )
+            data.setdefault(section, {})[key] = value
+
+
+def override_tables(overrides: dict | None, src: str) -> dict:
+    """Dotted-key overrides as tables (``{"loading.steps": 4}`` -> ``{"loading": {"steps":
+    4}}``) for :func:`merge_tables`; a key that is not SECTION.KEY is a one-line InputError."""
+    tables: dict = {}
+    for key, value in (overrides or {}).items():
+        section, dot, name = str(key).partition(".")
+        if not (dot and section and name) or "." in name:
+            raise InputError(f"{src}: override {key!r}: give SECTION.KEY")
+        tables.setdefault(section, {})[name] = value
+    return tables
 
 
 def limit_load_tolerance(data: dict, src: str) -> float | None:

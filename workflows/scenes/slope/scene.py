@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +28,7 @@ from coupler.macro.newton import NewtonSettings
 from coupler.micro import ENGINES, registry
 from coupler.rve import load_rve, resolve_rve
 from workflows import state_steps
-from workflows.scene_file import limit_load_tolerance
+from workflows.scene_file import limit_load_tolerance, merge_tables, override_tables, read_toml
 from workflows.scenes.slope.mesh import SlopeDivisions, SlopeGeometry, check_geometry
 from workflows.scenes.slope.problem import slope_stages
 from workflows.settings import RunSettings
@@ -169,21 +168,10 @@ def load_scene(path: str | Path | None = None, overrides: dict | None = None) ->
     """
     path = Path(path) if path is not None else DEFAULT_SCENE
     src = f"scene {path}"
-    if path.is_dir():
-        raise InputError(f"{src}: is a folder, not a scene file")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{src}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{src}: unreadable ({exc.__class__.__name__})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{src}: not valid TOML ({exc})") from None
-    data = _merge(raw, src)
-    for key, value in (overrides or {}).items():
-        key = OLD_NAMES.get(key, key)
-        section, name = key.split(".")
-        data[section][name] = value
+    data = _merge(read_toml(path, src), src)
+    renamed = {OLD_NAMES.get(k, k): v for k, v in (overrides or {}).items()}
+    tables = override_tables(renamed, src)  # the file's checks (workflows/scene_file.py)
+    merge_tables(data, tables, SCHEMA, f"{src}: override", OPEN_SECTIONS)
     _check_types(data, src)
     return _build(data, src)
 
@@ -196,17 +184,7 @@ def _merge(raw: dict, src: str) -> dict:
         raise InputError(f"{src}: scene = {kind!r}, but this is the slope's file reader")
     for old, new in OLD_NAMES.items():  # engine.name, engine.kinematics: solver.*
         _rename(raw, old, new, src)
-    for section, table in raw.items():
-        if section not in SCHEMA:
-            raise InputError(f"{src}: unknown section [{section}] (known: {', '.join(SCHEMA)})")
-        if not isinstance(table, dict):
-            raise InputError(f"{src}: {section} must be a table [{section}]")
-        for key, value in table.items():
-            if key not in SCHEMA[section] and section not in OPEN_SECTIONS:
-                raise InputError(
-                    f"{src}: unknown key {section}.{key} (known: {', '.join(SCHEMA[section])})"
-                )
-            data[section][key] = value
+    merge_tables(data, raw, SCHEMA, src, OPEN_SECTIONS)
     return data
 
 
