@@ -5,6 +5,12 @@ into place (``os.replace``), so a reader never sees a half-written file, an
 interrupted run leaves the old file intact, and a failed write leaves no
 temporary file behind.
 
+HDF5 files are built in memory and written as one byte string (:func:`write_h5`,
+:func:`h5_image`): the HDF5 library never writes to disk itself, so a full disk (or a
+file-size limit) is one ``OSError`` naming the file at Python's write, never HDF5's
+failed flushes from object destructors, which h5py can only print and which ended in a
+segmentation fault (issue 27 item 3).
+
 A folder of outputs that must be one consistent run (the slope's ``--out``)
 is written with :func:`atomic_folder`: into a fresh staging folder beside it,
 swapped in for the old folder only when every file is written.  A process
@@ -16,6 +22,7 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import itertools
 import json
 import os
 import shutil
@@ -85,11 +92,48 @@ def atomic_write(path: str | os.PathLike, write) -> Path:
     return Path(path)
 
 
+def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; a failed write (a full disk) is an OSError
+    naming ``path``, and leaves ``path`` as it was and no temporary file."""
+    with atomic_path(path) as tmp:
+        try:
+            tmp.write_bytes(data)
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
+    return Path(path)
+
+
 def write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-    return Path(path)
+    return write_bytes(path, text.encode("utf-8"))
+
+
+_IN_MEMORY = itertools.count()
+
+
+def h5_image(fill, **kwargs) -> bytes:
+    """The bytes of the HDF5 file that ``fill(f)`` writes into an ``h5py.File`` ``f``
+    (``kwargs``: the File's options, e.g. ``track_order=True``).
+
+    The file lives in memory (HDF5's core driver without a backing store), so nothing
+    is written to disk here; the bytes equal those of the same file written on disk.
+    The file is closed (every object in it with it) before this returns or raises.
+    """
+    import h5py
+
+    name = f"twoscale-in-memory-{os.getpid()}-{next(_IN_MEMORY)}.h5"
+    f = h5py.File(name, "w", driver="core", backing_store=False, **kwargs)
+    try:
+        fill(f)
+        f.flush()
+        return f.id.get_file_image()
+    finally:
+        f.close()
+
+
+def write_h5(path: str | os.PathLike, fill, **kwargs) -> Path:
+    """Write the HDF5 file ``fill(f)`` makes (:func:`h5_image`) to ``path`` atomically."""
+    return write_bytes(path, h5_image(fill, **kwargs))
 
 
 def _json_default(v):
@@ -214,6 +258,13 @@ def atomic_folder(path: str | os.PathLike):
     try:
         yield stage
         _swap_in(stage, path)
+    except OSError as exc:  # a full disk: name the file as it would have been, not the stage
+        shutil.rmtree(stage, ignore_errors=True)
+        name = exc.filename
+        if name is not None and Path(name).is_relative_to(stage):
+            where = str(path / Path(name).relative_to(stage))
+            raise OSError(exc.errno, exc.strerror, where) from None
+        raise
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise

@@ -182,14 +182,16 @@ def save_rve(rve: RVE, path: str | os.PathLike) -> Path:
 
     Metadata values must be numbers, strings or numeric arrays.
     """
-    import h5py
 
-    from coupler.atomic import atomic_path
+    from coupler.atomic import write_h5
 
     path = Path(path)
+
     # track_order and fixed timestamps off: identical inputs give identical bytes
-    with atomic_path(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+    def fill(f):
         write_rve_group(f, rve)
+
+    write_h5(path, fill, track_order=True)
     return path
 
 

@@ -119,3 +119,54 @@ def test_ctrl_c_at_the_edges_of_a_write_leaves_no_temporary(tmp_path, monkeypatc
     monkeypatch.setattr(atomic.os, name, real)
     assert not list(tmp_path.glob(".x.json.*.tmp"))
     assert target.exists() == (at == "rename")  # a finished rename stands
+
+
+def test_an_hdf5_write_that_fails_is_one_oserror_naming_the_file_and_no_crash(tmp_path):
+    """A write past a file-size cap (EFBIG; ENOSPC takes the same path): HDF5 used to
+    print a traceback from every object's destructor and end in a segmentation fault;
+    the files are built in memory now, so Python's write fails, once, naming the file,
+    and the old file and no temporary file are left."""
+    import subprocess
+    import sys
+
+    from full_disk import file_size_limit
+
+    code = (
+        "import errno, sys, numpy as np\n"
+        "from coupler.atomic import write_h5\n"
+        "path = sys.argv[1]\n"
+        "def fill(f):\n"
+        "    for i in range(100):\n"
+        "        f.create_dataset(f'd{i}', data=np.arange(2000.0)).attrs['units'] = 'm'\n"
+        "try:\n"
+        "    write_h5(path, fill)\n"
+        "except OSError as exc:\n"
+        "    print(exc.errno == errno.EFBIG, exc.filename == path)\n"
+    )
+    target = write_text(tmp_path / "r.h5", "old\n")
+    res = subprocess.run(
+        [sys.executable, "-c", code, str(target)],
+        capture_output=True,
+        text=True,
+        preexec_fn=file_size_limit(100_000),
+    )
+    assert res.returncode == 0 and res.stdout.split() == ["True", "True"], res.stderr[-2000:]
+    assert res.stderr == ""
+    assert target.read_text() == "old\n" and [p.name for p in tmp_path.iterdir()] == ["r.h5"]
+
+
+def test_an_hdf5_file_built_in_memory_has_the_bytes_of_one_written_on_disk(tmp_path):
+    import h5py
+
+    from coupler.atomic import write_h5
+
+    def fill(f):
+        f.attrs["kind"] = "test"
+        g = f.create_group("steps", track_order=True)
+        for i in range(12):
+            g.create_dataset(f"{i:03d}", data=np.arange(1000.0) * i).attrs["units"] = "m"
+
+    with h5py.File(tmp_path / "disk.h5", "w", track_order=True) as f:
+        fill(f)
+    write_h5(tmp_path / "memory.h5", fill, track_order=True)
+    assert (tmp_path / "memory.h5").read_bytes() == (tmp_path / "disk.h5").read_bytes()

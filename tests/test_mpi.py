@@ -331,6 +331,29 @@ def test_a_checkpoint_that_cannot_be_written_stops_the_run_in_one_line(scene, tm
     assert not (out / "results.h5").exists()
 
 
+@pytest.mark.mpi
+@pytest.mark.parametrize("size, stopped_at", [("100k", ".out.checkpoint.h5"), ("300k", "slope.h5")])
+def test_a_full_disk_on_two_ranks_is_one_line_and_exit_2(scene, tmp_path, size, stopped_at):
+    """As serially (tests/test_run_folder.py): a checkpoint or an output rank 0 cannot
+    write (a tmpfs of ``size`` at the folder of --out, in a mount namespace of its own)
+    is one line and exit 2 on every rank; it used to be h5py tracebacks and a
+    segmentation fault.  (A file-size cap would also cap MPI's shared memory.)"""
+    from full_disk import can_mount_tmpfs, on_small_tmpfs
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if not can_mount_tmpfs(disk):
+        pytest.skip("no mount namespace for a tmpfs here (unshare --mount --map-root-user)")
+    cmd = _slope(scene, disk / "out", ranks=2)
+    res = _run(on_small_tmpfs(cmd, disk, size, disk / ".out.checkpoint.h5"), timeout=300)
+    lines = res.stdout.splitlines()
+    assert "rc 2" in lines, (res.stdout[-2000:], res.stderr[-3000:])
+    assert res.stderr.count("\n") == 1 and "No space left on device" in res.stderr
+    assert stopped_at in res.stderr
+    assert lines[lines.index("rc 2") + 1] == ".out.checkpoint.h5"
+    assert lines[lines.index("rc 2") + 2].startswith("checkpoint step ")
+
+
 def _copy_checkpoint(serial: Path, tmp_path: Path, **attrs) -> Path:
     out = tmp_path / "restart"
     out.mkdir()

@@ -120,3 +120,50 @@ def test_the_current_folder_is_refused_as_out(tmp_path, scene):
     res = subprocess.run(_slope(scene, ".", 1), capture_output=True, text=True, cwd=here)
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "current folder" in res.stderr
     assert here.is_dir() and not list(here.iterdir())
+
+
+def _assert_stopped_on_a_full_disk(res, tmp_path, reason: str, stopped_at: str):
+    """Exit 2 in one line naming the file (no traceback, no crash); no run folder, no
+    temporary or staging file; the last checkpoint beside --out whole."""
+    assert res.returncode == 2, (res.returncode, res.stderr[-3000:])
+    assert res.stderr.count("\n") == 1 and reason in res.stderr and stopped_at in res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.checkpoint.h5"]
+    assert read_checkpoint(tmp_path / ".out.checkpoint.h5").step >= 0
+
+
+@pytest.mark.parametrize(
+    "cap, stopped_at",
+    [(100_000, ".out.checkpoint.h5"), (200_000, "out/slope.h5")],  # a checkpoint, the outputs
+)
+def test_a_write_past_a_file_size_cap_is_one_line_and_exit_2(tmp_path, scene, cap, stopped_at):
+    """Every file capped (RLIMIT_FSIZE: EFBIG, as ENOSPC for the writers): a checkpoint
+    during the run or slope.h5 among the outputs fails; it used to be ~28 h5py tracebacks
+    and a segmentation fault (exit 139)."""
+    from full_disk import file_size_limit
+
+    res = subprocess.run(
+        _slope(scene, tmp_path / "out", 8),
+        capture_output=True,
+        text=True,
+        preexec_fn=file_size_limit(cap),
+    )
+    _assert_stopped_on_a_full_disk(res, tmp_path, "File too large", stopped_at)
+
+
+def test_a_full_disk_is_one_line_and_exit_2(tmp_path, scene):
+    """A real full disk (ENOSPC): a 300 kB tmpfs at the folder of --out (in a mount
+    namespace of its own), which the checkpoints fit and the outputs do not."""
+    from full_disk import can_mount_tmpfs, on_small_tmpfs
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if not can_mount_tmpfs(disk):
+        pytest.skip("no mount namespace for a tmpfs here (unshare --mount --map-root-user)")
+    out = disk / "out"
+    cmd = on_small_tmpfs(_slope(scene, out, 8), disk, "300k", disk / ".out.checkpoint.h5")
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    lines = res.stdout.splitlines()
+    assert "rc 2" in lines, (res.stdout[-2000:], res.stderr[-3000:])
+    assert res.stderr.count("\n") == 1 and "No space left on device" in res.stderr
+    assert "out/slope.h5" in res.stderr
+    assert lines[lines.index("rc 2") + 1 :] == [".out.checkpoint.h5", "checkpoint step 8"]

@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_path
+from coupler.atomic import write_h5
 from coupler.errors import InputError
 from coupler.macro.kinematics import deformation_gradient
 from coupler.macro.schedule import LoadState
@@ -143,13 +143,13 @@ def write_checkpoint(
     ``micro_states`` (one :class:`~coupler.micro.state.MicroState` per Gauss point)
     the committed states of a path-dependent engine.
     """
-    import h5py
 
     settings = _settings(scene)
     last = run.steps[-1].index
     n = int(last if last_step is None else last_step)
     seed = int(settings.crosscheck_seed)
-    with atomic_path(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+
+    def fill(f):
         a = f.attrs
         a["format"] = FORMAT
         a["version"] = package_version()
@@ -183,6 +183,8 @@ def write_checkpoint(
             _write_step(steps.create_group(step_key(step.index, n)), step)
         if micro_states is not None:
             _write_micro(f, g, state, micro_states)
+
+    write_h5(path, fill, track_order=True)
     return Path(path)
 
 

@@ -56,7 +56,7 @@ import json
 
 import numpy as np
 
-from coupler.atomic import atomic_path
+from coupler.atomic import write_h5
 from coupler.rve import read_rve_group, write_rve_group
 from coupler.units import (
     METRE,
@@ -170,33 +170,36 @@ def _write_step(g, step) -> None:
 
 def write_results(path, run):
     """Write ``results.h5`` (layout in the module docstring) atomically."""
+    write_h5(path, lambda f: _fill_results(f, run), track_order=True)
+    return path
+
+
+def _fill_results(f, run) -> None:
     import h5py
 
-    with atomic_path(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
-        _root_attrs(f, run)
-        mesh = f.create_group("mesh")
-        create_dataset(mesh, "nodes", np.asarray(run.nodes, dtype=float), METRE)
-        create_dataset(mesh, "cells", np.asarray(run.cells, dtype=np.int64), ONE)
-        create_dataset(mesh, "gauss_points", np.asarray(run.gauss_points, dtype=float), METRE)
-        bnd = mesh.create_group("boundary")
-        for name, idx in run.boundary.items():
-            create_dataset(bnd, name, np.asarray(idx, dtype=np.int64), ONE)
-        if run.rve is not None:
-            write_rve_group(f.create_group("rve"), run.rve)
-        last = max(st.index for st in run.steps)
-        keys = [step_key(st.index, last) for st in run.steps]
-        index = f.create_group("index")
-        create_dataset(index, "step", np.array([st.index for st in run.steps], np.int64), ONE)
-        create_dataset(index, "load_factor", [float(st.load_factor) for st in run.steps], ONE)
-        create_dataset(index, "group", keys, ONE, dtype=h5py.string_dtype())
-        factors = index.create_group("factors")
-        for name in dict.fromkeys(n for st in run.steps for n in st.load):
-            values = [float(st.load.get(name, 0.0)) for st in run.steps]
-            create_dataset(factors, name, values, ONE)
-        steps = f.create_group("steps", track_order=True)
-        for key, step in zip(keys, run.steps, strict=True):
-            _write_step(steps.create_group(key), step)
-    return path
+    _root_attrs(f, run)
+    mesh = f.create_group("mesh")
+    create_dataset(mesh, "nodes", np.asarray(run.nodes, dtype=float), METRE)
+    create_dataset(mesh, "cells", np.asarray(run.cells, dtype=np.int64), ONE)
+    create_dataset(mesh, "gauss_points", np.asarray(run.gauss_points, dtype=float), METRE)
+    bnd = mesh.create_group("boundary")
+    for name, idx in run.boundary.items():
+        create_dataset(bnd, name, np.asarray(idx, dtype=np.int64), ONE)
+    if run.rve is not None:
+        write_rve_group(f.create_group("rve"), run.rve)
+    last = max(st.index for st in run.steps)
+    keys = [step_key(st.index, last) for st in run.steps]
+    index = f.create_group("index")
+    create_dataset(index, "step", np.array([st.index for st in run.steps], np.int64), ONE)
+    create_dataset(index, "load_factor", [float(st.load_factor) for st in run.steps], ONE)
+    create_dataset(index, "group", keys, ONE, dtype=h5py.string_dtype())
+    factors = index.create_group("factors")
+    for name in dict.fromkeys(n for st in run.steps for n in st.load):
+        values = [float(st.load.get(name, 0.0)) for st in run.steps]
+        create_dataset(factors, name, values, ONE)
+    steps = f.create_group("steps", track_order=True)
+    for key, step in zip(keys, run.steps, strict=True):
+        _write_step(steps.create_group(key), step)
 
 
 def _read_step(g, bodies=("footing",)):

@@ -61,7 +61,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_write, write_json
+from coupler.atomic import atomic_write, write_h5, write_json
 from coupler.errors import InadmissibleState, InputError
 from coupler.provenance import file_sha256, provenance
 from coupler.rve import load_rve
@@ -562,24 +562,22 @@ def write_merged_h5(path, curves: list[SetCurve], missing: list[Task]) -> Path:
     Relaxed sets go to ``/<case>/n<size>_relaxed`` (attribute ``kinematics``, and
     ``count``: RVEs per increment).
     """
-    import h5py
 
-    def write(tmp):
-        with h5py.File(tmp, "w") as f:
-            f.attrs["units"] = "sigma: Pa (Cauchy, tension positive); x: F component [-]"
-            f.attrs["std"] = "sample standard deviation over the RVEs of a set (ddof=1)"
-            f.attrs["missing_tasks"] = [t.key for t in missing] or [""]
-            for c in curves:
-                g = f.create_group(f"{c.case}/{c.label}")
-                for name in ("x", "mean", "std", "cauchy"):
-                    create_dataset(g, name, getattr(c, name), ONE if name == "x" else PA)
-                g.attrs["members"] = list(c.members)
-                g.attrs["component"] = LOAD_CASES[c.case].symbol
-                if c.kinematics != "affine":  # affine groups as before the kinematics key
-                    g.attrs["kinematics"] = c.kinematics
-                    create_dataset(g, "count", c.count, ONE)
+    def fill(f):
+        f.attrs["units"] = "sigma: Pa (Cauchy, tension positive); x: F component [-]"
+        f.attrs["std"] = "sample standard deviation over the RVEs of a set (ddof=1)"
+        f.attrs["missing_tasks"] = [t.key for t in missing] or [""]
+        for c in curves:
+            g = f.create_group(f"{c.case}/{c.label}")
+            for name in ("x", "mean", "std", "cauchy"):
+                create_dataset(g, name, getattr(c, name), ONE if name == "x" else PA)
+            g.attrs["members"] = list(c.members)
+            g.attrs["component"] = LOAD_CASES[c.case].symbol
+            if c.kinematics != "affine":  # affine groups as before the kinematics key
+                g.attrs["kinematics"] = c.kinematics
+                create_dataset(g, "count", c.count, ONE)
 
-    return atomic_write(path, write)
+    return write_h5(path, fill)
 
 
 def write_merged_csv(path, curves: list[SetCurve]) -> Path:

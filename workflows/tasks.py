@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_write, write_json
+from coupler.atomic import atomic_write, h5_image, write_json
 from coupler.errors import InputError
 from coupler.provenance import provenance
 from coupler.units import create_dataset
@@ -80,16 +80,17 @@ class TaskOutcome:
 
 def write_result_h5(tmp: Path, result: TaskResult) -> None:
     """Write arrays as datasets (with their ``units``) and attrs as root attributes."""
-    import h5py
-
     missing = sorted(set(result.arrays) - set(result.units))
     if missing:
         raise ValueError(f"task result arrays without a unit: {', '.join(missing)}")
-    with h5py.File(tmp, "w") as f:
+
+    def fill(f):
         for name, a in result.arrays.items():
             create_dataset(f, name, np.asarray(a), result.units[name])
         for k, v in result.attrs.items():
             f.attrs[k] = v
+
+    Path(tmp).write_bytes(h5_image(fill))  # built in memory: HDF5 never meets a full disk
 
 
 def read_result_h5(path: str | os.PathLike) -> TaskResult:

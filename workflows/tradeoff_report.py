@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coupler import atomic
 from coupler.atomic import atomic_write, write_json
 from coupler.provenance import provenance
 from coupler.units import create_dataset
@@ -248,20 +249,18 @@ def markdown_table(rows: list[dict]) -> str:
 
 def write_h5(path, out_dir, finished: list[Task]) -> Path:
     """Per-RVE raw values: one group per task with its attributes and arrays."""
-    import h5py
 
-    def write(tmp):
-        with h5py.File(tmp, "w") as f:
-            f.attrs["fd_steps"] = np.array(FD_STEPS)
-            for t in finished:
-                r = read_result_h5(result_path(out_dir, t))
-                g = f.create_group(t.key)
-                for k, v in r.attrs.items():
-                    g.attrs[k] = v
-                for k, v in r.arrays.items():
-                    create_dataset(g, k, v, r.units[k])
+    def fill(f):
+        f.attrs["fd_steps"] = np.array(FD_STEPS)
+        for t in finished:
+            r = read_result_h5(result_path(out_dir, t))
+            g = f.create_group(t.key)
+            for k, v in r.attrs.items():
+                g.attrs[k] = v
+            for k, v in r.arrays.items():
+                create_dataset(g, k, v, r.units[k])
 
-    return atomic_write(path, write)
+    return atomic.write_h5(path, fill)
 
 
 def summarise(out_dir, tasks: list[Task], *, study: dict, log=None) -> list[dict]:

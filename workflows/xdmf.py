@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_path, write_text
+from coupler.atomic import write_h5, write_text
 from coupler.units import METRE, ONE, PA, create_dataset
 from workflows.fields import cauchy, gauss_displacement, von_mises_gauss
 from workflows.results import step_key
@@ -97,7 +97,6 @@ def step_fields(run, step) -> dict:
 
 def write_heavy(path, run) -> dict:
     """Write the heavy-data file atomically; return ``{h5 path: (shape, is_integer)}``."""
-    import h5py
 
     shapes = {}
     ng = 4 * len(run.cells)
@@ -107,7 +106,8 @@ def write_heavy(path, run) -> dict:
         "/gauss/points": np.asarray(run.gauss_points, dtype=float).reshape(ng, 2),
         "/gauss/connectivity": np.arange(ng, dtype=np.int64).reshape(ng, 1),
     }
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+
+    def fill(f):
         for name, data in base.items():
             create_dataset(f, name, data, HEAVY_UNITS[name.rsplit("/", 1)[1]])
             shapes[name] = (data.shape, data.dtype.kind == "i")
@@ -116,6 +116,8 @@ def write_heavy(path, run) -> dict:
                 key = f"{_step_prefix(run, step)}/{name}"
                 create_dataset(f, key, data, HEAVY_UNITS[name.rsplit("/", 1)[1]])
                 shapes[key] = (data.shape, data.dtype.kind == "i")
+
+    write_h5(path, fill)
     return shapes
 
 
