@@ -158,3 +158,26 @@ def test_an_override_is_refused_as_the_same_key_in_a_file(name, tmp_path):
     with pytest.raises(InputError, match=f"override: unknown key {key} ") as in_override:
         scenes.load(kind, None, {key: 5})
     assert str(in_file.value).split(": ")[-1] == str(in_override.value).split(": ")[-1]
+
+
+@pytest.mark.parametrize("cuts, start", [(8, False), (0, True)])
+def test_a_slope_whose_gravity_step_fails_is_written_with_its_limit_state(
+    cuts, start, tmp_path, capsys
+):
+    """10^4 times the weight: the first (gravity) step fails; the run is written with its
+    limit state (a cut sub-increment's, or without cuts the reference state), and the
+    checkpoint of the earlier run in --out is not carried into this run's folder."""
+    import json
+
+    scene = tmp_path / "small.toml"
+    scene.write_text(SMALL)
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out)]) == 0
+    assert (out / "checkpoint.h5").is_file()
+    sets = ["--set", "material.gravity=1e5", "--set", f"solver.max_cuts={cuts}"]
+    assert main(["run", str(scene), "--out", str(out), *sets]) == 1
+    failure = json.loads((out / "run.json").read_text())["failure"]
+    assert failure["step"] == 0 and failure["limit_state_step"] == 0
+    assert failure.get("limit_state_start", False) is start
+    assert (failure["last_converged"]["gravity"] == 0.0) is start
+    assert (out / "von_mises.png").is_file() and not (out / "checkpoint.h5").exists()

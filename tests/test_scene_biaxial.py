@@ -146,3 +146,26 @@ def test_a_gmsh_specimen_without_a_needed_group_is_one_line(tmp_path):
     write_gmsh(replace(m, node_sets=sets, facet_sets=facets), tmp_path / "no_top.msh")
     with pytest.raises(InputError, match="mesh.file: no physical group 'top'"):
         load_scene(None, {"mesh.file": str(tmp_path / "no_top.msh")})
+
+
+@pytest.mark.parametrize("mesh", ["rectangle", "gmsh"])
+@pytest.mark.parametrize("cuts, start", [(8, False), (0, True)])
+def test_a_failed_first_step_is_written_with_its_limit_state(tmp_path, mesh, cuts, start):
+    """90 % axial strain in one step fails: the run is written with its limit state, a cut
+    sub-increment's or (no cuts) the reference state, as every scene's (one writer path)."""
+    from coupler.errors import ConvergenceError
+    from workflows.results import read_results
+    from workflows.scenes.biaxial import load_scene
+
+    overrides = {"loading.strain": 0.9, "loading.steps": 1, "solver.max_cuts": cuts}
+    if mesh == "gmsh":
+        overrides["mesh.file"] = str(GMSH)
+    out = tmp_path / "out"
+    with pytest.raises(ConvergenceError):
+        load_scene(None, overrides).run(out_dir=out, progress=lambda line: None)
+    run = read_results(out / "results.h5")
+    failure = json.loads((out / "run.json").read_text())["failure"]
+    assert [s.limit_state for s in run.steps] == [True] and failure["limit_state_step"] == 0
+    assert failure.get("limit_state_start", False) is start
+    assert (run.steps[0].load["platen"] == 0.0) is start
+    assert (out / "curves.csv").is_file() and (out / "biaxial.png").is_file()

@@ -143,3 +143,52 @@ def test_twoscale_run_footing_that_stops_is_exit_1_with_its_steps_written(tmp_pa
     err = capsys.readouterr().err
     assert "twoscale: failed:" in err
     assert (out / "load_settlement.csv").is_file() and "FAILED" in (out / "report.md").read_text()
+
+
+FIRST_STEP_FAILS = {
+    "loading.steps": 1, "mesh.rows": 3, "mesh.side_columns": 2, "mesh.footing_columns": 2,
+    "footing.control": "force", "footing.force": 3e7, "footing.check": False,
+}  # fmt: skip
+"""Past the bearing capacity (about 0.72 of 3e7 N/m) in one step: the first step fails."""
+
+
+@pytest.mark.parametrize(
+    "extra, start",
+    [
+        ([], False),  # a cut sub-increment converged: that is the limit state
+        (["--limit-load", "1e-3"], False),  # the search's converged end
+        (["--set=solver.max_cuts=0"], True),  # nothing converged: the reference state
+        (["--gmsh"], False),  # the same ground from a gmsh file
+    ],
+)
+def test_a_failed_first_step_is_written_with_its_limit_state(tmp_path, capsys, extra, start):
+    """The first load step fails: every file is written, with the limit state as step 0
+    and, with --limit-load, the bracket (it was an IndexError in the footing's writer and
+    nothing written)."""
+    import json
+
+    from coupler.macro.gmsh import write_gmsh
+    from workflows.cli import main
+    from workflows.results import read_results
+    from workflows.scenes.footing import load_scene
+
+    sets = [f"--set={k}={json.dumps(v)}" for k, v in FIRST_STEP_FAILS.items()]
+    if extra == ["--gmsh"]:
+        write_gmsh(load_scene(None, FIRST_STEP_FAILS).mesh(), tmp_path / "ground.msh")
+        extra = [f"--set=mesh.file={json.dumps(str(tmp_path / 'ground.msh'))}"]
+    out = tmp_path / "out"
+    assert main(["run", "footing", "--out", str(out), *sets, *extra]) == 1
+    assert "twoscale: failed:" in capsys.readouterr().err
+    names = {"results.h5", "run.json", "report.md", "footing.xdmf", "deformed.png",
+             "load_settlement.csv", "load_settlement.png"}  # fmt: skip
+    assert names <= {p.name for p in out.iterdir()}
+    run = read_results(out / "results.h5")
+    failure = json.loads((out / "run.json").read_text())["failure"]
+    assert [s.limit_state for s in run.steps] == [True] and failure["limit_state_step"] == 0
+    assert failure.get("limit_state_start", False) is start
+    load = run.steps[0].load[LOAD]
+    assert load == failure["last_converged"][LOAD] and (load == 0.0) is start
+    if "--limit-load" in extra:
+        bracket = failure["limit_search"]
+        assert bracket["converged"][LOAD] == load < bracket["failed"][LOAD] < 0.72
+    assert "limit state" in (out / "report.md").read_text()

@@ -163,10 +163,13 @@ def write_run_folder(out_dir, run, *, engine_factory=None, progress=None, writer
             stage, run, engine_factory=engine_factory, progress=progress, writer=writer
         )
         # this run's checkpoint, written beside out_dir as it ran; none when a restart
-        # of a finished run converged no new step: then the folder's own is this run's
+        # converged no new step: then the folder's own is this run's (not a new run's,
+        # whose first step failed: the folder's is an earlier run's)
         running = running_checkpoint_path(out)
         source = running if running.is_file() else checkpoint_path(out)
-        if source.is_file():
+        if not running.is_file() and "restart" not in run.provenance:
+            source = None
+        if source is not None and source.is_file():
             _carry(source, stage / CHECKPOINT_NAME)
     running.unlink(missing_ok=True)  # out_dir now holds it
     result["files"] = [out / p.name for p in result["files"]]

@@ -121,7 +121,9 @@ def status_lines(run) -> list[str]:
     kept = "The converged steps below and in every file of this folder"
     if "limit_state_step" in f:
         what = (
-            "largest converged load of the limit-load search"
+            "starting state (the reference state: no load beyond it converged)"
+            if f.get("limit_state_start")
+            else "largest converged load of the limit-load search"
             if "limit_search" in f
             else "last converged sub-increment"
         )

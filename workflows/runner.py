@@ -252,10 +252,13 @@ def solve_steps(
         try:
             res = solve_increment(system, state, load, settings.newton, tangent_after=index < last)
         except LoadNotReached as exc:
+            exc.start = state  # the converged state the failed step started from
             if settings.limit_load_tolerance is None:
                 raise
             tol = settings.limit_load_tolerance
-            raise bisect_limit(system, state, exc, settings.newton, tol, progress) from exc
+            bracketed = bisect_limit(system, state, exc, settings.newton, tol, progress)
+            bracketed.start = state
+            raise bracketed from exc
         state = res.state
         step = step_data(system, index, res, factor, 0.0)
         damped = sum(a < 1.0 for a in res.alphas)
@@ -302,8 +305,17 @@ def stage_records(problem: MacroProblem) -> list[dict]:
 def _keep_limit_state(system, exc, run: Run, problem: MacroProblem, factor) -> None:
     """Append the failed step's last converged sub-increment as a ``limit_state`` step,
     also inside the first stage (the slope's dead load on relaxed RVEs fails there: the
-    sub-increment's load factors are then the limit estimate of that stage)."""
+    sub-increment's load factors are then the limit estimate of that stage).
+
+    A run whose first step fails before any sub-increment converged keeps the state the
+    step started from (the reference state, no iteration: ``energy_norm`` empty) as its
+    limit state, so that it is written as every failed run is: the failure, the limit
+    state and a ``--limit-load`` bracket in results.h5, run.json and report.md."""
     limit = getattr(exc, "limit", None)
+    start = getattr(exc, "start", None)
+    if limit is None and not run.steps and start is not None:
+        limit = IncrementResult(start, [], 0)
+        run.failure["limit_state_start"] = True  # the reports say what the state is
     if limit is None:
         return
     step = step_data(system, len(run.steps), limit, factor, 0.0)

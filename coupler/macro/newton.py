@@ -180,7 +180,12 @@ class LoadNotReached(ConvergenceError):
         The load of the last failed attempt, tried from the committed state at
         ``reached``: with ``reached`` it brackets the limit load of this path
         (``coupler.macro.limit_load`` narrows the bracket by bisection).
+    start : State or None
+        The converged state the step started from, where the run loop sets it
+        (``workflows/runner.py``: a failed first step keeps it as its limit state).
     """
+
+    start = None
 
     def __init__(
         self, target, reached, cuts: int, reason: str, limit=None, moving=None, failed=None

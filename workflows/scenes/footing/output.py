@@ -78,8 +78,10 @@ class FootingWriter(SceneWriter):
             fig = plot_load_settlement(c.settlement, c.force, width=c.width, check=check)
             note(save_figure(fig, out / "load_settlement.png"))
         if wanted("deformed.png"):
-            last = [s for s in run.steps if not s.limit_state][-1]
-            title = (f"deformed ground at settlement {c.settlement[-1]:.3g} m (step {last.index}, "
+            # the last converged step; a run whose first step failed: its limit state
+            last = ([s for s in run.steps if not s.limit_state] or run.steps)[-1]
+            settlement = -last.bodies[BODY][1]
+            title = (f"deformed ground at settlement {settlement:.3g} m (step {last.index}, "
                      "true scale; footing base in red)")  # fmt: skip
             fig = plot_deformed(run.nodes, run.cells, last.displacement, last.F, last.P,
                                 np.asarray(run.boundary[BODY]), title=title)  # fmt: skip

@@ -77,10 +77,13 @@ def balance(run, st) -> dict:
     weight = run.rho * run.gravity * mesh_area(run) * gravity_factor(st)
     expected = np.array([0.0, weight])
     expected[1] -= float(st.load_factor) * float(run.footing["force"])
+    # no load at all (a limit state at the reference state): relative to the reactions
+    scale = float(np.linalg.norm(expected)) or float(np.linalg.norm(total))
+    off = float(np.linalg.norm(total - expected))
     return {
         "reactions_sum": total.tolist(),
         "expected": expected.tolist(),
-        "relative_imbalance": float(np.linalg.norm(total - expected) / np.linalg.norm(expected)),
+        "relative_imbalance": off / scale if scale > 0 else 0.0,
     }
 
 
@@ -324,7 +327,10 @@ def _step_range(n: int) -> str:
 
 
 def _kept_load(f: dict) -> str:
-    """What the limit-state step is: a cut sub-increment or the search's converged end."""
+    """What the limit-state step is: a cut sub-increment, the search's converged end, or
+    the state a failed first step started from."""
+    if f.get("limit_state_start"):
+        return "starting state (the reference state: no load beyond it converged)"
     if "limit_search" in f:
         return "largest converged load of the limit-load search, the lower end of its bracket,"
     return "last converged sub-increment"
