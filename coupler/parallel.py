@@ -10,11 +10,22 @@ only the micro evaluation is split (``coupler.micro.distributed``); rank 0
 alone prints and writes.  Waits of ranks with nothing to do (rank 0 writes
 the outputs, the others wait for its exit code) sleep instead of spinning
 (:func:`quiet_wait`), so a waiting rank leaves its core to the others.
+
+A Ctrl-C ends every rank (:func:`end_every_rank_on_interrupt`): mpiexec forwards
+SIGINT to every rank, but a rank waiting in a collective that another rank has left
+(for its KeyboardInterrupt) never returns to Python to raise its own, and the run hung
+(issue 27 item 5).  Rank 0 aborts every rank (``MPI_Abort``, exit 130) once its
+KeyboardInterrupt has cleaned up (temporary files, the staging folder), and a watchdog
+thread, woken by the signal itself, aborts them where the main thread cannot.
 """
 
 from __future__ import annotations
 
 import os
+import signal
+import socket
+import sys
+import threading
 import time
 
 _SIZE_VARIABLES = ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE")
@@ -130,7 +141,84 @@ def agree_exit_code(comm, code: int) -> int:
     return int(recv[0])
 
 
+INTERRUPT_GRACE = 3.0
+"""Seconds rank 0's main thread has after a Ctrl-C to clean up and abort every rank;
+past them (it waits in a collective, or in a long C call) its watchdog aborts."""
+
+PEER_GRACE = 20.0
+"""Seconds the other ranks wait after a Ctrl-C for rank 0 to abort them; past them (rank
+0 got no SIGINT) they abort every rank themselves."""
+
+INTERRUPTED = 130
+"""The exit code of an interrupted run (128 + SIGINT)."""
+
+_told = threading.Event()
+_WAKEUP: list = []
+
+
+def say_interrupted(comm=None) -> None:
+    """``twoscale: interrupted`` on stderr, once, from rank 0."""
+    if rank(comm) == 0 and not _told.is_set():
+        _told.set()
+        sys.stderr.write("twoscale: interrupted\n")
+        sys.stderr.flush()
+
+
+def abort(comm, code: int = INTERRUPTED) -> None:
+    """End every rank of ``comm`` now with exit code ``code`` (``MPI_Abort``); MPICH's
+    own abort message is silenced (the caller has said what happened)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
+    comm.Abort(code)
+
+
+def end_interrupted(comm) -> None:
+    """After a KeyboardInterrupt has cleaned up on this rank: rank 0 aborts every rank;
+    another rank waits for that (it would otherwise leave rank 0 in a collective), and
+    aborts every rank itself after :data:`PEER_GRACE`.  Serially: nothing to do."""
+    if comm is None:
+        return
+    if rank(comm) != 0:
+        time.sleep(PEER_GRACE)
+    abort(comm, INTERRUPTED)
+
+
+def end_every_rank_on_interrupt(comm) -> None:
+    """Under MPI: one Ctrl-C ends every rank, exit 130 (module docstring).
+
+    The signal wakes a watchdog thread (``signal.set_wakeup_fd``: written by the C
+    signal handler even while the main thread waits inside MPI); after
+    :data:`INTERRUPT_GRACE` (rank 0) or :data:`PEER_GRACE` (the others) it says so and
+    aborts every rank, unless the main thread's KeyboardInterrupt has done it first
+    (:func:`end_interrupted`).  Serially, or off the main thread: nothing changes.
+    """
+    if comm is None or threading.current_thread() is not threading.main_thread():
+        return
+    reader, writer = socket.socketpair()
+    writer.setblocking(False)
+    signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
+    grace = INTERRUPT_GRACE if rank(comm) == 0 else PEER_GRACE
+
+    def watch():
+        while signal.SIGINT not in reader.recv(64):
+            pass
+        time.sleep(grace)
+        say_interrupted(comm)
+        abort(comm, INTERRUPTED)
+
+    _WAKEUP[:] = [reader, writer]  # they live as long as the process, as the thread
+    threading.Thread(target=watch, name="twoscale-interrupt", daemon=True).start()
+
+
 __all__ = [
+    "abort",
+    "end_every_rank_on_interrupt",
+    "end_interrupted",
+    "say_interrupted",
     "agree_exit_code",
     "cores",
     "launched_size",

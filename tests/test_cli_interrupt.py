@@ -8,13 +8,14 @@ import time
 import pytest
 
 
-def interrupt_when(args, marker: str, cwd, timeout: float = 120.0):
-    """Run ``twoscale args``; send SIGINT once a stderr/stdout line contains ``marker``.
+def interrupt_when(args, marker: str, cwd, timeout: float = 120.0, launcher=()):
+    """Run ``twoscale args`` (after ``launcher``: ``mpiexec -n 2``); send SIGINT once a
+    stderr/stdout line contains ``marker``.
 
     Returns (returncode, stdout+stderr text after the marker).
     """
     proc = subprocess.Popen(
-        [sys.executable, "-m", "workflows.cli", *args],
+        [*launcher, sys.executable, "-m", "workflows.cli", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -61,5 +62,33 @@ def test_ctrl_c_in_slope_is_one_line_exit_130_and_writes_nothing(tmp_path):
     assert "Traceback" not in rest and rest.strip().splitlines()[-1] == "twoscale: interrupted"
     # nothing that looks like a finished run: at most the restart point of the converged
     # steps, beside --out (workflows/checkpoint.py, for `twoscale slope --restart`)
+    left = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
+    assert left in (["small.toml"], [".out.checkpoint.h5", "small.toml"]), left
+
+
+@pytest.mark.mpi
+def test_ctrl_c_on_two_ranks_ends_every_rank_exit_130(tmp_path):
+    """One SIGINT to mpiexec (which forwards it to every rank): every rank ends, exit 130,
+    one line; before, a rank left waiting in a collective kept both running (one at
+    100 % CPU) until a second Ctrl-C, in about four runs of five."""
+    from test_mpi import _mpiexec, _processes_writing
+
+    scene = tmp_path / "small.toml"
+    scene.write_text(
+        "[mesh]\ncrest = [1, 2, 1, 1]\nembankment_rows = 2\nfoundation_rows = 1\n"
+        "toe_columns = 2\n[material]\nrve = 'example'\n[crosscheck]\nsample = 0\n"
+    )
+    out = tmp_path / "out"
+    args = ["slope", "--engine", "native", "--scene", str(scene), "--steps", "5000"]
+    code, rest = interrupt_when(
+        [*args, "--out", str(out)], "step  2/5000", tmp_path, launcher=(_mpiexec(), "-n", "2")
+    )
+    assert code == 130, rest
+    assert "Traceback" not in rest and rest.strip().splitlines()[-1] == "twoscale: interrupted"
+    assert rest.count("twoscale: interrupted") == 1  # rank 0 alone says it
+    deadline = time.monotonic() + 30  # mpiexec's kill of the ranks takes a moment
+    while _processes_writing(out) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _processes_writing(out) == []  # no rank left running
     left = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
     assert left in (["small.toml"], [".out.checkpoint.h5", "small.toml"]), left

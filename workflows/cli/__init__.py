@@ -76,13 +76,19 @@ def main(argv: list[str] | None = None) -> int:
 
     Exit codes: 0 done, 1 failed (e.g. a load the slope could not reach),
     2 a user error (one line on stderr), 130 interrupted (Ctrl-C; every
-    output is written atomically, so nothing half-written is left).
+    output is written atomically, so nothing half-written is left; under MPI
+    one Ctrl-C ends every rank, ``coupler.parallel.end_every_rank_on_interrupt``).
     """
+    from coupler import parallel
+
+    comm = parallel.world()
+    parallel.end_every_rank_on_interrupt(comm)  # under MPI: one Ctrl-C ends every rank
     try:
         return _run(build_parser().parse_args(argv))
-    except KeyboardInterrupt:
-        sys.stderr.write("twoscale: interrupted\n")
-        return 130
+    except KeyboardInterrupt:  # the outputs' temporary files are gone by now
+        parallel.say_interrupted(comm)
+        parallel.end_interrupted(comm)
+        return parallel.INTERRUPTED
 
 
 def _run(args) -> int:
