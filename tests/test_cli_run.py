@@ -2,6 +2,8 @@
 whose ``scene = "..."`` key names its type; ``--set`` overrides; ``[engine]`` options
 reach the engine through the registry; ``twoscale slope`` is the same run."""
 
+from pathlib import Path
+
 import h5py
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ from macro_small import SMALL_MESH_TOML
 from workflows.cli import main
 from workflows.cli.cmd_run import parse_set
 
+GMSH = Path(__file__).parent / "data" / "specimen_v22.msh"
 SMALL = (
     'scene = "slope"\n'
     + SMALL_MESH_TOML
@@ -71,6 +74,26 @@ def test_engine_table_options_reach_the_engine(tmp_path, capsys):
         (["run", "slope", "--set", "nosection.key=1"], "unknown section [nosection]"),
         (["run", "footing", "--set", "nosection.key=1"], "unknown section [nosection]"),
         (["run", "biaxial", "--set", "nosection.key=1"], "unknown section [nosection]"),
+        # one size guard for every scene type, before any work (workflows/scene_file.py)
+        (
+            [
+                "run",
+                "biaxial",
+                "--set",
+                "mesh.nx=300",
+                "--set",
+                "mesh.ny=300",
+                "--set",
+                "loading.steps=100000",
+            ],
+            "100000 steps on 90000 elements",
+        ),
+        (["run", "footing", "--set", "loading.steps=100000"], "100000 steps on 160 elements"),
+        (["run", "footing", "--set", "mesh.rows=30000"], "more than the 100000 allowed"),
+        (
+            ["run", "biaxial", "--set", f"mesh.file='{GMSH}'", "--set", "loading.steps=400000"],
+            "400000 steps on 6 elements",
+        ),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys, tmp_path, monkeypatch):

@@ -150,6 +150,45 @@ def positive(data: dict, src: str, *keys: str) -> None:
             raise InputError(f"{src}: {key}: must be positive, got {v!r}")
 
 
+MAX_ELEMENTS = 100_000
+"""Largest mesh of any scene (the paper's slope has 380 elements; every division x4,
+6080).  Each element's four Gauss points are RVE evaluations per Newton iteration, so
+this is already days of computing; beyond it the sparse tangent alone needs gigabytes.
+A larger count is most likely a typo."""
+
+MAX_ELEMENT_STEPS = 2_000_000
+"""Largest elements x load steps of any scene: a run keeps F, P and the contact counts
+of every Gauss point at every step (about 300 bytes per element and step, 0.6 GB at
+this bound) and writes them to results.h5."""
+
+
+def check_size(
+    src: str,
+    elements: int,
+    load_steps: int,
+    steps_key: str,
+    *,
+    given: int | None = None,
+    usual: tuple[str, str] = ("", ""),
+) -> None:
+    """The one size guard of every scene type, before any work: at most
+    :data:`MAX_ELEMENTS` elements and :data:`MAX_ELEMENT_STEPS` elements x load steps;
+    one-line InputError otherwise.  ``steps_key`` (its value ``given``, default
+    ``load_steps``) is the key the message names; ``usual`` two notes on the scene's
+    usual sizes (its mesh, its steps)."""
+    mesh_note, steps_note = (f" ({n})" if n else "" for n in usual)
+    if elements > MAX_ELEMENTS:
+        raise InputError(
+            f"{src}: mesh: {elements} elements, more than the {MAX_ELEMENTS} allowed{mesh_note}"
+        )
+    if elements * load_steps > MAX_ELEMENT_STEPS:
+        raise InputError(
+            f"{src}: {steps_key}: {load_steps if given is None else given} steps on "
+            f"{elements} elements keep more than {MAX_ELEMENT_STEPS} element-steps in "
+            f"memory{steps_note}"
+        )
+
+
 MAX_LENGTH = 1.0e6
 """Largest length accepted, in m (as the slope's: far beyond it areas and Jacobians
 overflow or lose every digit; a larger value is most likely a typo)."""

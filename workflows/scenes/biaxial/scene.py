@@ -13,6 +13,7 @@ from workflows.scene_file import (
     INTEGER,
     NUMBER,
     STRING,
+    check_size,
     lengths,
     positive,
     read_scene_file,
@@ -33,7 +34,6 @@ SCHEMA = {
     "solver": COMMON["solver"],
     "output": COMMON["output"],
 }
-MAX_ELEMENTS = 100_000  # as the slope's: beyond it a typo, not a specimen
 
 
 class BiaxialScene(SolverScene):
@@ -73,11 +73,13 @@ def load_scene(path=None, overrides: dict | None = None) -> BiaxialScene:
         raise InputError(
             f"{src}: loading.strain: must be in (0, 1), got {data['loading']['strain']}"
         )
-    if data["mesh"]["nx"] * data["mesh"]["ny"] > MAX_ELEMENTS:
-        raise InputError(f"{src}: mesh: more than {MAX_ELEMENTS} elements")
+    steps = data["loading"]["steps"]
+    if not data["mesh"]["file"]:  # the structured mesh's size before it is built
+        check_size(src, data["mesh"]["nx"] * data["mesh"]["ny"], steps, "loading.steps")
     lengths(data, src, "specimen.width", "specimen.height")
     rve_path, newton = solver_settings(data, src)
     scene = BiaxialScene(src, data, rve_path, newton)
     problem = scene.problem(scene.mesh())  # a bad mesh file fails now, before any work
+    check_size(src, len(problem.mesh.cells), len(problem.load_steps()), "loading.steps")
     check_states(data, src, problem.stages)
     return scene

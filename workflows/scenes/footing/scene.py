@@ -14,6 +14,7 @@ from workflows.scene_file import (
     INTEGER,
     NUMBER,
     STRING,
+    check_size,
     lengths,
     positive,
     read_scene_file,
@@ -48,7 +49,6 @@ SCHEMA = {
     "solver": COMMON["solver"],
     "output": COMMON["output"],
 }
-MAX_ELEMENTS = 100_000
 NEEDED_SETS = ("bottom", "left", "right", "footing")
 
 
@@ -112,11 +112,14 @@ def load_scene(path=None, overrides: dict | None = None) -> FootingScene:
         raise InputError(f"{src}: mesh.grading: must be >= 1, got {m['grading']}")
     if not data["footing"]["width"] < data["ground"]["width"]:
         raise InputError(f"{src}: footing.width: must be less than ground.width")
-    if (m["footing_columns"] + 2 * m["side_columns"]) * m["rows"] > MAX_ELEMENTS:
-        raise InputError(f"{src}: mesh: more than {MAX_ELEMENTS} elements")
+    steps = data["loading"]["steps"]
+    if not m["file"]:  # the structured mesh's size before it is built
+        elements = (m["footing_columns"] + 2 * m["side_columns"]) * m["rows"]
+        check_size(src, elements, steps, "loading.steps")
     lengths(data, src, "ground.width", "ground.depth", "footing.width", "footing.settlement")
     rve_path, newton = solver_settings(data, src)
     scene = FootingScene(src, data, rve_path, newton)
     problem = scene.problem(scene.mesh())  # a bad mesh file fails now, before any work
+    check_size(src, len(problem.mesh.cells), len(problem.load_steps()), "loading.steps")
     check_states(data, src, problem.stages)
     return scene

@@ -28,23 +28,18 @@ from coupler.macro.newton import NewtonSettings
 from coupler.micro import ENGINES, registry
 from coupler.rve import load_rve, resolve_rve
 from workflows import state_steps
-from workflows.scene_file import limit_load_tolerance, merge_tables, override_tables, read_toml
+from workflows.scene_file import (
+    check_size,
+    limit_load_tolerance,
+    merge_tables,
+    override_tables,
+    read_toml,
+)
 from workflows.scenes.slope.mesh import SlopeDivisions, SlopeGeometry, check_geometry
 from workflows.scenes.slope.problem import slope_stages
 from workflows.settings import RunSettings
 
 DEFAULT_SCENE = Path(__file__).with_name("slope.toml")
-
-MAX_ELEMENTS = 100_000
-"""Largest mesh accepted (the paper's is 380 elements; every division x4 is 6080).
-Each element's four Gauss points are RVE evaluations per Newton iteration, so
-this is already days of computing; beyond it the sparse tangent alone needs
-gigabytes.  A larger count is most likely a typo."""
-
-MAX_ELEMENT_STEPS = 2_000_000
-"""Largest elements x (footing steps + 1): a run keeps F, P and the contact
-counts of every Gauss point at every step (about 300 bytes per element and
-step, 0.6 GB at this bound) and writes them to results.h5."""
 
 MAX_LENGTH = 1.0e6
 """Largest geometry or footing coordinate accepted, in m (the paper's slope is 75 m
@@ -242,17 +237,9 @@ def _check_sizes(data: dict, src: str) -> None:
     div = SlopeDivisions(
         tuple(m["crest"]), m["embankment_rows"], m["foundation_rows"], m["toe_columns"]
     )
-    if div.n_elements > MAX_ELEMENTS:
-        raise InputError(
-            f"{src}: mesh: {div.n_elements} elements, more than the {MAX_ELEMENTS} allowed "
-            f"(the paper's mesh has 380)"
-        )
     steps = data["loading"]["footing_steps"]
-    if div.n_elements * (steps + 1) > MAX_ELEMENT_STEPS:
-        raise InputError(
-            f"{src}: loading.footing_steps: {steps} steps on {div.n_elements} elements keep "
-            f"more than {MAX_ELEMENT_STEPS} element-steps in memory (the paper: 20 on 380)"
-        )
+    usual = ("the paper's mesh has 380", "the paper: 20 on 380")
+    check_size(src, div.n_elements, steps + 1, "loading.footing_steps", given=steps, usual=usual)
 
 
 def _check_rve(name: str, src: str, kn: float) -> Path:
