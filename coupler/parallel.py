@@ -164,9 +164,25 @@ def say_interrupted(comm=None) -> None:
         sys.stderr.flush()
 
 
+_BEFORE_ABORT: list = []
+
+
+def before_abort(cleanup) -> object:
+    """Have :func:`abort` call ``cleanup()`` first (e.g. remove a lock file); returns a
+    function that undoes this."""
+    _BEFORE_ABORT.append(cleanup)
+    return lambda: _BEFORE_ABORT.remove(cleanup) if cleanup in _BEFORE_ABORT else None
+
+
 def abort(comm, code: int = INTERRUPTED) -> None:
-    """End every rank of ``comm`` now with exit code ``code`` (``MPI_Abort``); MPICH's
-    own abort message is silenced (the caller has said what happened)."""
+    """End every rank of ``comm`` now with exit code ``code`` (``MPI_Abort``), after the
+    :func:`before_abort` cleanups; MPICH's own abort message is silenced (the caller has
+    said what happened)."""
+    for cleanup in list(_BEFORE_ABORT):
+        try:
+            cleanup()
+        except Exception:  # best effort: the abort must happen
+            pass
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
@@ -216,6 +232,7 @@ def end_every_rank_on_interrupt(comm) -> None:
 
 __all__ = [
     "abort",
+    "before_abort",
     "end_every_rank_on_interrupt",
     "end_interrupted",
     "say_interrupted",

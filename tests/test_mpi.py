@@ -354,6 +354,26 @@ def test_a_full_disk_on_two_ranks_is_one_line_and_exit_2(scene, tmp_path, size, 
     assert lines[lines.index("rc 2") + 2].startswith("checkpoint step ")
 
 
+@pytest.mark.mpi
+def test_a_two_rank_run_holds_the_lock_of_its_out(scene, tmp_path):
+    """Rank 0 of a 2-rank run holds the lock beside --out: a serial run and another
+    2-rank run into the same folder are refused in one line (every rank, exit 2)."""
+    from test_run_folder import _start_and_wait_for_checkpoint
+
+    out = tmp_path / "out"
+    first = _start_and_wait_for_checkpoint(
+        _slope(scene, out, ranks=2, steps=5000), running_checkpoint_path(out)
+    )
+    try:
+        for ranks in (1, 2):
+            res = _run(_slope(scene, out, ranks=ranks, steps=2), timeout=120)
+            assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+            assert "another run is writing it (pid " in res.stderr and "step" not in res.stdout
+    finally:
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+
+
 def _copy_checkpoint(serial: Path, tmp_path: Path, **attrs) -> Path:
     out = tmp_path / "restart"
     out.mkdir()

@@ -167,3 +167,38 @@ def test_a_full_disk_is_one_line_and_exit_2(tmp_path, scene):
     assert res.stderr.count("\n") == 1 and "No space left on device" in res.stderr
     assert "out/slope.h5" in res.stderr
     assert lines[lines.index("rc 2") + 1 :] == [".out.checkpoint.h5", "checkpoint step 8"]
+
+
+def _start_and_wait_for_checkpoint(cmd, checkpoint):
+    """Start ``cmd``; return the process once its first checkpoint exists (it runs)."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not checkpoint.exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"no checkpoint (rc {proc.poll()}): {proc.stderr.read()}")
+        time.sleep(0.01)
+    return proc
+
+
+def test_a_second_run_into_the_same_out_is_refused_naming_the_first(tmp_path, scene):
+    """A lock beside --out, held by the running run (flock): a second run, a --restart
+    too, is refused in one line naming it, before any work (it used to delete the
+    first's live checkpoint as 'interrupted' and replace its results); the lock of a
+    killed run does not hold (the kernel releases it), and a run removes its lock."""
+    out, running = tmp_path / "out", tmp_path / ".out.checkpoint.h5"
+    first = _start_and_wait_for_checkpoint(_slope(scene, out, 5000), running)
+    try:
+        for extra in ([], ["--restart"]):
+            res = subprocess.run(_slope(scene, out, 2) + extra, capture_output=True, text=True)
+            assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+            assert f"another run is writing it (pid {first.pid} " in res.stderr
+            assert "step" not in res.stdout and running.exists()
+    finally:
+        first.kill()
+        first.wait()
+    assert (tmp_path / ".out-lock").exists()  # the killed run's file, no longer locked
+    res = subprocess.run(_slope(scene, out, 1), capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    _assert_one_run(out, 1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]

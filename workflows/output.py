@@ -328,7 +328,13 @@ def main(argv=None) -> int:
         check_out_folder(args.out)
     except InputError as exc:
         p.error(str(exc))
-    write_run_folder(args.out, read_results(args.results), progress=print)
+    from workflows import out_lock
+
+    try:
+        with out_lock.holding(args.out):  # not while a run writes the folder
+            write_run_folder(args.out, read_results(args.results), progress=print)
+    except InputError as exc:
+        p.error(str(exc))
     return 0
 
 

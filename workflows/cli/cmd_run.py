@@ -15,7 +15,8 @@ import tomllib
 
 from coupler.errors import InputError
 from coupler.micro import ENGINES, KINEMATICS
-from workflows.cli.common import add_limit_load_argument, writable_parent
+from workflows import out_lock
+from workflows.cli.common import add_limit_load_argument, restart_point, writable_parent
 
 
 def register(groups) -> None:
@@ -93,16 +94,11 @@ def run(args) -> int:
     kind, path = scenes.resolve(args.scene)
     overrides = scene_overrides(args, kind)
     scene = scenes.load(kind, path, overrides)  # a bad key or value fails here
-    checkpoint = None
     if args.restart:
         if args.out is None:
             raise InputError("--restart needs --out: the folder of the run to resume")
         if kind.name != "slope":
             raise InputError(f"--restart: the {kind.name} scene keeps no checkpoint")
-        from workflows.checkpoint import check_restart, read_checkpoint, restart_checkpoint_path
-
-        checkpoint = read_checkpoint(restart_checkpoint_path(args.out))
-        check_restart(checkpoint, scene)
     if args.out is not None:  # before any work: a folder the run must not replace
         from workflows.output import check_out_folder
 
@@ -110,13 +106,15 @@ def run(args) -> int:
         writable_parent(args.out)
     elif root:
         print(f"{kind.name}: no --out given: nothing is saved", file=sys.stderr, flush=True)
-    timings, failure = scenes.cli_run(kind)(
-        scene,
-        out_dir=args.out,
-        progress=lambda line: print(line, flush=True),
-        restart=checkpoint,
-        comm=comm,
-    )
+    with out_lock.holding(args.out, comm):  # one run at a time into --out
+        checkpoint = restart_point(args, scene)
+        timings, failure = scenes.cli_run(kind)(
+            scene,
+            out_dir=args.out,
+            progress=lambda line: print(line, flush=True),
+            restart=checkpoint,
+            comm=comm,
+        )
     if root:
         print("timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in timings.items()), flush=True)
     if failure is not None:

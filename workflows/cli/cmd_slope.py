@@ -6,7 +6,13 @@ import sys
 
 from coupler.errors import InputError
 from coupler.micro import ENGINES, KINEMATICS
-from workflows.cli.common import add_limit_load_argument, integer, writable_parent
+from workflows import out_lock
+from workflows.cli.common import (
+    add_limit_load_argument,
+    integer,
+    restart_point,
+    writable_parent,
+)
 
 NOT_SAVED = (
     "slope: no --out given: nothing is saved (add --out DIR for the figures, tables, "
@@ -144,14 +150,8 @@ def run(args) -> int:
     comm = parallel.world()
     root = parallel.rank(comm) == 0
     scene = load_scene(args.scene, _overrides(args))  # reads the RVE too: a bad one fails here
-    checkpoint = None
-    if args.restart:
-        from workflows.checkpoint import check_restart, read_checkpoint, restart_checkpoint_path
-
-        if args.out is None:
-            raise InputError("--restart needs --out: the folder of the run to resume")
-        checkpoint = read_checkpoint(restart_checkpoint_path(args.out))
-        check_restart(checkpoint, scene)
+    if args.restart and args.out is None:
+        raise InputError("--restart needs --out: the folder of the run to resume")
     if args.out is not None:
         from workflows.output import check_out_folder
 
@@ -159,13 +159,14 @@ def run(args) -> int:
         writable_parent(args.out)
     elif root:
         print(NOT_SAVED, file=sys.stderr, flush=True)
-    run_ = run_slope(
-        scene,
-        out_dir=args.out,
-        progress=lambda line: print(line, flush=True),
-        restart=checkpoint,
-        comm=comm,
-    )
+    with out_lock.holding(args.out, comm):  # one run at a time into --out
+        run_ = run_slope(
+            scene,
+            out_dir=args.out,
+            progress=lambda line: print(line, flush=True),
+            restart=restart_point(args, scene),
+            comm=comm,
+        )
     t = run_.timings
     if root:
         print("timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()), flush=True)

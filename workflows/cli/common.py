@@ -280,3 +280,15 @@ def writable_file(path: str, flag: str = "-o") -> Path:
         raise InputError(f"{flag} {path}: cannot create its folder ({exc.strerror})") from None
     _probe(p.parent, f"{flag} {path}")
     return p
+
+
+def restart_point(args, scene):
+    """The checkpoint ``--restart`` resumes, checked against ``scene`` (None without
+    ``--restart``); read under the lock of ``--out``, so no other run is writing it."""
+    if not args.restart:
+        return None
+    from workflows.checkpoint import check_restart, read_checkpoint, restart_checkpoint_path
+
+    checkpoint = read_checkpoint(restart_checkpoint_path(args.out))
+    check_restart(checkpoint, scene)
+    return checkpoint
