@@ -85,6 +85,20 @@ def _ctrl_c_held():
             signal.raise_signal(signal.SIGINT)
 
 
+def probe_folder(folder: str | os.PathLike) -> None:
+    """Create a temporary file in ``folder``, rename it and remove it, as the writers
+    do; raises the OSError of a step that fails.  The only check that also holds for
+    root (``os.access`` says yes to root everywhere, even on a read-only mount)."""
+    fd, tmp = tempfile.mkstemp(prefix=".twoscale-probe.", suffix=".tmp", dir=folder)
+    os.close(fd)
+    moved = f"{tmp}.renamed"
+    try:
+        os.replace(tmp, moved)
+    finally:
+        for name in (tmp, moved):
+            Path(name).unlink(missing_ok=True)
+
+
 def atomic_write(path: str | os.PathLike, write) -> Path:
     """Call ``write(tmp)`` on a temporary path next to ``path``, then rename it onto ``path``."""
     with atomic_path(path) as tmp:

@@ -6,7 +6,9 @@
 * :func:`on_small_tmpfs`: the command run inside a new mount namespace with a tmpfs of
   a given size at a folder (ENOSPC, a real full disk; ``unshare``, as root or through a
   user namespace), then the folder listed and the checkpoint's step read there, since
-  the tmpfs goes with the namespace.
+  the tmpfs goes with the namespace;
+* :func:`on_read_only_bind`: the command with a folder bind-mounted read-only on another
+  (a read-only mount point), in a mount namespace of its own as well.
 """
 
 from __future__ import annotations
@@ -49,3 +51,12 @@ def on_small_tmpfs(cmd, folder, size: str, checkpoint) -> list[str]:
     )
     return ["unshare", "--mount", "--map-root-user", "sh", "-c", script, "sh", size,
             str(folder), str(checkpoint), *cmd]  # fmt: skip
+
+
+def on_read_only_bind(cmd, source, target) -> list[str]:
+    """``cmd`` with ``source`` bind-mounted read-only at ``target``."""
+    script = (
+        'mount --bind "$1" "$2" && mount -o remount,bind,ro "$2" || exit 99; shift 2; exec "$@"'
+    )
+    return ["unshare", "--mount", "--map-root-user", "sh", "-c", script, "sh", str(source),
+            str(target), *cmd]  # fmt: skip

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from macro_small import SMALL_MESH_TOML
@@ -202,3 +203,33 @@ def test_a_second_run_into_the_same_out_is_refused_naming_the_first(tmp_path, sc
     assert res.returncode == 0, res.stderr
     _assert_one_run(out, 1)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+@pytest.mark.parametrize("inside", [False, True])
+def test_an_out_on_a_read_only_mount_is_refused_before_any_work(tmp_path, scene, inside):
+    """--out a read-only mount point (the run could not rename its folder into place:
+    "Device or resource busy" after every step, no outputs) or a new folder inside one
+    (nothing can be written there): one line, exit 2, before the first step."""
+    from full_disk import can_mount_tmpfs, on_read_only_bind
+
+    source, target = tmp_path / "source", tmp_path / "mounted"
+    source.mkdir()
+    target.mkdir()
+    if not can_mount_tmpfs(target):
+        pytest.skip("no mount namespace here (unshare --mount --map-root-user)")
+    out = target / "new" if inside else target
+    res = subprocess.run(
+        on_read_only_bind(_slope(scene, out, 2), source, target), capture_output=True, text=True
+    )
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, (res.returncode, res.stderr)
+    assert ("not writable" if inside else "is a mount point") in res.stderr
+    assert "step" not in res.stdout
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mounted", "source"]
+
+
+def test_a_mount_point_is_told_from_a_folder(tmp_path):
+    from workflows.output import is_mount_point
+
+    assert is_mount_point("/") and not is_mount_point(tmp_path)
+    if Path("/proc/self/mountinfo").exists():
+        assert is_mount_point("/proc")

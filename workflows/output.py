@@ -147,6 +147,28 @@ def check_out_folder(out_dir, names=None) -> Path:
     return out
 
 
+def _mount_points() -> set | None:
+    """The mount points of this process's mount namespace (Linux: /proc/self/mountinfo,
+    bind mounts included), or None where it cannot be read."""
+    import re
+
+    try:
+        text = Path("/proc/self/mountinfo").read_text()
+    except OSError:
+        return None
+    octal = re.compile(r"\\([0-7]{3})")  # a space is \040 there
+    fields = (line.split() for line in text.splitlines())
+    return {octal.sub(lambda m: chr(int(m.group(1), 8)), f[4]) for f in fields if len(f) > 4}
+
+
+def is_mount_point(path) -> bool:
+    """Whether the folder ``path`` is a mount point (a bind mount too), which no rename
+    can replace."""
+    real = os.path.realpath(path)
+    points = _mount_points()
+    return os.path.ismount(real) or (points is not None and real in points)
+
+
 def write_run_folder(out_dir, run, *, engine_factory=None, progress=None, writer=None) -> dict:
     """``write_all`` into a staging folder beside ``out_dir``, then swap it in.
 

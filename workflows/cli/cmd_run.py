@@ -16,7 +16,7 @@ import tomllib
 from coupler.errors import InputError
 from coupler.micro import ENGINES, KINEMATICS
 from workflows import out_lock
-from workflows.cli.common import add_limit_load_argument, restart_point, writable_parent
+from workflows.cli.common import add_limit_load_argument, restart_point, run_folder
 
 
 def register(groups) -> None:
@@ -103,7 +103,7 @@ def run(args) -> int:
         from workflows.output import check_out_folder
 
         check_out_folder(args.out)
-        writable_parent(args.out)
+        run_folder(args.out)
     elif root:
         print(f"{kind.name}: no --out given: nothing is saved", file=sys.stderr, flush=True)
     with out_lock.holding(args.out, comm):  # one run at a time into --out

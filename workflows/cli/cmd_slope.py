@@ -11,7 +11,7 @@ from workflows.cli.common import (
     add_limit_load_argument,
     integer,
     restart_point,
-    writable_parent,
+    run_folder,
 )
 
 NOT_SAVED = (
@@ -156,7 +156,7 @@ def run(args) -> int:
         from workflows.output import check_out_folder
 
         check_out_folder(args.out)
-        writable_parent(args.out)
+        run_folder(args.out)
     elif root:
         print(NOT_SAVED, file=sys.stderr, flush=True)
     with out_lock.holding(args.out, comm):  # one run at a time into --out

@@ -5,9 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -235,14 +233,13 @@ def print_json(obj) -> None:
 
 
 def _probe(folder: Path, what: str) -> None:
-    """Create and remove a file in ``folder``: the only check that also holds for root
-    (``os.access`` says yes to root everywhere, even in /proc or on a read-only mount)."""
+    """Create, rename and remove a file in ``folder`` (``coupler.atomic.probe_folder``)."""
+    from coupler.atomic import probe_folder
+
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".twoscale-probe.", dir=folder)
+        probe_folder(folder)
     except OSError as exc:
         raise InputError(f"{what}: folder {folder} is not writable ({exc.strerror})") from None
-    os.close(fd)
-    os.unlink(tmp)
 
 
 def writable_dir(path: str) -> Path:
@@ -267,6 +264,27 @@ def writable_parent(path: str, flag: str = "--out") -> Path:
         raise InputError(f"{flag} {path}: {ancestor} is not a folder")
     _probe(ancestor, f"{flag} {path}")
     return Path(path)
+
+
+def run_folder(path: str) -> Path:
+    """Check, creating nothing, that a run can write ``--out path`` where its writers
+    write, before any work: its checkpoint, lock and staging folder beside it (the
+    nearest existing folder above it), and, where it exists, the folder itself, which
+    the new run's folder replaces by a rename (``coupler.atomic.atomic_folder``): it
+    must be writable (its files are removed) and no mount point (a rename of one fails
+    with "Device or resource busy")."""
+    writable_parent(path)
+    p = Path(path)
+    if p.is_dir():
+        from workflows.output import is_mount_point
+
+        if is_mount_point(p):
+            raise InputError(
+                f"--out {path}: is a mount point, which a run cannot replace (its new folder "
+                "is renamed into place); give a folder inside it"
+            )
+        _probe(p, f"--out {path}")
+    return p
 
 
 def writable_file(path: str, flag: str = "-o") -> Path:
