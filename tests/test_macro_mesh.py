@@ -50,3 +50,30 @@ def test_bad_geometry_is_a_one_line_input_error():
         slope_mesh(SlopeGeometry(footing_x0=30.0))
     with pytest.raises(InputError, match="division"):
         slope_mesh(div=SlopeDivisions(crest=(1, 0, 1, 1)))
+
+
+def test_meshes_past_1000_nodes_build_without_scikit_fem_warnings(tmp_path, caplog):
+    """Every mesh the project builds hands MeshQuad C-contiguous arrays (the ones it
+    would copy to, bitwise): no "Transforming over 1000 vertices" warning on stderr."""
+    import logging
+
+    from skfem import MeshQuad
+
+    from coupler.macro.gmsh import read_gmsh, write_gmsh
+    from coupler.macro.mesh import rectangle
+    from workflows.scenes.footing.mesh import ground_mesh
+    from workflows.scenes.slope.mesh import SlopeDivisions, SlopeGeometry, slope_mesh
+
+    caplog.set_level(logging.WARNING, logger="skfem")
+    box = rectangle(1.0, 2.0, 40, 40)
+    write_gmsh(box, tmp_path / "box.msh")
+    meshes = [
+        box.mesh,
+        ground_mesh(10.0, 5.0, 2.0, footing_columns=40, side_columns=20, rows=20).mesh,
+        slope_mesh(SlopeGeometry(), SlopeDivisions((6, 20, 10, 8), 20, 10, 20)).mesh,
+        read_gmsh(tmp_path / "box.msh").macro_mesh().mesh,
+    ]
+    assert all(m.p.shape[1] > 1000 for m in meshes)
+    assert [r.getMessage() for r in caplog.records] == []
+    old = MeshQuad(box.mesh.p.T.copy().T, box.mesh.t.T.copy().T)  # transposed views
+    assert np.array_equal(old.p, box.mesh.p) and np.array_equal(old.t, box.mesh.t)

@@ -35,7 +35,7 @@ import numpy as np
 from skfem import MeshQuad
 
 from coupler.errors import InputError
-from coupler.macro.mesh import MacroMesh
+from coupler.macro.mesh import MacroMesh, quad_mesh
 
 #: gmsh element types read here: number of nodes, and the names of some others
 NODES_PER_TYPE = {15: 1, 1: 2, 3: 4}
@@ -464,7 +464,7 @@ def _build(raw: _Raw, source: str) -> GmshMesh:
     for e, phys in enumerate(qphys):
         for ph in sorted(set(phys)):
             regions.setdefault(raw.names.get((2, ph), str(ph)), []).append(e)
-    mesh = MeshQuad(np.ascontiguousarray(p.T), np.ascontiguousarray(quads.T))
+    mesh = quad_mesh(p, quads)
     facets = {k: _facet_indices(mesh, np.array(v), source, k) for k, v in edges.items()}
     clash = set(boundary) & set(regions)
     if clash:

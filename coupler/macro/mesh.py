@@ -16,6 +16,15 @@ from skfem import MeshQuad
 from coupler.errors import InputError
 
 
+def quad_mesh(points, cells) -> MeshQuad:
+    """The scikit-fem Q1 mesh of nodes ``points`` (n, 2) [m] and ``cells`` (ne, 4), handed
+    over as the C-contiguous (2, n) and (4, ne) arrays MeshQuad keeps (it would copy
+    transposed views itself, with a "Transforming over 1000 vertices to C_CONTIGUOUS"
+    warning on stderr for every mesh past 1000 nodes: the same arrays, bitwise)."""
+    p, t = np.asarray(points).T, np.asarray(cells).T
+    return MeshQuad(np.ascontiguousarray(p), np.ascontiguousarray(t))
+
+
 @dataclass(frozen=True)
 class MacroMesh:
     """A Q1 mesh with named node and facet sets.
@@ -96,4 +105,4 @@ def rectangle(width: float, height: float, nx: int, ny: int, origin=(0.0, 0.0)) 
         "left": ids[:, 0].copy(),
         "right": ids[:, -1].copy(),
     }
-    return MacroMesh(MeshQuad(p.T, grid_quads(ids).T), sets)
+    return MacroMesh(quad_mesh(p, grid_quads(ids)), sets)

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from skfem import MeshQuad
 
 from coupler.macro.kinematics import gauss_gradients
 from coupler.macro.material_point import (
@@ -20,6 +19,7 @@ from coupler.macro.material_point import (
     biaxial_measures,
     mixed_path,
 )
+from coupler.macro.mesh import quad_mesh
 from coupler.micro import make_engine
 from workflows.runner import settings_rve
 from workflows.scenes.biaxial.problem import specimen_average
@@ -82,7 +82,7 @@ class BiaxialAnalysis:
 def analyse(run, engine_factory) -> BiaxialAnalysis:
     """The averages of ``run``'s converged steps and the material point (module docstring);
     ``engine_factory()`` gives a fresh engine of the run's law."""
-    w = gauss_gradients(MeshQuad(run.nodes.T, run.cells.T)).weight
+    w = gauss_gradients(quad_mesh(run.nodes, run.cells)).weight
     steps = [s for s in run.steps if not s.limit_state]
     with engine_factory() as engine:
         P0 = engine.evaluate(np.eye(2), tangent=False).first_piola[0]

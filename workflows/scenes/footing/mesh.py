@@ -13,10 +13,9 @@ Node sets: "bottom", "left", "right", "surface" (the whole top edge) and
 from __future__ import annotations
 
 import numpy as np
-from skfem import MeshQuad
 
 from coupler.errors import InputError
-from coupler.macro.mesh import MacroMesh, grid_quads
+from coupler.macro.mesh import MacroMesh, grid_quads, quad_mesh
 
 
 def graded(length: float, n: int, ratio: float) -> np.ndarray:
@@ -72,4 +71,4 @@ def ground_mesh(
         "surface": top.copy(),
         "footing": top[first : first + footing_columns + 1].copy(),
     }
-    return MacroMesh(MeshQuad(p.T, grid_quads(ids).T), sets)
+    return MacroMesh(quad_mesh(p, grid_quads(ids)), sets)

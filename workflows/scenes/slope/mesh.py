@@ -24,6 +24,7 @@ import numpy as np
 from skfem import MeshQuad
 
 from coupler.errors import InputError
+from coupler.macro.mesh import quad_mesh
 
 
 @dataclass(frozen=True)
@@ -140,7 +141,7 @@ def slope_mesh(g: SlopeGeometry | None = None, div: SlopeDivisions | None = None
         "footing": uid[-1, div.crest[0] : div.crest[0] + div.crest[1] + div.crest[2] + 1].copy(),
         "surface": np.concatenate([uid[-1], uid[-2::-1, -1], fid[-1, nxu + 1 :]]),
     }
-    return SlopeMesh(MeshQuad(p.T, cells.T), boundary, g)
+    return SlopeMesh(quad_mesh(p, cells), boundary, g)
 
 
 def _quads(ids: np.ndarray) -> np.ndarray:
