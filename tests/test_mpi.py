@@ -421,6 +421,26 @@ def test_a_restart_with_another_rve_or_version_is_refused(scene, serial, tmp_pat
         )
 
 
+@pytest.mark.parametrize("dataset, value", [("state/z", np.nan), ("steps/003/F", np.inf)])
+def test_a_checkpoint_with_a_non_finite_value_is_refused_as_corrupt(
+    scene, serial, tmp_path, dataset, value
+):
+    """A NaN in the stored unknowns read as "det F = -inf" at the restart's first
+    evaluation (and one in a stored step was copied into results.h5): now the
+    checkpoint is refused on read, in one line naming the file and the dataset."""
+    out = _copy_checkpoint(serial, tmp_path)
+    with h5py.File(out / CHECKPOINT_NAME, "r+") as f:
+        data = f[dataset][()]
+        data.flat[3] = value
+        f[dataset][...] = data
+    res = _run(_slope(scene, out, "--restart"))
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert f"{out / CHECKPOINT_NAME} is corrupt: /{dataset} holds a non-finite value" in (
+        res.stderr
+    )
+    assert "step" not in res.stdout
+
+
 def test_a_restart_whose_sampler_state_differs_is_refused(scene, serial, tmp_path):
     from workflows.scenes.slope.scene import load_scene
 

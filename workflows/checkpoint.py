@@ -237,6 +237,7 @@ def read_checkpoint(path) -> Checkpoint:
             a = f.attrs
             if a.get("format") != FORMAT:
                 raise InputError(f"--restart: {path} is not a slope checkpoint ({FORMAT!r})")
+            _check_finite(f, path)
             x = f["crosscheck"].attrs
             steps = read_steps(f)
             names = json.loads(f["state/load"].attrs["names"])
@@ -271,6 +272,30 @@ def read_checkpoint(path) -> Checkpoint:
         if isinstance(exc, InputError):
             raise
         raise InputError(f"--restart: {path} cannot be read as a checkpoint ({exc})") from None
+
+
+MAY_BE_NAN = ("crosscheck_deviation",)
+"""Datasets where NaN has a meaning (no cross-check in that step, workflows/results.py)."""
+
+
+def _check_finite(f, path) -> None:
+    """A NaN or infinity in any other number of a checkpoint is a corrupt file (a run
+    writes only converged, finite states): one-line InputError naming the file and the
+    dataset, instead of a restart that evaluates it (it read as "det F = -inf")."""
+    import h5py
+
+    def visit(name, obj):
+        if not isinstance(obj, h5py.Dataset) or obj.dtype.kind not in "fc":
+            return None
+        if name.rsplit("/", 1)[-1] in MAY_BE_NAN or np.all(np.isfinite(obj[()])):
+            return None
+        return name
+
+    bad = f.visititems(visit)
+    if bad is not None:
+        raise InputError(
+            f"--restart: {path} is corrupt: /{bad} holds a non-finite value (NaN or inf)"
+        )
 
 
 def _first_difference(old: dict, new: dict, prefix: str = "") -> str | None:
