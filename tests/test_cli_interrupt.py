@@ -92,3 +92,26 @@ def test_ctrl_c_on_two_ranks_ends_every_rank_exit_130(tmp_path):
     assert _processes_writing(out) == []  # no rank left running
     left = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
     assert left in (["small.toml"], [".out.checkpoint.h5", "small.toml"]), left
+
+
+def test_a_ctrl_c_lost_in_a_weakref_callback_is_delivered_again():
+    """A KeyboardInterrupt raised inside a weakref callback (a Ctrl-C during garbage
+    collection) is one Python cannot raise: it printed "Exception ignored ..." with a
+    traceback and the run went on (seen under mpiexec). The CLI's unraisable hook
+    delivers it again to the main program, silently."""
+    code = (
+        "import sys, time, weakref\n"
+        "from workflows.cli import _redeliver_interrupts\n"
+        "sys.unraisablehook = _redeliver_interrupts(sys.unraisablehook)\n"
+        "class A: pass\n"
+        "def lost(ref): raise KeyboardInterrupt\n"
+        "try:\n"
+        "    a = A(); w = weakref.ref(a, lost); del a\n"
+        "    t = time.monotonic()\n"
+        "    while time.monotonic() - t < 20: pass\n"
+        "    print('lost')\n"
+        "except KeyboardInterrupt:\n"
+        "    print('delivered again')\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.stdout.strip() == "delivered again" and res.stderr == "", res.stderr

@@ -83,12 +83,39 @@ def main(argv: list[str] | None = None) -> int:
 
     comm = parallel.world()
     parallel.end_every_rank_on_interrupt(comm)  # under MPI: one Ctrl-C ends every rank
+    if not getattr(sys.unraisablehook, "redelivers_interrupts", False):
+        sys.unraisablehook = _redeliver_interrupts(sys.unraisablehook)
     try:
         return _run(build_parser().parse_args(argv))
     except KeyboardInterrupt:  # the outputs' temporary files are gone by now
         parallel.say_interrupted(comm)
         parallel.end_interrupted(comm)
         return parallel.INTERRUPTED
+
+
+def _redeliver_interrupts(hook):
+    """``sys.unraisablehook`` that delivers a lost Ctrl-C again.
+
+    A KeyboardInterrupt that arrives while Python runs a destructor or a weakref
+    callback (garbage collection) cannot be raised there: Python prints it as
+    "Exception ignored in ..." with a traceback and the program runs on, so a Ctrl-C
+    was lost now and then.  This hook prints nothing for it and interrupts the main
+    program again from another thread, 50 ms later (``_thread.interrupt_main``; at once
+    it would be raised inside the hook, and lost again), so that it is raised in the
+    main program; other unraisable exceptions go to ``hook``."""
+    import _thread
+    import threading
+
+    def unraisable(info):
+        if isinstance(info.exc_value, KeyboardInterrupt):
+            again = threading.Timer(0.05, _thread.interrupt_main)  # once the hook is done
+            again.daemon = True
+            again.start()
+            return
+        hook(info)
+
+    unraisable.redelivers_interrupts = True
+    return unraisable
 
 
 def _run(args) -> int:
