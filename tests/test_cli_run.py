@@ -2,6 +2,8 @@
 whose ``scene = "..."`` key names its type; ``--set`` overrides; ``[engine]`` options
 reach the engine through the registry; ``twoscale slope`` is the same run."""
 
+from pathlib import Path
+
 import h5py
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ from macro_small import SMALL_MESH_TOML
 from workflows.cli import main
 from workflows.cli.cmd_run import parse_set
 
+GMSH = Path(__file__).parent / "data" / "specimen_v22.msh"
 SMALL = (
     'scene = "slope"\n'
     + SMALL_MESH_TOML
@@ -64,6 +67,33 @@ def test_engine_table_options_reach_the_engine(tmp_path, capsys):
         (["run", "biaxial", "--set", "solver.kinematics='plastic'"], "solver.kinematics"),
         (["run", "slope", "--set", "loading.footing_steps='a'"], "loading.footing_steps"),
         (["run", "biaxial", "--restart", "--out", "x"], "keeps no checkpoint"),
+        # an override is checked as the file's key is (one merge, workflows/scene_file.py)
+        (["run", "slope", "--set", "loading.footing_step=5"], "unknown key loading.footing_step"),
+        (["run", "footing", "--set", "loading.step=5"], "unknown key loading.step"),
+        (["run", "biaxial", "--set", "mesh.n=5"], "unknown key mesh.n"),
+        (["run", "slope", "--set", "nosection.key=1"], "unknown section [nosection]"),
+        (["run", "footing", "--set", "nosection.key=1"], "unknown section [nosection]"),
+        (["run", "biaxial", "--set", "nosection.key=1"], "unknown section [nosection]"),
+        # one size guard for every scene type, before any work (workflows/scene_file.py)
+        (
+            [
+                "run",
+                "biaxial",
+                "--set",
+                "mesh.nx=300",
+                "--set",
+                "mesh.ny=300",
+                "--set",
+                "loading.steps=100000",
+            ],
+            "100000 steps on 90000 elements",
+        ),
+        (["run", "footing", "--set", "loading.steps=100000"], "100000 steps on 160 elements"),
+        (["run", "footing", "--set", "mesh.rows=30000"], "more than the 100000 allowed"),
+        (
+            ["run", "biaxial", "--set", f"mesh.file='{GMSH}'", "--set", "loading.steps=400000"],
+            "400000 steps on 6 elements",
+        ),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys, tmp_path, monkeypatch):
@@ -122,3 +152,55 @@ def test_kinematics_option_sets_each_scene_types_own_key(name):
         scene = scenes.load(kind, path, scene_overrides(args, kind))
         assert kind.kinematics_key == "solver.kinematics"
         assert scene["solver.kinematics"] == want
+
+
+@pytest.mark.parametrize("value", ["0.0", "-1e-3"])
+def test_footing_steps_that_add_no_load_converge(value, tmp_path, capsys):
+    """A zero (or tiny) footing force: the footing steps add no load and converge at the
+    residual floor (coupler/macro/newton.py) instead of failing with a limit load of 0."""
+    scene = tmp_path / "small.toml"
+    scene.write_text(SMALL)
+    assert main(["run", str(scene), "--set", f"footing.force={value}"]) == 0
+    out = capsys.readouterr().out
+    assert "step  2/2  load 1.000" in out
+    assert ("residual at round-off" in out) == (value != "0.0")
+
+
+@pytest.mark.parametrize("name", ["slope", "biaxial", "footing"])
+def test_an_override_is_refused_as_the_same_key_in_a_file(name, tmp_path):
+    """The same typo, in a scene file and as an override: the same one-line refusal."""
+    from coupler.errors import InputError
+    from workflows import scenes
+
+    kind = scenes.SCENES[name]
+    key = "loading.footing_step" if name == "slope" else "loading.step"
+    path = tmp_path / "typo.toml"
+    path.write_text(f'scene = "{name}"\n[loading]\n{key.split(".")[1]} = 5\n')
+    with pytest.raises(InputError, match=f"unknown key {key} ") as in_file:
+        scenes.load(kind, path)
+    with pytest.raises(InputError, match=f"override: unknown key {key} ") as in_override:
+        scenes.load(kind, None, {key: 5})
+    assert str(in_file.value).split(": ")[-1] == str(in_override.value).split(": ")[-1]
+
+
+@pytest.mark.parametrize("cuts, start", [(8, False), (0, True)])
+def test_a_slope_whose_gravity_step_fails_is_written_with_its_limit_state(
+    cuts, start, tmp_path, capsys
+):
+    """10^4 times the weight: the first (gravity) step fails; the run is written with its
+    limit state (a cut sub-increment's, or without cuts the reference state), and the
+    checkpoint of the earlier run in --out is not carried into this run's folder."""
+    import json
+
+    scene = tmp_path / "small.toml"
+    scene.write_text(SMALL)
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out)]) == 0
+    assert (out / "checkpoint.h5").is_file()
+    sets = ["--set", "material.gravity=1e5", "--set", f"solver.max_cuts={cuts}"]
+    assert main(["run", str(scene), "--out", str(out), *sets]) == 1
+    failure = json.loads((out / "run.json").read_text())["failure"]
+    assert failure["step"] == 0 and failure["limit_state_step"] == 0
+    assert failure.get("limit_state_start", False) is start
+    assert (failure["last_converged"]["gravity"] == 0.0) is start
+    assert (out / "von_mises.png").is_file() and not (out / "checkpoint.h5").exists()

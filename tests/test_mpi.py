@@ -331,6 +331,49 @@ def test_a_checkpoint_that_cannot_be_written_stops_the_run_in_one_line(scene, tm
     assert not (out / "results.h5").exists()
 
 
+@pytest.mark.mpi
+@pytest.mark.parametrize("size, stopped_at", [("100k", ".out.checkpoint.h5"), ("300k", "slope.h5")])
+def test_a_full_disk_on_two_ranks_is_one_line_and_exit_2(scene, tmp_path, size, stopped_at):
+    """As serially (tests/test_run_folder.py): a checkpoint or an output rank 0 cannot
+    write (a tmpfs of ``size`` at the folder of --out, in a mount namespace of its own)
+    is one line and exit 2 on every rank; it used to be h5py tracebacks and a
+    segmentation fault.  (A file-size cap would also cap MPI's shared memory.)"""
+    from full_disk import can_mount_tmpfs, on_small_tmpfs
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if not can_mount_tmpfs(disk):
+        pytest.skip("no mount namespace for a tmpfs here (unshare --mount --map-root-user)")
+    cmd = _slope(scene, disk / "out", ranks=2)
+    res = _run(on_small_tmpfs(cmd, disk, size, disk / ".out.checkpoint.h5"), timeout=300)
+    lines = res.stdout.splitlines()
+    assert "rc 2" in lines, (res.stdout[-2000:], res.stderr[-3000:])
+    assert res.stderr.count("\n") == 1 and "No space left on device" in res.stderr
+    assert stopped_at in res.stderr
+    assert lines[lines.index("rc 2") + 1] == ".out.checkpoint.h5"
+    assert lines[lines.index("rc 2") + 2].startswith("checkpoint step ")
+
+
+@pytest.mark.mpi
+def test_a_two_rank_run_holds_the_lock_of_its_out(scene, tmp_path):
+    """Rank 0 of a 2-rank run holds the lock beside --out: a serial run and another
+    2-rank run into the same folder are refused in one line (every rank, exit 2)."""
+    from test_run_folder import _start_and_wait_for_checkpoint
+
+    out = tmp_path / "out"
+    first = _start_and_wait_for_checkpoint(
+        _slope(scene, out, ranks=2, steps=5000), running_checkpoint_path(out)
+    )
+    try:
+        for ranks in (1, 2):
+            res = _run(_slope(scene, out, ranks=ranks, steps=2), timeout=120)
+            assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+            assert "another run is writing it (pid " in res.stderr and "step" not in res.stdout
+    finally:
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+
+
 def _copy_checkpoint(serial: Path, tmp_path: Path, **attrs) -> Path:
     out = tmp_path / "restart"
     out.mkdir()
@@ -376,6 +419,26 @@ def test_a_restart_with_another_rve_or_version_is_refused(scene, serial, tmp_pat
             read_checkpoint(out / CHECKPOINT_NAME),
             load_scene(str(scene), {"loading.footing_steps": STEPS}),
         )
+
+
+@pytest.mark.parametrize("dataset, value", [("state/z", np.nan), ("steps/003/F", np.inf)])
+def test_a_checkpoint_with_a_non_finite_value_is_refused_as_corrupt(
+    scene, serial, tmp_path, dataset, value
+):
+    """A NaN in the stored unknowns read as "det F = -inf" at the restart's first
+    evaluation (and one in a stored step was copied into results.h5): now the
+    checkpoint is refused on read, in one line naming the file and the dataset."""
+    out = _copy_checkpoint(serial, tmp_path)
+    with h5py.File(out / CHECKPOINT_NAME, "r+") as f:
+        data = f[dataset][()]
+        data.flat[3] = value
+        f[dataset][...] = data
+    res = _run(_slope(scene, out, "--restart"))
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert f"{out / CHECKPOINT_NAME} is corrupt: /{dataset} holds a non-finite value" in (
+        res.stderr
+    )
+    assert "step" not in res.stdout
 
 
 def test_a_restart_whose_sampler_state_differs_is_refused(scene, serial, tmp_path):
@@ -441,6 +504,15 @@ def test_two_rank_run_of_a_slope_file_equals_the_serial_slope_bitwise(scene, ser
     with h5py.File(serial / "results.h5") as a, h5py.File(out / "results.h5") as b:
         sa, sb = (json.loads(f.attrs["scene"]) for f in (a, b))
     assert sa.pop("source") != sb.pop("source") and sa == sb
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("name", ["slope", "footing"])
+def test_a_bad_override_under_mpi_is_one_line_and_exit_2(name, tmp_path):
+    cmd = [sys.executable, "-m", "workflows.cli", "run", name, "--set", "nosection.key=1"]
+    res = _run([_mpiexec(), "-n", "2", *cmd], timeout=120)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert "unknown section [nosection]" in res.stderr and "Traceback" not in res.stderr
 
 
 # -- commands that do not run under MPI ---------------------------------------------------

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from macro_small import SMALL_MESH_TOML
@@ -120,3 +121,115 @@ def test_the_current_folder_is_refused_as_out(tmp_path, scene):
     res = subprocess.run(_slope(scene, ".", 1), capture_output=True, text=True, cwd=here)
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "current folder" in res.stderr
     assert here.is_dir() and not list(here.iterdir())
+
+
+def _assert_stopped_on_a_full_disk(res, tmp_path, reason: str, stopped_at: str):
+    """Exit 2 in one line naming the file (no traceback, no crash); no run folder, no
+    temporary or staging file; the last checkpoint beside --out whole."""
+    assert res.returncode == 2, (res.returncode, res.stderr[-3000:])
+    assert res.stderr.count("\n") == 1 and reason in res.stderr and stopped_at in res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.checkpoint.h5"]
+    assert read_checkpoint(tmp_path / ".out.checkpoint.h5").step >= 0
+
+
+@pytest.mark.parametrize(
+    "cap, stopped_at",
+    [(100_000, ".out.checkpoint.h5"), (200_000, "out/slope.h5")],  # a checkpoint, the outputs
+)
+def test_a_write_past_a_file_size_cap_is_one_line_and_exit_2(tmp_path, scene, cap, stopped_at):
+    """Every file capped (RLIMIT_FSIZE: EFBIG, as ENOSPC for the writers): a checkpoint
+    during the run or slope.h5 among the outputs fails; it used to be ~28 h5py tracebacks
+    and a segmentation fault (exit 139)."""
+    from full_disk import file_size_limit
+
+    res = subprocess.run(
+        _slope(scene, tmp_path / "out", 8),
+        capture_output=True,
+        text=True,
+        preexec_fn=file_size_limit(cap),
+    )
+    _assert_stopped_on_a_full_disk(res, tmp_path, "File too large", stopped_at)
+
+
+def test_a_full_disk_is_one_line_and_exit_2(tmp_path, scene):
+    """A real full disk (ENOSPC): a 300 kB tmpfs at the folder of --out (in a mount
+    namespace of its own), which the checkpoints fit and the outputs do not."""
+    from full_disk import can_mount_tmpfs, on_small_tmpfs
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if not can_mount_tmpfs(disk):
+        pytest.skip("no mount namespace for a tmpfs here (unshare --mount --map-root-user)")
+    out = disk / "out"
+    cmd = on_small_tmpfs(_slope(scene, out, 8), disk, "300k", disk / ".out.checkpoint.h5")
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    lines = res.stdout.splitlines()
+    assert "rc 2" in lines, (res.stdout[-2000:], res.stderr[-3000:])
+    assert res.stderr.count("\n") == 1 and "No space left on device" in res.stderr
+    assert "out/slope.h5" in res.stderr
+    assert lines[lines.index("rc 2") + 1 :] == [".out.checkpoint.h5", "checkpoint step 8"]
+
+
+def _start_and_wait_for_checkpoint(cmd, checkpoint):
+    """Start ``cmd``; return the process once its first checkpoint exists (it runs)."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not checkpoint.exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"no checkpoint (rc {proc.poll()}): {proc.stderr.read()}")
+        time.sleep(0.01)
+    return proc
+
+
+def test_a_second_run_into_the_same_out_is_refused_naming_the_first(tmp_path, scene):
+    """A lock beside --out, held by the running run (flock): a second run, a --restart
+    too, is refused in one line naming it, before any work (it used to delete the
+    first's live checkpoint as 'interrupted' and replace its results); the lock of a
+    killed run does not hold (the kernel releases it), and a run removes its lock."""
+    out, running = tmp_path / "out", tmp_path / ".out.checkpoint.h5"
+    first = _start_and_wait_for_checkpoint(_slope(scene, out, 5000), running)
+    try:
+        for extra in ([], ["--restart"]):
+            res = subprocess.run(_slope(scene, out, 2) + extra, capture_output=True, text=True)
+            assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+            assert f"another run is writing it (pid {first.pid} " in res.stderr
+            assert "step" not in res.stdout and running.exists()
+    finally:
+        first.kill()
+        first.wait()
+    assert (tmp_path / ".out-lock").exists()  # the killed run's file, no longer locked
+    res = subprocess.run(_slope(scene, out, 1), capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    _assert_one_run(out, 1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+@pytest.mark.parametrize("inside", [False, True])
+def test_an_out_on_a_read_only_mount_is_refused_before_any_work(tmp_path, scene, inside):
+    """--out a read-only mount point (the run could not rename its folder into place:
+    "Device or resource busy" after every step, no outputs) or a new folder inside one
+    (nothing can be written there): one line, exit 2, before the first step."""
+    from full_disk import can_mount_tmpfs, on_read_only_bind
+
+    source, target = tmp_path / "source", tmp_path / "mounted"
+    source.mkdir()
+    target.mkdir()
+    if not can_mount_tmpfs(target):
+        pytest.skip("no mount namespace here (unshare --mount --map-root-user)")
+    out = target / "new" if inside else target
+    res = subprocess.run(
+        on_read_only_bind(_slope(scene, out, 2), source, target), capture_output=True, text=True
+    )
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, (res.returncode, res.stderr)
+    assert ("not writable" if inside else "is a mount point") in res.stderr
+    assert "step" not in res.stdout
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mounted", "source"]
+
+
+def test_a_mount_point_is_told_from_a_folder(tmp_path):
+    from workflows.output import is_mount_point
+
+    assert is_mount_point("/") and not is_mount_point(tmp_path)
+    if Path("/proc/self/mountinfo").exists():
+        assert is_mount_point("/proc")

@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_path
+from coupler.atomic import write_h5
 from coupler.errors import InputError
 from coupler.macro.kinematics import deformation_gradient
 from coupler.macro.schedule import LoadState
@@ -143,13 +143,13 @@ def write_checkpoint(
     ``micro_states`` (one :class:`~coupler.micro.state.MicroState` per Gauss point)
     the committed states of a path-dependent engine.
     """
-    import h5py
 
     settings = _settings(scene)
     last = run.steps[-1].index
     n = int(last if last_step is None else last_step)
     seed = int(settings.crosscheck_seed)
-    with atomic_path(path) as tmp, h5py.File(tmp, "w", track_order=True) as f:
+
+    def fill(f):
         a = f.attrs
         a["format"] = FORMAT
         a["version"] = package_version()
@@ -183,6 +183,8 @@ def write_checkpoint(
             _write_step(steps.create_group(step_key(step.index, n)), step)
         if micro_states is not None:
             _write_micro(f, g, state, micro_states)
+
+    write_h5(path, fill, track_order=True)
     return Path(path)
 
 
@@ -235,6 +237,7 @@ def read_checkpoint(path) -> Checkpoint:
             a = f.attrs
             if a.get("format") != FORMAT:
                 raise InputError(f"--restart: {path} is not a slope checkpoint ({FORMAT!r})")
+            _check_finite(f, path)
             x = f["crosscheck"].attrs
             steps = read_steps(f)
             names = json.loads(f["state/load"].attrs["names"])
@@ -269,6 +272,30 @@ def read_checkpoint(path) -> Checkpoint:
         if isinstance(exc, InputError):
             raise
         raise InputError(f"--restart: {path} cannot be read as a checkpoint ({exc})") from None
+
+
+MAY_BE_NAN = ("crosscheck_deviation",)
+"""Datasets where NaN has a meaning (no cross-check in that step, workflows/results.py)."""
+
+
+def _check_finite(f, path) -> None:
+    """A NaN or infinity in any other number of a checkpoint is a corrupt file (a run
+    writes only converged, finite states): one-line InputError naming the file and the
+    dataset, instead of a restart that evaluates it (it read as "det F = -inf")."""
+    import h5py
+
+    def visit(name, obj):
+        if not isinstance(obj, h5py.Dataset) or obj.dtype.kind not in "fc":
+            return None
+        if name.rsplit("/", 1)[-1] in MAY_BE_NAN or np.all(np.isfinite(obj[()])):
+            return None
+        return name
+
+    bad = f.visititems(visit)
+    if bad is not None:
+        raise InputError(
+            f"--restart: {path} is corrupt: /{bad} holds a non-finite value (NaN or inf)"
+        )
 
 
 def _first_difference(old: dict, new: dict, prefix: str = "") -> str | None:

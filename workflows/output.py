@@ -147,6 +147,28 @@ def check_out_folder(out_dir, names=None) -> Path:
     return out
 
 
+def _mount_points() -> set | None:
+    """The mount points of this process's mount namespace (Linux: /proc/self/mountinfo,
+    bind mounts included), or None where it cannot be read."""
+    import re
+
+    try:
+        text = Path("/proc/self/mountinfo").read_text()
+    except OSError:
+        return None
+    octal = re.compile(r"\\([0-7]{3})")  # a space is \040 there
+    fields = (line.split() for line in text.splitlines())
+    return {octal.sub(lambda m: chr(int(m.group(1), 8)), f[4]) for f in fields if len(f) > 4}
+
+
+def is_mount_point(path) -> bool:
+    """Whether the folder ``path`` is a mount point (a bind mount too), which no rename
+    can replace."""
+    real = os.path.realpath(path)
+    points = _mount_points()
+    return os.path.ismount(real) or (points is not None and real in points)
+
+
 def write_run_folder(out_dir, run, *, engine_factory=None, progress=None, writer=None) -> dict:
     """``write_all`` into a staging folder beside ``out_dir``, then swap it in.
 
@@ -163,10 +185,13 @@ def write_run_folder(out_dir, run, *, engine_factory=None, progress=None, writer
             stage, run, engine_factory=engine_factory, progress=progress, writer=writer
         )
         # this run's checkpoint, written beside out_dir as it ran; none when a restart
-        # of a finished run converged no new step: then the folder's own is this run's
+        # converged no new step: then the folder's own is this run's (not a new run's,
+        # whose first step failed: the folder's is an earlier run's)
         running = running_checkpoint_path(out)
         source = running if running.is_file() else checkpoint_path(out)
-        if source.is_file():
+        if not running.is_file() and "restart" not in run.provenance:
+            source = None
+        if source is not None and source.is_file():
             _carry(source, stage / CHECKPOINT_NAME)
     running.unlink(missing_ok=True)  # out_dir now holds it
     result["files"] = [out / p.name for p in result["files"]]
@@ -325,7 +350,13 @@ def main(argv=None) -> int:
         check_out_folder(args.out)
     except InputError as exc:
         p.error(str(exc))
-    write_run_folder(args.out, read_results(args.results), progress=print)
+    from workflows import out_lock
+
+    try:
+        with out_lock.holding(args.out):  # not while a run writes the folder
+            write_run_folder(args.out, read_results(args.results), progress=print)
+    except InputError as exc:
+        p.error(str(exc))
     return 0
 
 

@@ -162,14 +162,19 @@ def step_data(system: MacroSystem, index: int, res: IncrementResult, factor, wal
     )
 
 
-def progress_line(step: StepData, last: int, damped: int, describe=None) -> str:
-    """``step  k/n  load ...  it ...  e ...`` with the scene's own text after the cuts."""
+def progress_line(step: StepData, last: int, damped: int, describe=None, floor=None) -> str:
+    """``step  k/n  load ...  it ...  e ...`` with the scene's own text after the cuts.
+
+    A last e_k above ``floor`` (``NewtonSettings.floor``) is a step that converged at the
+    residual floor (it added almost no load, coupler/macro/newton.py): the line says so."""
     F = step.F.reshape(-1, 2, 2)
     xc = "-" if step.crosscheck_deviation is None else f"{step.crosscheck_deviation:.1e}"
     extra = "" if describe is None else f"{describe(step)}  "
+    e = step.energy_norm[-1]
+    at_floor = " (residual at round-off)" if floor is not None and e > floor else ""
     return (
         f"step {step.index:2d}/{last}  load {step.load_factor:5.3f}  "
-        f"it {len(step.energy_norm):2d}  e {step.energy_norm[-1]:.1e}  cuts {step.cuts}  "
+        f"it {len(step.energy_norm):2d}  e {e:.1e}{at_floor}  cuts {step.cuts}  "
         f"damped {damped}  {extra}"
         f"sigma_min {smallest_singular_value(F).min():.3f}  "
         f"open {int(np.sum(step.contacts == 0))}  xcheck {xc}  {step.wall_time:.1f} s"
@@ -247,10 +252,13 @@ def solve_steps(
         try:
             res = solve_increment(system, state, load, settings.newton, tangent_after=index < last)
         except LoadNotReached as exc:
+            exc.start = state  # the converged state the failed step started from
             if settings.limit_load_tolerance is None:
                 raise
             tol = settings.limit_load_tolerance
-            raise bisect_limit(system, state, exc, settings.newton, tol, progress) from exc
+            bracketed = bisect_limit(system, state, exc, settings.newton, tol, progress)
+            bracketed.start = state
+            raise bracketed from exc
         state = res.state
         step = step_data(system, index, res, factor, 0.0)
         damped = sum(a < 1.0 for a in res.alphas)
@@ -260,7 +268,7 @@ def solve_steps(
             micro_step(system.engine, step, damped)
         step.wall_time = time.perf_counter() - t0
         run.steps.append(step)
-        progress(progress_line(step, last, damped, describe))
+        progress(progress_line(step, last, damped, describe, settings.newton.floor))
         if after_step is not None:
             after_step(state, step)
 
@@ -297,8 +305,17 @@ def stage_records(problem: MacroProblem) -> list[dict]:
 def _keep_limit_state(system, exc, run: Run, problem: MacroProblem, factor) -> None:
     """Append the failed step's last converged sub-increment as a ``limit_state`` step,
     also inside the first stage (the slope's dead load on relaxed RVEs fails there: the
-    sub-increment's load factors are then the limit estimate of that stage)."""
+    sub-increment's load factors are then the limit estimate of that stage).
+
+    A run whose first step fails before any sub-increment converged keeps the state the
+    step started from (the reference state, no iteration: ``energy_norm`` empty) as its
+    limit state, so that it is written as every failed run is: the failure, the limit
+    state and a ``--limit-load`` bracket in results.h5, run.json and report.md."""
     limit = getattr(exc, "limit", None)
+    start = getattr(exc, "start", None)
+    if limit is None and not run.steps and start is not None:
+        limit = IncrementResult(start, [], 0)
+        run.failure["limit_state_start"] = True  # the reports say what the state is
     if limit is None:
         return
     step = step_data(system, len(run.steps), limit, factor, 0.0)
