@@ -310,3 +310,52 @@ def test_deformed_search_keeps_only_pairs_within_their_radius_sum():
     with NativeEngine(rve) as engine:
         contacts = int(engine.evaluate(F, tangent=False).contacts[0])
     assert contacts <= len(cand) == counts[0] <= len(i) <= 1.001 * contacts + 10
+
+
+@pytest.mark.parametrize(
+    "make_rve, F",
+    [
+        (lambda: load_rve(example_rve_path()), np.diag([1e-8, 1e8])),  # det F = 1
+        (lambda: load_rve(example_rve_path()), np.diag([1e-6, 1e6])),  # 7e5 images
+        (lambda: _rve3(), np.diag([1e-8, 1e4, 1e4])),  # the 3D path
+        (lambda: _thin_cell_rve(), np.eye(2)),  # the reference search of a thin cell
+    ],
+)
+def test_search_in_a_cell_thinner_than_the_contact_distance_is_refused_at_once(make_rve, F):
+    """Failed before the fix: the budget came from det F alone, so these searches ran over
+    1e6-1e8 images of the cell (diag(1e-8, 1e8): 2.5 GB after 22 s and growing)."""
+    import time
+
+    from coupler.errors import InadmissibleState
+
+    rve = make_rve()
+    t0 = time.perf_counter()
+    with pytest.raises(InadmissibleState, match="too extreme for this RVE.*limit"):
+        NativeEngine(rve).evaluate(F, tangent=False)
+    assert time.perf_counter() - t0 < 5.0
+
+
+def _rve3():
+    rng = np.random.default_rng(4)
+    H = np.diag([1.0, 1.1, 0.9])
+    return RVE(rng.random((24, 3)) @ H.T, rng.uniform(0.16, 0.22, 24), H, kn=5.0)
+
+
+def _thin_cell_rve():
+    rng = np.random.default_rng(5)
+    X = np.c_[1e-9 * rng.random(5), rng.random(5)]
+    return RVE(X, np.full(5, 0.05), np.diag([1e-9, 1.0]), 1.0)
+
+
+def test_search_size_counts_the_images_of_each_particle_in_a_thin_cell():
+    """diag(1e-4, 1e4): det F = 1, but each disc meets about 2 (2 r) / w of its own images."""
+    from coupler.micro.candidates import search_size
+    from coupler.micro.deformed_candidates import _pairs_of
+
+    rve = load_rve(example_rve_path())
+    F = np.diag([1e-4, 1e4])
+    cut = 2.0 * rve.radii.max()
+    size = search_size(F @ rve.cell, rve.n_particles, cut)
+    found = len(_pairs_of(rve, F, 0)[0])  # within their radius sums, <= within the cut
+    assert 0.5 * size.pairs <= found <= size.pairs
+    assert size.pairs > 500 * search_size(rve.cell, rve.n_particles, cut).pairs

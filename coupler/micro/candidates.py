@@ -28,6 +28,12 @@ REACH_SLACK = 1e-9
 
 #: refuse to build lists expected to exceed this many pair/images (memory)
 MAX_CANDIDATES = 30_000_000
+#: refuse searches expected to visit more particle/images than this (time): the search
+#: builds and queries a k-d tree of the N particles per image of the cell, about
+#: 17 us + 0.12 us per particle, i.e. ``N + IMAGE_COST`` particle visits an image
+MAX_IMAGE_VISITS = 30_000_000
+#: the fixed cost of one image of the search, in particle visits (see MAX_IMAGE_VISITS)
+IMAGE_COST = 128
 
 
 @dataclass(frozen=True)
@@ -81,22 +87,79 @@ def _half_space_images(bounds: np.ndarray) -> list[tuple[int, ...]]:
     return out
 
 
+@dataclass(frozen=True)
+class SearchSize:
+    """What a contact search over the images of a cell will meet (:func:`search_size`).
+
+    Attributes
+    ----------
+    pairs : float
+        Expected pair/images within the search distance: ``N^2 ball / (2 V)`` for pairs
+        at random offsets, plus ``N/2`` times the lattice points within it of the origin
+        (each particle's own images: ``2 c / w`` in a cell of width ``w << c``).
+    visits : float
+        Particle visits of the search, ``images (N + IMAGE_COST)``.
+    bounds : ndarray (d,)
+        Image bounds per cell vector, ``ceil(c / w_k + 1)`` (float: no overflow).
+    width : float
+        The cell's thinnest width [m] (distance between opposite faces).
+    """
+
+    pairs: float
+    visits: float
+    bounds: np.ndarray
+    width: float
+
+    def refusal(self) -> str | None:
+        """Why the search is refused (the tail of the one-line message), or None."""
+        if not self.pairs <= MAX_CANDIDATES:
+            return (
+                f"the contact search would visit about {self.pairs:.2g} pair/images "
+                f"(limit {MAX_CANDIDATES:.0e})"
+            )
+        if not self.visits <= MAX_IMAGE_VISITS:
+            return (
+                f"the contact search would visit about {self.visits:.2g} particle/images "
+                f"(limit {MAX_IMAGE_VISITS:.0e}): the cell is {self.width:.2g} m thin, "
+                "far thinner than the contact distance"
+            )
+        return None
+
+
+def search_size(cell: np.ndarray, n: int, cut: float) -> SearchSize:
+    """The size of a search for pair/images within ``cut`` [m] among ``n`` particles of the
+    periodic ``cell`` (columns = cell vectors [m]; the reference cell, or a deformed one).
+
+    Both counts grow with the images the search must visit, ``cut`` over the cell's
+    widths, not with its volume alone: a cell thinner than ``cut`` holds many images of
+    each particle within it (e.g. ``diag(1e-8, 1e8)``: det F = 1, 1e9 self-images).
+    """
+    d = cell.shape[0]
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        reach = np.linalg.norm(np.linalg.inv(cell), axis=1) * cut  # cut / width_k
+        bounds = np.ceil(reach + 1.0)
+        images = 0.5 * (float(np.prod(2.0 * bounds + 1.0)) + 1.0)
+        lattice = float(np.prod(2.0 * np.floor(reach) + 1.0)) - 1.0
+        ball = np.pi * cut**2 if d == 2 else 4.0 / 3.0 * np.pi * cut**3
+        pairs = 0.5 * n * n * ball / abs(float(np.linalg.det(cell))) + 0.5 * n * lattice
+        width = cut / float(np.max(reach))
+    return SearchSize(pairs, images * (n + IMAGE_COST), bounds, width)
+
+
 def check_search(rve: RVE, stretch_limit: float) -> float:
     """The search radius of :func:`build_candidates` for ``stretch_limit``; raises
     :class:`InadmissibleState` (one line) where that search would visit more than
-    ``MAX_CANDIDATES`` pair/images.  A function of the RVE's size and cell alone, so an
+    ``MAX_CANDIDATES`` pair/images or ``MAX_IMAGE_VISITS`` particle/images
+    (:func:`search_size`).  A function of the RVE's size and cell alone, so an
     engine that does not search (LAMMPS) can refuse the same F first."""
-    if not stretch_limit > 0.0:
-        raise ValueError("stretch_limit must be > 0")
-    d = rve.dimension
-    radius_cut = 2.0 * rve.radii.max() * (1.0 + REACH_SLACK) / stretch_limit
-    n = len(rve.positions)
-    ball = np.pi * radius_cut**2 if d == 2 else 4.0 / 3.0 * np.pi * radius_cut**3
-    expected = 0.5 * n * n * ball / rve.volume
-    if expected > MAX_CANDIDATES:
+    if not stretch_limit >= 0.0:
+        raise ValueError("stretch_limit must be >= 0")
+    with np.errstate(divide="ignore", over="ignore"):
+        radius_cut = 2.0 * rve.radii.max() * (1.0 + REACH_SLACK) / stretch_limit
+    why = search_size(rve.cell, len(rve.positions), radius_cut).refusal()
+    if why is not None:
         raise InadmissibleState(
-            f"sigma_min(F) = {stretch_limit:.3g} is too extreme for this RVE: the contact search "
-            f"would visit about {expected:.2g} pair/images (limit {MAX_CANDIDATES:.0e})"
+            f"sigma_min(F) = {stretch_limit:.3g} is too extreme for this RVE: {why}"
         )
     return float(radius_cut)
 
@@ -123,8 +186,7 @@ def build_candidates(rve: RVE, stretch_limit: float) -> Candidates:
     d = rve.dimension
     t_max = (1.0 + REACH_SLACK) / stretch_limit
     # |(H^-1 L)_k| <= |row k of H^-1| |L|; fractional differences lie in (-1, 1)
-    row_norms = np.linalg.norm(np.linalg.inv(H), axis=1)
-    bounds = np.ceil(row_norms * radius_cut + 1.0).astype(int)
+    bounds = search_size(H, len(X), radius_cut).bounds.astype(int)
     tree = cKDTree(X)
     chunks_i, chunks_j, chunks_n = [], [], []
     for n in _half_space_images(bounds):

@@ -38,11 +38,13 @@ from coupler.micro.candidates import (
     REACH_SLACK,
     Candidates,
     _half_space_images,
+    search_size,
     sorted_candidates,
 )
 from coupler.micro.engine import current_branch_vectors
 from coupler.micro.lammps_box import pairwise_reduction
 from coupler.rve import RVE
+from coupler.tensors import smallest_singular_value
 
 #: most pair/images of the reference list below which the reference search serves an F
 REFERENCE_BUDGET = 1_000_000
@@ -89,21 +91,21 @@ def _pairs_of(rve: RVE, F: np.ndarray, index: int):
     C = F @ H
     M = pairwise_reduction(C[None])[0]
     B = C @ M  # the reduced deformed cell
-    n = len(X)
     cut = 2.0 * float(r.max()) * (1.0 + SEARCH_SLACK)
-    expected = 0.5 * n * n * _ball(cut, d) / abs(float(np.linalg.det(B)))
-    if expected > _candidates.MAX_CANDIDATES:
+    size = search_size(B, len(X), cut)
+    why = size.refusal()
+    if why is not None:
+        smin = float(smallest_singular_value(F[None])[0])
         raise InadmissibleState(
-            f"F[{index}] (det F = {np.linalg.det(F):.3g}) is too extreme for this RVE: the "
-            f"contact search would visit about {expected:.2g} pair/images "
-            f"(limit {_candidates.MAX_CANDIDATES:.0e})"
+            f"F[{index}] (det F = {np.linalg.det(F):.3g}, sigma_min(F) = {smin:.3g}) is too "
+            f"extreme for this RVE: {why}"
         )
     M_inverse = np.rint(np.linalg.inv(M)).astype(np.int64)
     s = np.linalg.solve(H, X.T).T @ M_inverse.T  # fractional in the reduced cell
     w = np.floor(s)
     x = (s - w) @ B.T  # current positions, wrapped into the reduced cell
     w = w.astype(np.int64)
-    bounds = np.ceil(np.linalg.norm(np.linalg.inv(B), axis=1) * cut + 1.0).astype(int)
+    bounds = size.bounds.astype(int)
     tree = cKDTree(x)
     out_i, out_j, out_n = [], [], []
     for m in _half_space_images(bounds):
