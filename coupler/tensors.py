@@ -41,7 +41,8 @@ def as_deformation_batch(F, dimension: int, *, what: str = "F") -> np.ndarray:
     if not np.all(np.isfinite(F)):
         bad = int(np.argwhere(~np.isfinite(F).all(axis=(1, 2)))[0, 0])
         raise InputError(f"{what}[{bad}] has a non-finite entry (NaN or inf)")
-    J = np.linalg.det(F)
+    with np.errstate(over="ignore", under="ignore"):  # an engine refuses det F = inf
+        J = np.linalg.det(F)
     if np.any(J <= 0.0):
         bad = int(np.argwhere(J <= 0.0)[0, 0])
         raise InputError(f"{what}[{bad}] has det F = {J[bad]:.6g} <= 0")
@@ -58,6 +59,27 @@ def smallest_singular_value(F: np.ndarray) -> np.ndarray:
     F = np.asarray(F, dtype=float)
     if F.shape[-2:] != (2, 2):
         return np.linalg.svd(F, compute_uv=False)[..., -1]
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        f2 = np.sum(F * F, axis=(-2, -1))
+        out = _smallest_singular_value_2d(F)
+    # |F|^4 beyond the range of doubles (|F| > 1e75 or < 1e-75): the closed form overflows
+    # or underflows (1e308 I gave 0); there, the same form on F scaled by a power of two
+    far = ~((f2 > _SQUARE_RANGE[0]) & (f2 < _SQUARE_RANGE[1]))
+    if np.any(far):
+        Ff = F[far]
+        biggest = np.max(np.abs(Ff), axis=(-2, -1))
+        scale = np.ldexp(1.0, -np.frexp(np.where(biggest > 0.0, biggest, 1.0))[1])
+        with np.errstate(under="ignore"):
+            out[far] = _smallest_singular_value_2d(Ff * scale[:, None, None]) / scale
+    return out
+
+
+#: |F|^2 in this range keeps |F|^4 and 4 J^2 of the 2D closed form finite and normal
+_SQUARE_RANGE = (1e-150, 1e150)
+
+
+def _smallest_singular_value_2d(F: np.ndarray) -> np.ndarray:
+    """The closed form of :func:`smallest_singular_value` for (..., 2, 2)."""
     J = np.abs(F[..., 0, 0] * F[..., 1, 1] - F[..., 0, 1] * F[..., 1, 0])
     f2 = np.sum(F * F, axis=(-2, -1))
     smax = np.sqrt(0.5 * (f2 + np.sqrt(np.maximum(f2 * f2 - 4.0 * J * J, 0.0))))

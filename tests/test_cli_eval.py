@@ -312,3 +312,49 @@ def test_eval_takes_the_package_rve_names_from_any_folder(tmp_path, monkeypatch,
     save_rve(RVE([[0.25, 0.25]], [0.3], np.eye(2), 1.0), tmp_path / "example")
     assert main(["rve", "eval", "example", "--F", "1,0,0,0.98", "--no-tangent"]) == 0
     assert json.loads(capsys.readouterr().out)["contacts"] == 0  # a file of that name wins
+
+
+ENGINES = [
+    pytest.param([], id="native"),
+    pytest.param(["--engine", "lammps"], id="lammps", marks=pytest.mark.lammps),
+    pytest.param(["--kinematics", "relaxed"], id="relaxed"),
+    pytest.param(
+        ["--kinematics", "relaxed", "--engine", "lammps"], id="lammps-relaxed",
+        marks=pytest.mark.lammps,
+    ),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("options", ENGINES)
+@pytest.mark.parametrize(
+    "F, message",
+    [
+        ("1e-20,0,0,1e20", "too extreme"),  # native: image bounds overflowed, W = P = 0
+        ("1e-8,0,0,1e8", "too extreme"),  # native: hung, unbounded memory (det F = 1)
+        ("1e308,0,0,1e308", "too large"),  # native, relaxed: tracebacks
+        ("1,1e18,0,1", "ill-conditioned"),  # native: 7 contacts of round-off; LAMMPS: traceback
+        ("1,0,1e18,1", "ill-conditioned"),
+    ],
+)
+def test_extreme_F_is_refused_by_every_engine_in_one_line_at_once(F, message, options):
+    """Failed before the fix: a silent W = P = 0 (1e-20), a hang (1e-8), tracebacks (1e308,
+    the shear by 1e18 in LAMMPS) and a numpy warning printed before a refusal."""
+    args = ["rve", "eval", EXAMPLE, "--no-tangent", "--F", F, *options]
+    # a hang fails the test (subprocess.run kills the command after the timeout)
+    res = subprocess.run(
+        [sys.executable, "-m", "workflows.cli", *args], capture_output=True, text=True, timeout=60
+    )
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.startswith("twoscale: error: ") and res.stderr.count("\n") == 1
+    assert message in res.stderr and "limit" in res.stderr and not res.stdout
+
+
+@pytest.mark.parametrize("options", ENGINES[:2])
+def test_F_file_rows_at_extreme_F_are_refused_and_the_others_answered(tmp_path, options):
+    path = tmp_path / "F.csv"
+    path.write_text("0.99,0,0,0.99\n1e-20,0,0,1e20\n1e-8,0,0,1e8\n1e308,0,0,1e308\n")
+    res = run_cli("rve", "eval", EXAMPLE, "--no-tangent", "--F-file", str(path), *options)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "rows 2, 3, 4" in res.stderr
+    lines = [json.loads(line) for line in res.stdout.splitlines()]
+    assert [x["row"] for x in lines] == [1, 2, 3, 4]
+    assert lines[0]["contacts"] > 0 and all("error" in x for x in lines[1:])

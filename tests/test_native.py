@@ -359,3 +359,22 @@ def test_search_size_counts_the_images_of_each_particle_in_a_thin_cell():
     found = len(_pairs_of(rve, F, 0)[0])  # within their radius sums, <= within the cut
     assert 0.5 * size.pairs <= found <= size.pairs
     assert size.pairs > 500 * search_size(rve.cell, rve.n_particles, cut).pairs
+
+
+@pytest.mark.parametrize(
+    "F, message",
+    [
+        (1e308 * np.eye(2), "too large"),
+        (np.array([[1.0, 1e18], [0.0, 1.0]]), "ill-conditioned"),
+    ],
+)
+def test_F_beyond_double_precision_is_an_inadmissible_state(rve, F, message):
+    """Failed before the fix: a cKDTree overflow (1e308 I) and 7 contacts of round-off (the
+    shear by 1e18). A macro solver backs off an InadmissibleState, so it is not an InputError."""
+    from coupler.errors import InadmissibleState, InputError
+    from coupler.micro.relaxed import RelaxedNativeEngine
+
+    for engine in (NativeEngine(rve), RelaxedNativeEngine(rve)):
+        with pytest.raises(InadmissibleState, match=message) as info:
+            engine.evaluate(F, tangent=False)
+        assert not isinstance(info.value, InputError)

@@ -27,6 +27,14 @@ def test_smallest_singular_value_closed_form_matches_svd():
     )
 
 
+def test_smallest_singular_value_of_huge_and_tiny_F_does_not_overflow():
+    """Failed before the fix: |F|^4 overflowed, so sigma_min(1e308 I) came out 0 (and the
+    relaxed engine said "stretch_limit must be > 0"), and underflowed below |F| ~ 1e-75."""
+    F = np.array([1e308 * np.eye(2), 1e100 * np.diag([1.0, 3.0]), 1e-100 * np.diag([1.0, 2.0])])
+    ref = np.array([1e308, 1e100, 1e-100])
+    np.testing.assert_allclose(smallest_singular_value(F), ref, rtol=1e-14)
+
+
 def test_cauchy_piola_round_trip():
     rng = np.random.default_rng(1)
     F = np.eye(2) + 0.2 * rng.standard_normal((4, 2, 2))

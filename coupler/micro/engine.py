@@ -14,7 +14,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from coupler.errors import InadmissibleState
 from coupler.rve import RVE
+from coupler.tensors import as_deformation_batch
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,71 @@ class MicroEngine(Protocol):
     def close(self) -> None:
         """Release resources (LAMMPS instance, ...); idempotent."""
         ...
+
+
+#: the largest extent of the current cell ``F H`` an engine evaluates, as the d-th root of
+#: 1e300 [m]: 1e150 m in 2D, 1e100 m in 3D; squared lengths (the contact test, k-d trees,
+#: LAMMPS's pair distances) and the box volume stay finite in double precision
+MAX_EXTENT_POWER = 300.0
+#: the largest componentwise condition number ``|| |F| |F^-1| ||_inf`` (2 gamma + 1 for a
+#: simple shear by gamma, 1 for any diagonal F) an engine evaluates: both engines form the
+#: current branches ``l = F L`` of reference branches up to ``(r_i + r_j) / sigma_min(F)``
+#: long, whose round-off is about eps_mach times it times r_i + r_j (2e-8 of the radius
+#: sum at the limit; a shear by 1e18 left no digit of the overlaps)
+MAX_CONDITION = 1e8
+
+
+def deformation_batch(F, rve: RVE) -> np.ndarray:
+    """F as a validated (M, d, d) batch for an engine of ``rve``: the checks of
+    :func:`coupler.tensors.as_deformation_batch` (shape, finite, det F > 0), then the
+    engines' common limits of F, each a one-line :class:`~coupler.errors.InadmissibleState`:
+    det F finite, the current cell within ``10**(MAX_EXTENT_POWER / d)`` m, and the
+    condition number within ``MAX_CONDITION``."""
+    d = rve.dimension
+    F = as_deformation_batch(F, d)
+    with np.errstate(over="ignore", invalid="ignore"):
+        extent, J, condition = _size_and_condition(F, rve.cell)
+    limit = 10.0 ** (MAX_EXTENT_POWER / d)
+    bad = ~((extent <= limit) & np.isfinite(J))
+    if np.any(bad):
+        m = int(np.argmax(bad))
+        raise InadmissibleState(
+            f"F[{m}] is too large to evaluate: the deformed cell F H spans {extent[m]:.3g} m "
+            f"and det F = {J[m]:.3g} (limits: {limit:.0e} m in {d}D and a finite det F, "
+            "beyond which squared lengths and volumes overflow double precision)"
+        )
+    bad = ~(condition <= MAX_CONDITION)
+    if np.any(bad):
+        m = int(np.argmax(bad))
+        raise InadmissibleState(
+            f"F[{m}] is too ill-conditioned to evaluate: || |F| |F^-1| || = {condition[m]:.3g} "
+            f"(limit {MAX_CONDITION:.0e}; a simple shear by gamma has 2 gamma + 1), so the "
+            f"current branch vectors l = F L would carry a round-off of about "
+            f"{condition[m] * np.finfo(float).eps:.1g} of the contact distance"
+        )
+    return F
+
+
+def _size_and_condition(F: np.ndarray, H: np.ndarray):
+    """Per F: the bounding-box extent of F H [m], det F and || |F| |F^-1| ||_inf.
+
+    In 2D written out (a few us for a batch of 1520, on the engines' hot path):
+    with F = [[a, b], [c, d]], ``|F| |F^-1|`` has the row sums
+    ``(|ad| + |bc| + 2 |ab|) / |J|`` and ``(|ad| + |bc| + 2 |cd|) / |J|``.
+    """
+    if F.shape[1] != 2:
+        C = F @ H
+        condition = np.sum(np.abs(F) @ np.abs(np.linalg.inv(F)), axis=2)
+        return np.abs(C).sum(axis=2).max(axis=1), np.linalg.det(F), condition.max(axis=1)
+    a, b, c, d = F[:, 0, 0], F[:, 0, 1], F[:, 1, 0], F[:, 1, 1]
+    extent = np.maximum(
+        np.abs(a * H[0, 0] + b * H[1, 0]) + np.abs(a * H[0, 1] + b * H[1, 1]),
+        np.abs(c * H[0, 0] + d * H[1, 0]) + np.abs(c * H[0, 1] + d * H[1, 1]),
+    )
+    ad, bc = np.abs(a * d), np.abs(b * c)
+    J = a * d - b * c
+    condition = (ad + bc + 2.0 * np.maximum(np.abs(a * b), np.abs(c * d))) / np.abs(J)
+    return extent, J, condition
 
 
 def current_branch_vectors(F: np.ndarray, L: np.ndarray) -> np.ndarray:

@@ -49,7 +49,12 @@ from coupler.lammps_runtime import (
 )
 from coupler.micro.candidates import branch_vectors
 from coupler.micro.contact_order import canonical_contacts
-from coupler.micro.engine import ContactSet, MicroResponse, current_branch_vectors
+from coupler.micro.engine import (
+    ContactSet,
+    MicroResponse,
+    current_branch_vectors,
+    deformation_batch,
+)
 from coupler.micro.lammps_box import LammpsBoxes, lammps_boxes
 from coupler.micro.lammps_kernels import (
     neighbour_contact_sums,
@@ -60,7 +65,6 @@ from coupler.micro.lammps_limits import neighbour_plan
 from coupler.micro.lammps_neighbours import LammpsPointers
 from coupler.rve import RVE, right_handed
 from coupler.tensors import (
-    as_deformation_batch,
     cauchy_from_pressure,
     first_piola_from_cauchy,
     rotate_first_piola,
@@ -385,7 +389,7 @@ class LammpsEngine:
     # -- interface --------------------------------------------------------
     def _prepare(self, F) -> tuple[np.ndarray, LammpsBoxes, np.ndarray, np.ndarray]:
         """F batch, its boxes, ``F' = Q^T F`` and the plain bin sizes (:meth:`_plan`)."""
-        F = as_deformation_batch(F, self.rve.dimension)
+        F = deformation_batch(F, self.rve)
         boxes = lammps_boxes(F, self._box_rve.cell)
         Fp = np.einsum("mai,maJ->miJ", boxes.rotation, F)  # F' = Q^T F
         return F, boxes, Fp, self._plan(boxes)

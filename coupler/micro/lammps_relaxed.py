@@ -67,6 +67,7 @@ import numpy as np
 from coupler.errors import InadmissibleState, InputError
 from coupler.micro import relaxed_kernels as rk
 from coupler.micro.crosscheck import LAMMPS_OVERLAP_ULPS
+from coupler.micro.engine import deformation_batch
 from coupler.micro.lammps_relaxer import LammpsRelaxer, _Frame, _Model, _NotCovered
 from coupler.micro.relaxed import (
     GAP_RADII,
@@ -416,7 +417,7 @@ def evaluate(
     """
     rve = lmp.rve
     d = rve.dimension
-    F = as_deformation_batch(F, d)[0]
+    F = deformation_batch(F, rve)[0]
     w0 = np.asarray(state["fluctuation"], dtype=float)
     if w0.shape != (rve.n_particles, d) or not np.all(np.isfinite(w0)):
         raise InputError(

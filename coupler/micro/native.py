@@ -32,9 +32,14 @@ from numba import njit, prange
 from coupler.errors import InputError
 from coupler.micro.candidates import Candidates, build_candidates, stretch_level
 from coupler.micro.deformed_candidates import deformed_candidates, search_floor
-from coupler.micro.engine import ContactSet, MicroResponse, contact_set_from_candidates
+from coupler.micro.engine import (
+    ContactSet,
+    MicroResponse,
+    contact_set_from_candidates,
+    deformation_batch,
+)
 from coupler.rve import RVE
-from coupler.tensors import as_deformation_batch, smallest_singular_value
+from coupler.tensors import smallest_singular_value
 
 CHUNK = 32
 
@@ -220,7 +225,7 @@ class NativeEngine:
         """
         rve = self.rve
         d = rve.dimension
-        F = as_deformation_batch(F, d)
+        F = deformation_batch(F, rve)
         smin = smallest_singular_value(F)
         distorted = smin < self.search_floor
         if not distorted.any():
@@ -272,7 +277,7 @@ class NativeEngine:
 
     def contacts(self, F) -> ContactSet:
         """Per-contact data (docs/theory.md (2)-(7)) for one F."""
-        F = as_deformation_batch(F, self.rve.dimension)
+        F = deformation_batch(F, self.rve)
         if F.shape[0] != 1:
             raise ValueError("contacts() takes a single F")
         smin = float(smallest_singular_value(F)[0])

@@ -25,7 +25,12 @@ from numba import njit
 from coupler.errors import InadmissibleState, InputError
 from coupler.micro import relaxed_kernels as rk
 from coupler.micro import relaxed_ldl as ldl
-from coupler.micro.relaxed_neighbours import NeighbourList, build_neighbours
+from coupler.micro.engine import deformation_batch
+from coupler.micro.relaxed_neighbours import (
+    NeighbourList,
+    build_neighbours,
+    check_relaxed_reach,
+)
 from coupler.micro.relaxed_newton import (
     ROUNDOFF_FLOOR,
     Relaxation,
@@ -37,7 +42,6 @@ from coupler.micro.relaxed_newton import (
 from coupler.micro.state import MicroState
 from coupler.micro.stateful import RelaxedStateEngine
 from coupler.rve import RVE
-from coupler.tensors import as_deformation_batch
 
 #: neighbour-list margin, in units of the smallest radius
 GAP_RADII = 0.5
@@ -272,7 +276,7 @@ def evaluate(
     not modified.
     """
     d = rve.dimension
-    F = as_deformation_batch(F, d)[0]
+    F = deformation_batch(F, rve)[0]
     w0 = np.asarray(state["fluctuation"], dtype=float)
     if w0.shape != (rve.n_particles, d) or not np.all(np.isfinite(w0)):
         raise InputError(
@@ -280,6 +284,7 @@ def evaluate(
             f"for this RVE, got shape {w0.shape}"
         )
     cache = NeighbourCache(rve) if neighbours is None else neighbours
+    check_relaxed_reach(rve, F, cache.gap)  # before any work (F = diag(1e-150, 1e150))
     rel = relax(
         rve.kn,
         cache,

@@ -13,9 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from coupler.micro import rearrangements
-from coupler.micro.engine import ContactSet, MicroResponse
+from coupler.micro.engine import ContactSet, MicroResponse, deformation_batch
 from coupler.micro.state import MicroState, StateStore
-from coupler.tensors import as_deformation_batch
 
 
 def is_stateful(engine) -> bool:
@@ -86,7 +85,7 @@ class RelaxedStateEngine:
     def evaluate(self, F, *, tangent: bool = True) -> MicroResponse:
         """Relaxed W, P, A for a batch of F (Gauss point m = F[m])."""
         d = self.rve.dimension
-        F = as_deformation_batch(F, d)
+        F = deformation_batch(F, self.rve)
         store = self.store
         M = F.shape[0]
         W = np.zeros(M)

@@ -90,7 +90,8 @@ def check_deformation(values, dimension: int, where: str = "--F") -> np.ndarray:
     if not all(math.isfinite(v) for v in values):
         raise InputError(f"{where} values must be finite (no NaN or inf)")
     F = np.array(values, dtype=float).reshape(dimension, dimension)
-    det = float(np.linalg.det(F))
+    with np.errstate(over="ignore", under="ignore"):  # 1e308 I: det F = inf, for the engine
+        det = float(np.linalg.det(F))
     if not det > 0.0:
         raise InputError(f"{where} must have det F > 0, got det F = {det:.6g}")
     return F
