@@ -43,7 +43,7 @@ import numpy as np
 
 from coupler.atomic import atomic_path
 from coupler.errors import InputError, LammpsError
-from coupler.rve_model import RVE, placed_positions, right_handed, validate_arrays
+from coupler.rve_model import RVE, check_kn, placed_positions, right_handed, validate_arrays
 from coupler.tensors import qr_positive
 
 #: most atoms read from a data file (a guard against a typo'd count, not a LAMMPS limit)
@@ -247,8 +247,9 @@ def _guard_atoms(src, lines, atoms_at, bounds, reach) -> None:
 
 
 def _stiffness(src: str, title: str, kn) -> float:
+    """The given kn, else the title's ``kn=``; checked (``check_kn``) before LAMMPS runs."""
     if kn is not None:
-        return kn
+        return check_kn(kn, source=src)
     m = _TITLE_KN.search(title)
     if not m:
         raise InputError(
@@ -258,7 +259,7 @@ def _stiffness(src: str, title: str, kn) -> float:
     value = _number(m.group(1))
     if value is None:
         raise InputError(f"{src}: kn={m.group(1)} in the title line is not a finite number")
-    return value
+    return check_kn(value, source=src)
 
 
 def _dimension(src: str, title: str, dimension, x: np.ndarray, h: np.ndarray):

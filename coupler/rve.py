@@ -29,6 +29,7 @@ from coupler.rve_model import (
     COINCIDENT_TOLERANCE,
     FRACTION_TOLERANCE,
     RVE,
+    check_kn,
     fail,
     placed_positions,
     right_handed,
@@ -95,8 +96,8 @@ def load_rve(
         raise InputError(f"{path}: is a folder, not an RVE file")
     if not path.is_file():
         raise InputError(f"{path}: no such file")
-    if kn is not None and not (np.isfinite(kn) and kn > 0):
-        raise InputError(f"kn must be a positive finite number, got {kn}")
+    if kn is not None:
+        check_kn(kn, source=str(path))
     try:
         hdf5 = is_hdf5(path)
     except OSError as exc:

@@ -28,6 +28,10 @@ import numpy as np
 from coupler.errors import InputError
 
 FRACTION_TOLERANCE = 1e-9
+#: the largest contact stiffness accepted [2D: N/m^2, 3D: N/m]: W, P and A are kn times
+#: sums of lengths (far below 1e100 for any F an engine accepts), and the relaxed engines
+#: square forces kn eps; 1.7e308 gave Infinity and NaN (issue 27)
+MAX_KN = 1e100
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,14 +135,24 @@ def validate_arrays(positions, radii, cell, kn, *, source: str) -> None:
     for name, a in (("positions", positions), ("radii", radii), ("cell", cell)):
         if not np.all(np.isfinite(a)):
             fail(source, f"{name} contains NaN or inf")
-    if not np.isfinite(kn) or kn <= 0.0:
-        fail(source, f"kn must be a positive finite number, got {kn}")
+    check_kn(kn, source=source)
     if np.any(radii <= 0.0):
         fail(source, f"radii must be > 0 (radius {int(np.argmin(radii))} is {radii.min():.6g})")
     det = np.linalg.det(cell)
     scale = np.prod(np.linalg.norm(cell, axis=0))
     if not abs(det) > 1e-12 * scale:
         fail(source, f"cell is singular (det = {det:.6g})")
+
+
+def check_kn(kn, *, source: str) -> float:
+    """``kn`` as a float, or a one-line InputError: a number in (0, ``MAX_KN``]."""
+    try:
+        kn = float(kn)
+    except (TypeError, ValueError):
+        fail(source, f"kn must be a number, got {kn!r}")
+    if not 0.0 < kn <= MAX_KN:
+        fail(source, f"kn must be a positive number of at most {MAX_KN:.0e}, got {kn:g}")
+    return kn
 
 
 def wrap_positions(positions, cell) -> np.ndarray:

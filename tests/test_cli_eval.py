@@ -358,3 +358,95 @@ def test_F_file_rows_at_extreme_F_are_refused_and_the_others_answered(tmp_path, 
     lines = [json.loads(line) for line in res.stdout.splitlines()]
     assert [x["row"] for x in lines] == [1, 2, 3, 4]
     assert lines[0]["contacts"] > 0 and all("error" in x for x in lines[1:])
+
+
+def _h5_with_kn(tmp, kn):
+    import h5py
+
+    path = save_rve(load_rve(EXAMPLE), tmp / "r.h5")
+    with h5py.File(path, "r+") as f:
+        f.attrs["kn"] = kn
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    "make, kn_option",
+    [
+        (lambda tmp: EXAMPLE, ["--kn", "1.7e308"]),  # the CLI option
+        (lambda tmp: EXAMPLE, ["--kn", "inf"]),
+        (lambda tmp: _h5_with_kn(tmp, 1.7e308), []),  # the RVE file's attribute
+        pytest.param(
+            lambda tmp: _data_file_with_title_kn(tmp, "1.7e308"), [], marks=pytest.mark.lammps
+        ),
+    ],
+)
+def test_kn_beyond_its_bound_is_refused_in_one_line_naming_the_bound(tmp_path, make, kn_option):
+    """Failed before the fix: kn = 1.7e308 printed Infinity and NaN (not JSON), exit 0."""
+    path = make(tmp_path)
+    for engine in ("native", "lammps"):
+        res = run_cli("rve", "eval", path, "--F", "0.9,0,0,0.9", "--engine", engine, *kn_option)
+        assert res.returncode == 2 and res.stderr.count("\n") == 1 and not res.stdout
+        assert "kn must be a positive number of at most 1e+100" in res.stderr
+        if not kn_option:
+            assert path in res.stderr
+
+
+def _data_file_with_title_kn(tmp, kn):
+    from coupler.lammps_data import write_lammps_data
+
+    path = write_lammps_data(load_rve(EXAMPLE), tmp / "r.data")
+    path.write_text(path.read_text().replace("kn=28000000.0", f"kn={kn}", 1))
+    return str(path)
+
+
+def test_kn_at_its_bound_is_answered_finite_by_both_engines(capsys):
+    out = {}
+    for engine in ("native", "lammps"):
+        assert main(["rve", "eval", EXAMPLE, "--kn", "1e100", "--F", "0.9,0,0,0.9",
+                     "--engine", engine]) == 0  # fmt: skip
+        out[engine] = json.loads(capsys.readouterr().out)
+    P = [np.array(out[e]["P"]) for e in out]
+    assert np.all(np.isfinite(P)) and np.max(np.abs(P[0] - P[1])) <= 1e-12 * np.max(np.abs(P[0]))
+
+
+def test_a_non_finite_answer_is_a_refused_row_never_nan_in_the_json(tmp_path, monkeypatch, capsys):
+    """The JSON the CLI prints never holds Infinity or NaN: a row whose answer is not finite
+    is refused in its line, a single F in one stderr line (exit 2)."""
+    import workflows.cli.cmd_rve_eval as cmd
+    from coupler.errors import TwoscaleError
+    from coupler.micro.engine import MicroResponse
+    from workflows.cli.common import print_json
+
+    real = cmd.make_engine
+
+    class InfiniteAt098:
+        def __init__(self, engine):
+            self.engine, self.name = engine, engine.name
+
+        def evaluate(self, F, *, tangent=True):
+            res = self.engine.evaluate(F, tangent=tangent)
+            W = np.where(F[:, 0, 0] == 0.98, np.inf, res.energy)
+            return MicroResponse(W, res.first_piola, res.tangent, res.contacts)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.engine.close()
+
+    def strict(text):  # json.loads reads NaN and Infinity unless told not to
+        return json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+
+    monkeypatch.setattr(cmd, "make_engine", lambda *a, **k: InfiniteAt098(real(*a, **k)))
+    path = tmp_path / "F.csv"
+    path.write_text("0.99,0,0,0.99\n0.98,0,0,0.98\n")
+    assert main(["rve", "eval", EXAMPLE, "--F-file", str(path), "--no-tangent"]) == 2
+    out, err = capsys.readouterr()
+    first, second = (strict(line) for line in out.splitlines())
+    assert first["contacts"] > 0 and "not finite (energy)" in second["error"]
+    assert err.count("\n") == 1 and "row 2 refused" in err
+    assert main(["rve", "eval", EXAMPLE, "--F", "0.98,0,0,0.98", "--no-tangent"]) == 2
+    out, err = capsys.readouterr()
+    assert not out and err.count("\n") == 1 and "answer at this F is not finite" in err
+    with pytest.raises(TwoscaleError, match=r"not finite \(P\[1\]\)"):
+        print_json({"P": [0.0, float("nan")]})

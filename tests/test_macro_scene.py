@@ -38,6 +38,7 @@ def test_shipped_scene_matches_the_loader_defaults(tmp_path):
         ("[mesh]\ncrest = [1, 2, 3]\n", "mesh.crest"),
         ("[mesh]\ntoe_columns = 0\n", "mesh.toe_columns"),
         ("[material]\nkn = -1.0\n", "material.kn"),
+        ("[material]\nkn = 1.7e308\n", "material.kn"),  # finite, but W, P, A overflow
         ("[material]\nrve = 'no/such.h5'\n", "material.rve"),
         ("[solver]\nengine = 'abaqus'\n", "solver.engine"),
         ("[footing]\nx1 = 40.0\n", "geometry/footing"),

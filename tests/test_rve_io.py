@@ -80,6 +80,7 @@ def test_saving_twice_gives_identical_bytes(rve, tmp_path):
         (dict(cell=np.eye(3)), "/cell must have shape"),
         (dict(positions=[[0.1, 0.1], [1.1, 0.1]]), "particles 0 and 1 share a centre"),
         (dict(kn=-1.0), "kn must be a positive"),
+        (dict(kn=1.7e308), "kn must be a positive number of at most 1e+100"),
         (dict(dimension=4), "dimension must be 2 or 3"),
     ],
 )

@@ -8,6 +8,7 @@ from coupler.units import PA
 from workflows.cli.common import (
     add_engine_argument,
     add_rve_arguments,
+    non_finite,
     parse_deformation,
     print_json,
     read_deformations,
@@ -67,6 +68,13 @@ def run(args) -> int:
             if args.kinematics == "relaxed":
                 out["kinematics"] = "relaxed"
                 out["relaxation"] = _relaxation_report(engine, k)
+            where = non_finite(out)
+            if where is not None:  # refused as an F the engine cannot evaluate, not printed
+                message = f"the {engine.name} engine's answer at this F is not finite ({where})"
+                if rows is None:
+                    raise InadmissibleState(message)
+                refused[rows[m]] = message
+                continue
             if rows is None:
                 lines[0] = out
             else:

@@ -8,7 +8,7 @@ import sys
 from coupler.errors import InputError
 from coupler.provenance import file_sha256, provenance
 from coupler.units import PA
-from workflows.cli.common import integer, number, print_json, writable_file
+from workflows.cli.common import integer, number, print_json, stiffness, writable_file
 
 MAX_PARTICLES = 100_000
 """Largest ``--particles`` accepted.  Generation time grows faster than N (the FIRE
@@ -45,7 +45,7 @@ def register(groups) -> None:
     )
     p.add_argument(
         "--kn",
-        type=number,
+        type=stiffness,
         default=None,
         help="contact stiffness [2D: N/m^2, force per thickness per overlap; 3D: N/m] "
         "(default: 2D 2.8e7, the paper's; 3D 1e5, linearised Hertz for quartz sand)",
@@ -77,10 +77,8 @@ def run(args) -> int:
             f"--particles must be an integer >= 2 and <= {MAX_PARTICLES} "
             f"(generation time grows faster than N), got {args.particles}"
         )
-    for name in ("p0", "kn"):
-        v = getattr(args, name)
-        if v is not None and not (math.isfinite(v) and v > 0):
-            raise InputError(f"--{name} must be a positive finite number, got {v}")
+    if args.p0 is not None and not (math.isfinite(args.p0) and args.p0 > 0):
+        raise InputError(f"--p0 must be a positive finite number, got {args.p0}")
     if not args.output.endswith((".h5", ".hdf5")):
         raise InputError(f"-o {args.output}: the RVE file must end in .h5 or .hdf5")
     writable_file(args.output)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.errors import InputError
+from coupler.errors import InputError, TwoscaleError
 from coupler.micro import ENGINES
 from coupler.rve import RVE, load_rve, resolve_rve
 
@@ -34,6 +34,16 @@ def number(text: str) -> float:
     if not is_number(text):
         raise argparse.ArgumentTypeError(f"{text!r} is not a number")
     return float(text)
+
+
+def stiffness(text: str) -> float:
+    """argparse type of ``--kn``: a number that :func:`coupler.rve_model.check_kn` accepts."""
+    from coupler.rve_model import check_kn
+
+    try:
+        return check_kn(number(text), source="--kn")
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--kn: ")) from None
 
 
 def limit_load_tolerance(text: str) -> float:
@@ -204,10 +214,10 @@ def add_rve_arguments(p, name: str = "rve") -> None:
     p.add_argument(name, help=RVE_HELP)
     p.add_argument(
         "--kn",
-        type=number,
+        type=stiffness,
         default=None,
-        help="contact stiffness [2D: N/m^2, 3D: N/m]; overrides the file's, needed for a "
-        "LAMMPS data file without 'kn=' in its title",
+        help="contact stiffness [2D: N/m^2, 3D: N/m], at most 1e100; overrides the file's, "
+        "needed for a LAMMPS data file without 'kn=' in its title",
     )
     p.add_argument(
         "--dimension",
@@ -231,8 +241,27 @@ def read_rve_argument(args, name: str = "rve") -> RVE:
     return load_rve(path, kn=args.kn, dimension=args.dimension)
 
 
+def non_finite(obj, where: str = "") -> str | None:
+    """Where ``obj`` (JSON-like: dicts, lists, numbers) holds a NaN or an infinity, or None."""
+    if isinstance(obj, float):
+        return None if math.isfinite(obj) else where or "the value"
+    if isinstance(obj, dict):
+        items = obj.items()
+    else:
+        items = enumerate(obj) if isinstance(obj, (list, tuple)) else ()
+    for key, value in items:
+        found = non_finite(value, f"{where}[{key}]" if where else str(key))
+        if found is not None:
+            return found
+    return None
+
+
 def print_json(obj) -> None:
-    print(json.dumps(obj))
+    """One JSON line; never Infinity or NaN (not JSON): a one-line error instead."""
+    where = non_finite(obj)
+    if where is not None:
+        raise TwoscaleError(f"the result is not finite ({where}); nothing printed for it")
+    print(json.dumps(obj, allow_nan=False))
 
 
 def _probe(folder: Path, what: str) -> None:

@@ -274,11 +274,13 @@ def solver_settings(data: dict, src: str):
     settings: returns ``(rve_path, NewtonSettings)``; one-line InputErrors."""
     from coupler.macro.newton import NewtonSettings
     from coupler.rve import load_rve, resolve_rve
+    from coupler.rve_model import check_kn
     from workflows.scene_file import limit_load_tolerance
 
     if data["solver"]["max_cuts"] < 0:
         raise InputError(f"{src}: solver.max_cuts: must be >= 0")
     limit_load_tolerance(data, src)
+    check_kn(data["material"]["kn"], source=f"{src}: material.kn")
     try:
         rve_path = resolve_rve(data["material"]["rve"])
         rve = load_rve(rve_path, kn=data["material"]["kn"])

@@ -28,6 +28,7 @@ from coupler.errors import InputError
 from coupler.macro.newton import NewtonSettings
 from coupler.micro import ENGINES, registry
 from coupler.rve import load_rve, resolve_rve
+from coupler.rve_model import check_kn
 from workflows import state_steps
 from workflows.scene_file import limit_load_tolerance
 from workflows.scenes.slope.mesh import SlopeDivisions, SlopeGeometry, check_geometry
@@ -280,6 +281,7 @@ def _check_sizes(data: dict, src: str) -> None:
 def _check_rve(name: str, src: str, kn: float) -> Path:
     """The RVE file of the scene, read once now so that a bad one fails before any work
     (with the scene's kn, so that a LAMMPS data file needs none of its own)."""
+    check_kn(kn, source=f"{src}: material.kn")
     try:
         path = resolve_rve(name)
         rve = load_rve(path, kn=kn)
