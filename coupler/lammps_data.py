@@ -141,13 +141,17 @@ def read_lammps_data(
     src = str(path)
     text = _read_text(Path(path))
     title = text.split("\n", 1)[0].strip()
-    _guard(src, text)
+    axes = _guard(src, text)
     kn = _stiffness(src, title, kn)
+    m = _TITLE_DIMENSION.search(title)
+    if dimension == 3 or (dimension is None and m and m.group(1) == "3"):
+        _box_lines(src, axes, 3)  # known before LAMMPS runs
     box, ids, radii, x = _lammps_read(src)
     order = np.argsort(ids)
     radii, x = radii[order], x[order]
     lo, h = box
     d, why = _dimension(src, title, dimension, x, h)
+    _box_lines(src, axes, d)
     X = (x - lo)[:, :d]
     cell = h[:d, :d]
     validate_arrays(X, radii, cell, kn, source=src)
@@ -180,8 +184,20 @@ def _number(text: str) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def _guard(src: str, text: str) -> None:
-    """Refuse, before LAMMPS, what would make read_data hang or read the wrong atom style."""
+def _box_lines(src: str, axes, d: int) -> None:
+    """Refuse a file without the box lines a d-dimensional RVE needs (``xlo xhi``, ``ylo
+    yhi``, in 3D ``zlo zhi``): LAMMPS would read it with its default box, -0.5 to 0.5 m."""
+    missing = [f"{a}lo {a}hi" for a in "xyz"[:d] if a not in axes]
+    if missing:
+        raise InputError(
+            f"{src}: no '{missing[0]}' line: a {d}D RVE's data file must give its box "
+            f"(LAMMPS would take its default, -0.5 to 0.5 m)"
+        )
+
+
+def _guard(src: str, text: str) -> set:
+    """Refuse, before LAMMPS, what would make read_data hang or read the wrong atom style,
+    or read a box the file does not give; returns the axes whose bounds it gives."""
     lines = text.splitlines()
     bounds, tilt, atoms_at = {}, (0.0, 0.0, 0.0), None
     for k, line in enumerate(lines[1:], start=1):
@@ -213,6 +229,7 @@ def _guard(src: str, text: str) -> None:
             break
     if atoms_at is None:
         raise InputError(f"{src}: no Atoms section (not a LAMMPS data file of particles)")
+    _box_lines(src, bounds, 2)
     scale = max([abs(hi - lo) for lo, hi in bounds.values()] + [0.0])
     if not scale > 0.0:
         raise InputError(f"{src}: no box bounds (xlo xhi, ylo yhi, zlo zhi) of positive size")
@@ -220,6 +237,7 @@ def _guard(src: str, text: str) -> None:
     if max(abs(t) for t in tilt) > reach:
         raise InputError(f"{src}: tilt factors more than {MAX_BOX_LENGTHS:g} box lengths")
     _guard_atoms(src, lines, atoms_at, bounds, reach)
+    return set(bounds)
 
 
 def _guard_atoms(src, lines, atoms_at, bounds, reach) -> None:

@@ -260,3 +260,39 @@ def test_convert_of_a_bad_input_is_one_line_and_makes_nothing(tmp_path, capsys):
     good = save_rve(load_rve(example_rve_path()), tmp_path / "g.h5")
     assert main(["rve", "convert", str(good), str(out), "--to", "lammps"]) == 2
     assert "should not be named .h5" in capsys.readouterr().err and not out.parent.exists()
+
+
+def _rve_3d():
+    rng = np.random.default_rng(4)
+    H = np.diag([2.0, 1.8, 1.9])
+    return RVE(rng.random((10, 3)) @ H.T, rng.uniform(0.4, 0.5, 10), H, 5.0)
+
+
+@pytest.mark.parametrize("drop, dimension", [("xlo xhi", 2), ("ylo yhi", 2), ("zlo zhi", 3)])
+def test_a_data_file_without_a_box_line_it_needs_is_refused_naming_the_file(
+    rve, tmp_path, capsys, drop, dimension
+):
+    """Failed before the fix: read with LAMMPS's default box, -0.5 to 0.5 m (exit 0)."""
+    path = write_lammps_data(rve if dimension == 2 else _rve_3d(), tmp_path / "rve.data")
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(line for line in lines if drop not in line))
+    identity = ",".join(f"{v:g}" for v in np.eye(dimension).ravel())
+    out = tmp_path / "x.h5"
+    for args in (
+        ["rve", "eval", str(path), "--F", identity],
+        ["rve", "convert", str(path), str(out)],
+    ):
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and str(path) in err and f"no '{drop}' line" in err
+    assert not out.exists()
+
+
+def test_a_2d_data_file_without_its_z_line_reads_as_with_it(rve, tmp_path):
+    """z is no part of a 2D RVE: LAMMPS's default z slab is the one written for 2D."""
+    path = write_lammps_data(rve, tmp_path / "rve.data")
+    full = read_lammps_data(path)
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(line for line in lines if "zlo zhi" not in line))
+    flat = read_lammps_data(path)
+    assert np.array_equal(flat.positions, full.positions) and np.array_equal(flat.cell, full.cell)
