@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_path
+from coupler.atomic import write_text
 from coupler.errors import InputError, LammpsError
 from coupler.rve_model import RVE, check_kn, placed_positions, right_handed, validate_arrays
 from coupler.tensors import qr_positive
@@ -68,7 +68,7 @@ def write_lammps_data(rve: RVE, path: str | os.PathLike) -> Path:
     by LAMMPS's own title.  LAMMPS writes 16 significant digits, so positions and
     radii round-trip to about one ulp, not bit for bit (HDF5 is the exact format).
     """
-    from coupler.lammps_runtime import open_lammps, render_template, run_commands
+    from coupler.lammps_runtime import lammps_folder, open_lammps, render_template, run_commands
 
     path = Path(path)
     rve = right_handed(rve)  # LAMMPS boxes are right-handed
@@ -98,14 +98,17 @@ def write_lammps_data(rve: RVE, path: str | os.PathLike) -> Path:
             raise LammpsError(f"LAMMPS created {created} of {n} atoms for {path}")
         atom_id = lmp.numpy.extract_atom("id")[:n]
         lmp.numpy.extract_atom("radius")[:n] = rve.radii[atom_id - 1]
-        with atomic_path(path) as tmp:
-            run_commands(lmp, f'set group all density 1.0\nwrite_data "{tmp}" nocoeff')
-            lines = tmp.read_text().split("\n", 1)
-            title = f"granular-twoscale RVE kn={rve.kn!r} dimension={d} | {lines[0]}"
-            tmp.write_text(title + "\n" + lines[1])
+        # LAMMPS writes into a folder whose path it can take (an ASCII path; the target's
+        # may not be), then the file is put in place atomically: nothing is left behind
+        with lammps_folder() as folder:
+            run_commands(
+                lmp, f'set group all density 1.0\nwrite_data "{folder / "rve.data"}" nocoeff'
+            )
+            lines = (folder / "rve.data").read_text().split("\n", 1)
     finally:
         lmp.close()
-    return path
+    title = f"granular-twoscale RVE kn={rve.kn!r} dimension={d} | {lines[0]}"
+    return write_text(path, title + "\n" + lines[1])
 
 
 # ------------------------------------------------------------------ reading
@@ -305,7 +308,7 @@ def _dimension(src: str, title: str, dimension, x: np.ndarray, h: np.ndarray):
 
 def _lammps_read(src: str):
     """``((box origin (3,), h (3, 3)), ids, radii, x)`` of the file, from LAMMPS."""
-    from coupler.lammps_runtime import open_lammps, render_template, run_commands
+    from coupler.lammps_runtime import lammps_readable, open_lammps, render_template, run_commands
 
     try:
         lmp = open_lammps()
@@ -313,7 +316,8 @@ def _lammps_read(src: str):
         raise InputError(f"{src}: reading LAMMPS data files needs LAMMPS ({exc})") from None
     try:
         try:
-            run_commands(lmp, render_template("data_read", data_file=str(Path(src).resolve())))
+            with lammps_readable(src) as data_file:  # a path LAMMPS can take (non-ASCII names)
+                run_commands(lmp, render_template("data_read", data_file=data_file))
         except LammpsError as exc:
             message = " ".join(str(exc.__cause__ or exc).split())
             raise InputError(f"{src}: LAMMPS cannot read it as a data file: {message}") from None

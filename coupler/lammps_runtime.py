@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import os
 import re
+import shutil
+import tempfile
+from contextlib import contextmanager
 from importlib import resources
+from pathlib import Path
 
-from coupler.errors import LammpsError
+from coupler.errors import InputError, LammpsError
 
 _PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
 
@@ -33,6 +38,55 @@ def open_lammps(comm=None, *, screen: bool = False, log: str | None = None):
         return lammps.lammps(cmdargs=args, comm=MPI.COMM_SELF if comm is None else comm)
     except Exception as exc:  # the wheel raises bare Exceptions
         raise LammpsError(f"could not start LAMMPS: {exc}") from exc
+
+
+def lammps_can_take(path: str | os.PathLike) -> bool:
+    """Whether LAMMPS can take ``path`` as a quoted command argument: printable ASCII, no
+    double quote.  LAMMPS's input parser replaces UTF-8 characters (utils::utf8_subst):
+    ``uni_ü/ü.data`` reached the file system as ``uni_\\xbc/\\xbc.data``."""
+    return all(" " <= ch <= "~" for ch in os.fspath(path)) and '"' not in os.fspath(path)
+
+
+@contextmanager
+def lammps_folder(prefix: str = "twoscale-"):
+    """A fresh temporary folder whose path LAMMPS can take (:func:`lammps_can_take`),
+    removed with everything in it afterwards: the system's temporary folder, else /tmp,
+    /var/tmp or the current folder where that one's path is not plain ASCII."""
+    folder = None
+    for base in (None, "/tmp", "/var/tmp", "."):
+        try:
+            candidate = Path(tempfile.mkdtemp(prefix=prefix, dir=base)).resolve()
+        except OSError:
+            continue
+        if lammps_can_take(candidate):
+            folder = candidate
+            break
+        candidate.rmdir()
+    if folder is None:
+        raise InputError(
+            "no temporary folder whose path LAMMPS can take (printable ASCII): set TMPDIR to one"
+        )
+    try:
+        yield folder
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@contextmanager
+def lammps_readable(path: str | os.PathLike):
+    """A path to the file ``path`` that LAMMPS can take: its absolute path where LAMMPS can
+    take that, else a link to it (a copy where links fail) in a :func:`lammps_folder`."""
+    path = Path(path).resolve()
+    if lammps_can_take(path):
+        yield str(path)
+        return
+    with lammps_folder() as folder:
+        alias = folder / "input.data"
+        try:
+            alias.symlink_to(path)
+        except OSError:
+            shutil.copyfile(path, alias)
+        yield str(alias)
 
 
 def render_template(name: str, **params) -> str:

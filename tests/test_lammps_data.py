@@ -296,3 +296,29 @@ def test_a_2d_data_file_without_its_z_line_reads_as_with_it(rve, tmp_path):
     path.write_text("".join(line for line in lines if "zlo zhi" not in line))
     flat = read_lammps_data(path)
     assert np.array_equal(flat.positions, full.positions) and np.array_equal(flat.cell, full.cell)
+
+
+def test_data_files_at_non_ascii_paths_are_read_and_written_leaving_nothing(
+    rve, tmp_path, monkeypatch, capsys
+):
+    """Failed before the fix: LAMMPS's input parser mangles UTF-8 ('ü' reached the file
+    system as 0xbc): reading said "'utf-8' codec can't decode byte 0xbc", writing failed."""
+    ascii_file = write_lammps_data(rve, tmp_path / "plain.data")
+    folder = tmp_path / "uni_ü"
+    target = folder / "ü.data"
+    assert main(["rve", "convert", str(save_rve(rve, tmp_path / "in.h5")), str(target)]) == 0
+    assert target.read_bytes() == ascii_file.read_bytes()
+    assert sorted(p.name for p in folder.iterdir()) == ["ü.data"]  # no stray temporary
+    back = read_lammps_data(target)
+    assert np.array_equal(back.positions, read_lammps_data(ascii_file).positions)
+    # the temporary folders LAMMPS writes and reads in, where TMPDIR is not ASCII either
+    tmp = tmp_path / "tmp_ü"
+    tmp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp))
+    monkeypatch.setattr("tempfile.tempdir", None)
+    capsys.readouterr()
+    assert main(["rve", "eval", str(target), "--F", "0.95,0,0,0.95", "--engine", "lammps"]) == 0
+    with make_engine("native", back) as native:
+        expected = native.evaluate(0.95 * np.eye(2)).energy[0]
+    assert json.loads(capsys.readouterr().out)["energy"] == pytest.approx(expected, rel=1e-12)
+    assert not list(tmp.iterdir()) and sorted(p.name for p in folder.iterdir()) == ["ü.data"]

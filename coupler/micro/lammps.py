@@ -33,14 +33,12 @@ image n that LAMMPS's branch vector implies.
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
-
 import numpy as np
 
 from coupler.errors import InputError, LammpsError
 from coupler.lammps_data import write_lammps_data
 from coupler.lammps_runtime import (
+    lammps_folder,
     load_template,
     open_lammps,
     render_template,
@@ -193,8 +191,8 @@ class LammpsEngine:
         rve = self.rve
         lmp = open_lammps(self._comm, log=self._log)
         try:
-            with tempfile.TemporaryDirectory(prefix="twoscale-rve-") as tmp:
-                data = write_lammps_data(rve, Path(tmp) / "rve.data")
+            with lammps_folder(prefix="twoscale-rve-") as tmp:
+                data = write_lammps_data(rve, tmp / "rve.data")
                 setup = render_template(
                     "rve_setup",
                     dimension=rve.dimension,
