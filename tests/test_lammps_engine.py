@@ -533,3 +533,20 @@ def test_small_overlaps_stay_within_the_stated_round_off_bound(overlap):
     assert row.first_piola > 1e-10  # LAMMPS alone would fail the default tolerance ...
     assert row.worst() <= 1e-10  # ... but stays within the bound,
     assert row.first_piola_bound * np.max(np.abs(P)) <= 1e-13 * force_scale  # round-off too
+
+
+@pytest.mark.parametrize("scale", [1e-9, 1e-30])
+def test_a_cell_of_picometres_is_answered_as_natively(scale):
+    """Failed before the fix: "Domain too large for neighbor bins" (exit 1) for cell edges of
+    8e-12 m and less: bins of half the cutoff, 6e-13 m, counted 1.6e12 along the 1 m z slab
+    of the 2D box.  Such an RVE is now searched all-pairs (neighbor nsq), affine and relaxed."""
+    base = load_rve(example_rve_path())
+    rve = RVE(scale * base.positions, scale * base.radii, scale * base.cell, base.kn)
+    F = np.stack([0.95 * np.eye(2), F_SHEARED])
+    with NativeEngine(rve) as native, LammpsEngine(rve) as lammps:
+        assert_same_response(lammps.evaluate(F), native.evaluate(F))
+    relaxed = {}
+    for name in ("native", "lammps"):
+        with make_engine(name, rve, kinematics="relaxed") as engine:
+            relaxed[name] = engine.evaluate(0.95 * np.eye(2), tangent=False).first_piola[0]
+    assert relative_deviation(relaxed["lammps"], relaxed["native"]) <= 1e-8

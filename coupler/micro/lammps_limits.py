@@ -25,9 +25,11 @@ or less: LAMMPS says "Cannot use neighbor bins - box size << cutoff"), is
 evaluated with plain bins (``neighbor ... bin``) sized from the box: at most
 ``BIN_TO_EXTENT`` times its thinnest extent, large enough to keep their number
 below ``MAX_BINS``.  Where such bins would be too many or their stencil too long
-(a box both very thin and very long), the F is evaluated by an all-pairs search
-(``neighbor ... nsq``, cost N (N + ghosts) / 2 pair tests) up to
-``MAX_NSQ_CHECKS``, and refused beyond it.
+(a box both very thin and very long), or more than LAMMPS counts along one
+direction (``MAX_BINS_PER_DIRECTION``: a 2D RVE of discs of 1e-10 m in its box
+1 m thick in z, where LAMMPS said "Domain too large for neighbor bins"), the F is
+evaluated by an all-pairs search (``neighbor ... nsq``, cost N (N + ghosts) / 2
+pair tests) up to ``MAX_NSQ_CHECKS``, and refused beyond it.
 Each choice is a deterministic function of F, so an evaluation stays a pure
 function of F.
 """
@@ -65,6 +67,14 @@ MAX_STENCIL_VISITS = 30_000_000
 MAX_NSQ_CHECKS = 2_000_000_000
 #: ``plain_binsize`` of an F evaluated with ``neighbor nsq`` (no bins at all)
 NSQ = -1.0
+#: most bins along one box direction: LAMMPS counts them in an int and refuses more than
+#: MAXSMALLINT = 2^31 - 1 ("Domain too large for neighbor bins", nbin_standard.cpp); half
+#: of it is kept.  A 2D box is 1 m thick in z (``Z_SLAB_2D``), so bins of a few 1e-10 m
+#: (discs of 1e-10 m: cell edges of 1e-9 m and less) are too many along z however small
+#: the box is in x and y
+MAX_BINS_PER_DIRECTION = 2**30
+#: the z thickness of the 2D boxes [m] (rve_box_2d.lmp, data_write.lmp: z from -0.5 to 0.5)
+Z_SLAB_2D = 1.0
 
 
 @dataclass(frozen=True)
@@ -143,17 +153,24 @@ def neighbour_plan(
     # LAMMPS refuses bins of more than CUT2BIN_RATIO times a box extent ("box size <<
     # cutoff"); the largest bins of the RVE's own binning are half the cutoff
     # (2D: the z extent of 1 m counts too, as before)
-    thinnest = np.minimum(extent.min(axis=1), 1.0) if d == 2 else extent.min(axis=1)
+    thinnest = np.minimum(extent.min(axis=1), Z_SLAB_2D) if d == 2 else extent.min(axis=1)
     thin = 0.5 * c > BIN_TO_EXTENT * thinnest
+    # 2D: bins along the z slab; the RVE's own bins are half the smallest bin cutoff
+    slab = Z_SLAB_2D if d == 2 else 0.0
+    deep = slab / (0.5 * smallest_bin_cutoff) > MAX_BINS_PER_DIRECTION
     plain = np.zeros(M)
-    for m in np.nonzero((default_bins > MAX_BINS) | thin)[0]:
+    for m in np.nonzero((default_bins > MAX_BINS) | thin | deep)[0]:
         limit = BIN_TO_EXTENT * float(thinnest[m])
         size = min(limit, max(0.5 * c, float(np.prod(bbox[m]) / MAX_BINS) ** (1.0 / d)))
         bin_width = np.minimum(size, extent[m])  # one bin across a thinner extent
         bins = float(np.prod(bbox[m] / bin_width))
         stencil = n * float(np.prod(2.0 * np.ceil(c / bin_width) + 1.0))
         nsq = n * (n + max(float(ghosts[m]), 0.0)) / 2.0
-        if bins <= MAX_BINS and stencil <= MAX_STENCIL_VISITS:
+        if (
+            bins <= MAX_BINS
+            and stencil <= MAX_STENCIL_VISITS
+            and slab / size <= MAX_BINS_PER_DIRECTION
+        ):
             plain[m] = size
         elif nsq <= MAX_NSQ_CHECKS:
             plain[m] = NSQ
