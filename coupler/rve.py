@@ -110,7 +110,7 @@ def load_rve(
 
     try:
         f = h5py.File(path, "r")
-    except OSError as exc:
+    except (OSError, RuntimeError) as exc:
         raise InputError(f"{path}: not a readable HDF5 file ({exc.__class__.__name__})") from None
     with f:
         rve = read_rve_group(f, str(path))
@@ -124,8 +124,20 @@ def load_rve(
 def read_rve_group(group, source: str) -> RVE:
     """The RVE stored in an HDF5 group (the file's root, or e.g. ``/rve`` of ``results.h5``).
 
-    ``source`` names the group in error messages.
+    ``source`` names the group in error messages: every one is an InputError naming it,
+    a corrupt file's HDF5 errors too (h5py raises OSError, RuntimeError or KeyError, e.g.
+    "bad global heap collection signature", naming no file).
     """
+    try:
+        return _read_rve_group(group, source)
+    except InputError:
+        raise
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as exc:
+        what = " ".join(str(exc).split()) or exc.__class__.__name__
+        raise InputError(f"{source}: a corrupt HDF5 RVE, cannot read it ({what})") from None
+
+
+def _read_rve_group(group, source: str) -> RVE:
     import h5py
 
     f = group

@@ -146,6 +146,27 @@ def test_rve_reader_on_truncated_or_random_bytes(tmp_path, data, keep):
         _expect_valid_or_input_error(load_rve, path)
 
 
+def test_a_corrupt_rve_file_is_an_input_error_naming_the_file(tmp_path):
+    """Byte flips inside the example RVE's HDF5 file: each is read or refused in one line
+    naming the file.  Failed before the fix: h5py's OSError ("bad global heap collection
+    signature", at the global heap of the string attributes) reached the CLI naming no file,
+    and its RuntimeError and KeyError were tracebacks."""
+    good = bytearray(example_rve_path().read_bytes())
+    offsets = [good.find(b"GCOL")] + list(range(0, len(good), 23))
+    path = tmp_path / "flipped.h5"
+    refused = 0
+    for k in offsets:
+        bad = bytearray(good)
+        bad[k] ^= 0x5A
+        path.write_bytes(bad)
+        try:
+            load_rve(path)
+        except InputError as exc:
+            assert str(path) in str(exc) and "\n" not in str(exc), str(exc)
+            refused += 1
+    assert refused > 10
+
+
 # ------------------------------------------------------------------ scene TOML
 
 
