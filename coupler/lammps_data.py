@@ -174,7 +174,7 @@ def _read_text(path: Path) -> str:
     if b"\x00" in raw:
         raise InputError(f"{path}: not a LAMMPS data file (binary content)")
     try:
-        return raw.decode("utf-8")
+        return raw.decode("utf-8-sig")  # no byte-order mark in the title
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a LAMMPS data file (not UTF-8 text)") from None
 

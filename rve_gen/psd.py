@@ -141,7 +141,7 @@ def load_sieve_curve(path: str | os.PathLike) -> SieveCurve:
     if path.is_dir():
         raise InputError(f"{path}: is a folder, not a sieve curve file")
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read sieve curve ({exc.__class__.__name__})") from None
     rows = _parse_rows(text, str(path))

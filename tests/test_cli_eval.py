@@ -450,3 +450,17 @@ def test_a_non_finite_answer_is_a_refused_row_never_nan_in_the_json(tmp_path, mo
     assert not out and err.count("\n") == 1 and "answer at this F is not finite" in err
     with pytest.raises(TwoscaleError, match=r"not finite \(P\[1\]\)"):
         print_json({"P": [0.0, float("nan")]})
+
+
+def test_a_byte_order_mark_at_the_start_of_an_F_file_is_not_part_of_its_first_row(tmp_path, capsys):
+    """Failed before the fix: a CSV saved with a BOM (spreadsheets do) refused its first row,
+    "F values must be numbers, got '\\ufeff0.99,...'"."""
+    plain, marked = tmp_path / "plain.csv", tmp_path / "marked.csv"
+    plain.write_text("0.99,0,0,0.99\n1,0.1,0,1\n", encoding="utf-8")
+    marked.write_text("0.99,0,0,0.99\n1,0.1,0,1\n", encoding="utf-8-sig")
+    assert marked.read_bytes().startswith(b"\xef\xbb\xbf")
+    outs = []
+    for path in (plain, marked):
+        assert main(["rve", "eval", EXAMPLE, "--F-file", str(path), "--no-tangent"]) == 0
+        outs.append(capsys.readouterr().out)
+    assert outs[0] == outs[1] and len(outs[0].splitlines()) == 2

@@ -91,3 +91,12 @@ def test_refused_mesh_creates_no_out_folder(tmp_path):
     )
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "elements" in res.stderr
     assert not out.exists()
+
+
+def test_a_scene_file_with_a_byte_order_mark_reads_as_without(tmp_path):
+    """Failed before the fix: "not valid TOML" (tomllib takes no BOM; editors write one)."""
+    text = "[material]\nrve = 'example'\n[loading]\nfooting_steps = 4\n"
+    plain, marked = tmp_path / "plain.toml", tmp_path / "marked.toml"
+    plain.write_text(text, encoding="utf-8")
+    marked.write_text(text, encoding="utf-8-sig")
+    assert load_scene(marked).data == load_scene(plain).data

@@ -114,3 +114,15 @@ def test_builtin_curve_is_documented():
     meta = QUARTZ_SAND.as_metadata()
     assert meta["psd_name"] == QUARTZ_SAND.name
     np.testing.assert_array_equal(meta["psd_aperture_mm"], QUARTZ_SAND.aperture_mm)
+
+
+def test_a_byte_order_mark_is_no_part_of_a_sieve_curve(tmp_path):
+    """Failed before the fix: the first row of a curve without a header, after a BOM, was
+    dropped as if it were the header ("the coarsest aperture must have 100 % passing")."""
+    text = "2.0,100\n0.5,40\n0.1,0\n"
+    plain, marked = tmp_path / "plain.csv", tmp_path / "marked.csv"
+    plain.write_text(text, encoding="utf-8")
+    marked.write_text(text, encoding="utf-8-sig")
+    a, b = load_sieve_curve(plain), load_sieve_curve(marked)
+    np.testing.assert_array_equal(a.aperture_mm, b.aperture_mm)
+    np.testing.assert_array_equal(a.passing_percent, b.passing_percent)

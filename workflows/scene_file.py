@@ -29,7 +29,7 @@ def read_toml(path: Path, src: str) -> dict:
     if path.is_dir():
         raise InputError(f"{src}: is a folder, not a scene file")
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8-sig"))  # a BOM is no TOML
     except FileNotFoundError:
         raise InputError(f"{src}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -143,7 +143,7 @@ def read_deformations(path: str, dimension: int) -> tuple[np.ndarray, list[int],
     if raw.startswith(NPY_MAGIC):
         return _npy_deformations(path, dimension)
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark (spreadsheet export) is no value
     except UnicodeDecodeError:
         raise InputError(f"--F-file {path}: neither a .npy array nor CSV text") from None
     rows = [

@@ -123,7 +123,7 @@ def resolve(spec: str) -> tuple[SceneType, Path | None]:
     if not path.is_file():
         raise InputError(f"scene {spec}: neither a shipped scene ({', '.join(SCENES)}) nor a file")
     try:
-        kind = tomllib.loads(path.read_text()).get("scene")
+        kind = tomllib.loads(path.read_text(encoding="utf-8-sig")).get("scene")
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise InputError(f"scene {spec}: not a readable TOML file ({exc})") from None
     if not isinstance(kind, str):

@@ -172,7 +172,7 @@ def _base_mesh(base: Path, defaults: dict) -> dict:
 
     mesh = dict(defaults["mesh"])
     try:
-        raw = tomllib.loads(Path(base).read_text())
+        raw = tomllib.loads(Path(base).read_text(encoding="utf-8-sig"))
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise InputError(f"scene {base}: unreadable ({exc.__class__.__name__})") from None
     mesh.update(raw.get("mesh", {}) if isinstance(raw.get("mesh"), dict) else {})

@@ -173,7 +173,7 @@ def load_sweep(name: str | Path) -> Sweep:
     path = resolve_sweep_file(name)
     src = f"sweep {name}"
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{src}: unreadable ({exc.__class__.__name__})") from None
     except tomllib.TOMLDecodeError as exc:

@@ -173,7 +173,7 @@ def load_scene(path: str | Path | None = None, overrides: dict | None = None) ->
     if path.is_dir():
         raise InputError(f"{src}: is a folder, not a scene file")
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except FileNotFoundError:
         raise InputError(f"{src}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
