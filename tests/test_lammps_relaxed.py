@@ -577,3 +577,24 @@ def test_f_beyond_the_relaxed_contact_search_is_refused_by_both_engines_alike():
         LR.evaluate(lmp, case.F, start.state, tangent=False)
     assert str(lammps.value) == str(native.value)
     assert str(native.value).startswith("sigma_min(F) = 0.0004 is too extreme")
+
+
+@pytest.mark.slow
+def test_lost_atoms_in_lammps_fire_are_a_one_line_refusal_that_native_answers():
+    """A disc 6 cells across: LAMMPS's FIRE carries a particle across the box in one step.
+    Failed before the fix: the raw LAMMPS error "Lost atoms: original 70 current 6" (exit 1);
+    now an InadmissibleState in one line, and the native relaxed engine answers the F."""
+    from coupler.rve import RVE
+
+    base = load_rve(example_rve_path())
+    radii = base.radii.copy()
+    radii[0] = 6.0 * base.cell[0, 0]
+    rve = RVE(base.positions, radii, base.cell, base.kn)
+    F = np.diag([0.8, 1.2])
+    with make_engine("lammps", rve, kinematics="relaxed") as lammps:
+        with pytest.raises(InadmissibleState, match="Lost atoms") as info:
+            lammps.evaluate(F, tangent=False)
+    assert "\n" not in str(info.value) and "native relaxed engine" in str(info.value)
+    with make_engine("native", rve, kinematics="relaxed") as native:
+        res = native.evaluate(F, tangent=False)
+    assert res.contacts[0] > 0 and np.all(np.isfinite(res.first_piola))

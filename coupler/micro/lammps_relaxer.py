@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coupler.errors import InadmissibleState, LammpsError
 from coupler.lammps_runtime import load_template, run_command_list
 from coupler.micro import relaxed_fire as fire_params
 from coupler.micro import relaxed_kernels as rk
@@ -183,7 +184,7 @@ class LammpsRelaxer(LammpsEngine):
         place_relaxed_at(
             self._fractional, fr.cell_map_inverse, fr.h, wp, n, ptr.atom(b"x"), ptr.atom(b"id")
         )
-        run_command_list(self._lmp, self._run_commands)
+        self._moving(fr, self._run_commands)
         self.runs += 1
         if self._list_index is None:
             self._list_index = self._lmp.find_pair_neighlist(self.pair_list)
@@ -289,6 +290,30 @@ class LammpsRelaxer(LammpsEngine):
             dist[order], eps[order],
         )  # fmt: skip
 
+    def _moving(self, fr: _Frame, commands: list[str]) -> None:
+        """Run commands that move atoms (``run 0``, FIRE); LAMMPS's "Lost atoms" is refused
+        in one line (:class:`~coupler.errors.InadmissibleState`).
+
+        LAMMPS wraps an atom back into the box by one period only and loses one that moved
+        farther between two neighbour-list builds.  FIRE caps a step by ``dmax`` before its
+        velocity update, so where particles overlap many images of one much larger than the
+        cell (a disc 6 cells across: stiffness of some hundred contacts against a step sized
+        for one) a step can carry a particle across the box.  The native relaxed engine has
+        no box to leave and evaluates such RVEs."""
+        try:
+            run_command_list(self._lmp, commands)
+        except LammpsError as exc:
+            if "Lost atoms" not in str(exc):
+                raise
+            width = 1.0 / float(np.max(np.linalg.norm(fr.h_inverse, axis=1)))
+            diameter = 2.0 * float(self.rve.radii.max())
+            raise InadmissibleState(
+                f"LAMMPS relaxed: a particle moved farther than the box in one step and LAMMPS "
+                f'lost it ("Lost atoms"): the largest particle is {diameter / width:.3g} box '
+                f"widths across ({diameter:.3g} m, box {width:.3g} m thin); the native relaxed "
+                f"engine evaluates this RVE"
+            ) from None
+
     def fire(
         self, fr: _Frame, wp: np.ndarray, ftol: float, max_steps: int
     ) -> tuple[np.ndarray, int]:
@@ -302,8 +327,8 @@ class LammpsRelaxer(LammpsEngine):
         )  # fmt: skip
         self.runs += 1
         before = int(self._lmp.extract_global("ntimestep"))
-        run_command_list(
-            self._lmp,
+        self._moving(
+            fr,
             load_template("rve_relax_fire").render_commands(
                 ftol=float(ftol), max_steps=int(max_steps)
             ),
