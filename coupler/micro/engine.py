@@ -133,10 +133,11 @@ def deformation_batch(F, rve: RVE) -> np.ndarray:
     if np.any(bad):
         m = int(np.argmax(bad))
         raise InadmissibleState(
-            f"F[{m}] is too ill-conditioned to evaluate: || |F| |F^-1| || = {condition[m]:.3g} "
-            f"(limit {MAX_CONDITION:.0e}; a simple shear by gamma has 2 gamma + 1), so the "
-            f"current branch vectors l = F L would carry a round-off of about "
-            f"{condition[m] * np.finfo(float).eps:.1g} of the contact distance"
+            f"F[{m}] is too ill-conditioned to evaluate: its condition number (largest row "
+            f"sum of abs(F) abs(F^-1)) is {condition[m]:.3g} (limit {MAX_CONDITION:.0e}; "
+            f"2 gamma + 1 for a shear by gamma): the current branch vectors l = F L would "
+            f"carry a round-off of about {condition[m] * np.finfo(float).eps:.1g} of the "
+            "contact distance"
         )
     return F
 
