@@ -1,6 +1,6 @@
 """The micro stability battery of docs/extremes.md (issue 9), as a markdown table.
 
-    python benchmarks/extremes_table.py [--large 4] [--engines native,lammps]
+    python benchmarks/extremes_table.py [--large 4] [--engines native,lammps] [--only LABEL]
     python benchmarks/extremes_table.py --kinematics relaxed [--large 0] [--only lattice]
 
 Cases and checks: :mod:`coupler.micro.extremes`.  The base RVE is the
@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     p.add_argument("--large", type=int, default=4, help="tile the default RVE k x k (0: skip)")
     p.add_argument("--engines", default="native,lammps")
     p.add_argument("--kinematics", choices=("affine", "relaxed"), default="affine")
-    p.add_argument("--only", default="", help="relaxed: only the cases whose label contains this")
+    p.add_argument("--only", default="", help="only the cases whose label contains this")
     args = p.parse_args(argv)
     if args.kinematics == "relaxed":
         return relaxed_table(args.large, args.only, "lammps" in args.engines.split(","))
@@ -51,6 +51,7 @@ def main(argv=None) -> int:
     large = tiled(default, args.large) if args.large else None
     cases = micro_cases(load_rve(example_rve_path()), large)
     cases.append(Case("default RVE (700 discs), shear gamma = 50", default, shear(50.0)))
+    cases = [c for c in cases if args.only in c.label]
     head = (
         "| case | native: contacts (finite, time) | objectivity | A vs FD "
         "| LAMMPS: contacts (finite, time) | objectivity | A vs FD | engines beyond bound |"

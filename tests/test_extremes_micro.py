@@ -22,11 +22,17 @@ def affine(test):
 
 CASES = {c.label: c for c in micro_cases(load_rve(example_rve_path()))}
 NOT_DIFFERENTIABLE = [label for label in CASES if label.startswith("lattice")]
-REFUSED = ["J = 1e-06"]
+REFUSED = ["J = 1e-06"] + [label for label in CASES if label.startswith("stretch diag")]
+# beyond double precision: F itself refused by both engines, before any search (issue 27)
+BEYOND_PRECISION = {"1e308 I": "too large", "shear gamma = 1e18": "ill-conditioned"}
 # the central-difference step 1e-7 |F| is 4e-4 of the thin stretch: contacts open and close
 # within it, so A vs FD is about 1e-4 for both engines alike (docs/extremes.md)
 THIN = [label for label in CASES if label.startswith("thin box")]
-ANSWERED = [label for label in CASES if label not in NOT_DIFFERENTIABLE + REFUSED + THIN]
+ANSWERED = [
+    label
+    for label in CASES
+    if label not in NOT_DIFFERENTIABLE + REFUSED + THIN + list(BEYOND_PRECISION)
+]
 
 
 @affine
@@ -66,6 +72,18 @@ def test_extreme_case_is_refused_by_both_engines_in_one_line_naming_the_limit(la
     for engine in (row.native, row.lammps):
         assert engine.refusal and "\n" not in engine.refusal
         assert "too extreme" in engine.refusal and "limit" in engine.refusal
+
+
+@affine
+@pytest.mark.parametrize("label", BEYOND_PRECISION)
+def test_F_beyond_double_precision_is_refused_by_both_engines_in_one_line(label):
+    """Failed before the fix: 1e308 I ended in a cKDTree overflow natively, the shear by 1e18
+    in a Singular-matrix traceback in LAMMPS (natively: 7 contacts of round-off)."""
+    row = run_case(CASES[label])
+    for engine in (row.native, row.lammps):
+        assert engine.refusal and "\n" not in engine.refusal
+        assert engine.refusal.startswith("F[0] is too ") and "limit" in engine.refusal
+        assert BEYOND_PRECISION[label] in engine.refusal
 
 
 @affine
@@ -232,6 +250,16 @@ def test_relaxed_f_refused_by_the_contact_search_tries_no_path(relaxed_battery):
     assert "too extreme" in row.refusal and "limit" in row.refusal
     assert row.refusal.endswith("(F itself is refused: no path tried)")
     assert "path of" not in row.refusal
+
+
+@pytest.mark.parametrize("label", ["stretch diag(1e-20, 1e+20) (det F = 1)", *BEYOND_PRECISION])
+def test_relaxed_f_beyond_the_engines_limits_tries_no_path(relaxed_battery, label):
+    """F itself beyond a limit of F alone (the contact search, double precision): refused at
+    once in one line, no path tried (a path's increments before F reach it at the last)."""
+    row = relaxed_battery(CASES[label])
+    assert row.refusal and "\n" not in row.refusal and "limit" in row.refusal
+    assert row.refusal.endswith("(F itself is refused: no path tried)")
+    assert "path of" not in row.refusal and row.seconds < 10.0
 
 
 def test_relaxed_tangent_of_compressed_chains_matches_central_differences(relaxed_battery):

@@ -55,6 +55,18 @@ def tiny_cell() -> RVE:
     return RVE(X, [0.56, 0.41], np.array([[1.0, 0.15], [0.0, 0.9]]), 3.0)
 
 
+def scaled(rve: RVE, factor: float) -> RVE:
+    """The same RVE with every length times ``factor`` (the same W, P, A)."""
+    return RVE(factor * rve.positions, factor * rve.radii, factor * rve.cell, rve.kn)
+
+
+def with_big_disc(rve: RVE, radius_in_edges: float) -> RVE:
+    """``rve`` with its first disc's radius set to ``radius_in_edges`` cell edges."""
+    radii = rve.radii.copy()
+    radii[0] = radius_in_edges * float(np.max(np.abs(rve.cell)))
+    return RVE(rve.positions, radii, rve.cell, rve.kn)
+
+
 def mirrored(rve: RVE) -> RVE:
     """The same periodic system with a left-handed cell ``H diag(1, -1)``."""
     return RVE(rve.positions, rve.radii, rve.cell @ np.diag([1.0, -1.0]), rve.kn)
@@ -110,6 +122,19 @@ def micro_cases(base: RVE, large: RVE | None = None) -> list[Case]:
     cases.append(Case("lattice, exactly touching, shear 1.3", lattice, shear(1.3)))
     cases.append(Case("cell smaller than a particle, 0.95 I", tiny_cell(), 0.95 * np.eye(2)))
     cases.append(Case("left-handed cell, shear 0.3 x 0.9 I", mirrored(base), shear(0.3) @ squeeze))
+    # issue 27: F beyond the searches and beyond double precision, degenerate RVEs, kn's bound
+    for s in (1e-8, 1e-20):
+        cases.append(Case(f"stretch diag({s:g}, {1 / s:g}) (det F = 1)", base, np.diag([s, 1 / s])))
+    cases.append(Case("1e308 I", base, 1e308 * np.eye(2)))
+    cases.append(Case("shear gamma = 1e18", base, shear(1e18)))
+    cases.append(
+        Case("cell edges 8.4e-12 m (x 1e-9), 0.95 I", scaled(base, 1e-9), 0.95 * np.eye(2))
+    )
+    cases.append(
+        Case("one disc of radius 6.1 cell edges, diag(0.8, 1.2)", with_big_disc(base, 6.1),
+             np.diag([0.8, 1.2]))
+    )  # fmt: skip
+    cases.append(Case("kn = 1e+100 (the largest accepted) at 0.9 I", with_kn(base, 1e100), squeeze))
     if large is not None:
         cases.append(
             Case(
@@ -153,7 +178,7 @@ def check_engine(engine, F: np.ndarray) -> EngineRow:
     try:
         res = engine.evaluate(batch)
     except (InadmissibleState, InputError) as exc:
-        return EngineRow(refusal=str(exc))
+        return EngineRow(refusal=_refusal(engine, F, exc))
     seconds = time.perf_counter() - t0
     W, P, A = res.energy, res.first_piola, res.tangent
     finite = bool(np.all(np.isfinite(W)) and np.all(np.isfinite(P)) and np.all(np.isfinite(A)))
@@ -171,6 +196,16 @@ def check_engine(engine, F: np.ndarray) -> EngineRow:
         tangent_fd=relative_deviation(A[0], fd),
         seconds=seconds,
     )
+
+
+def _refusal(engine, F: np.ndarray, batch_error: Exception) -> str:
+    """The refusal of F itself where the engine refuses F, else the batch's: a point of the
+    checks (QF, F +- h) beyond a limit, e.g. F - h of diag(1e-8, 1e8) with det F < 0."""
+    try:
+        engine.evaluate(F[None], tangent=False)
+    except (InadmissibleState, InputError) as exc:
+        return str(exc)
+    return f"the checks at QF and F +- h: {batch_error}"
 
 
 @dataclass(frozen=True)

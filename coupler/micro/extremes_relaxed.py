@@ -51,6 +51,7 @@ from coupler.errors import InadmissibleState, InputError
 from coupler.micro import relaxed
 from coupler.micro import relaxed_kernels as rk
 from coupler.micro.crosscheck import relative_deviation
+from coupler.micro.engine import deformation_batch
 from coupler.micro.extremes import FD_STEP, OBJECTIVITY_ANGLE, _perturbed, rotation
 from coupler.micro.relaxed_neighbours import build_neighbours
 from coupler.rve import RVE
@@ -135,10 +136,12 @@ def _along(rve: RVE, F: np.ndarray, start, n: int):
 
 
 def _refused_at(rve: RVE, F, state, failures):
-    """Raise where F itself is refused (the neighbour list's candidate search, a limit of F
-    alone): every path ends at that F, so none is tried."""
+    """Raise where F itself is refused (the engines' limits of F, ``deformation_batch``, or
+    the neighbour list's candidate search, a limit of F alone): every path ends at that F,
+    so none is tried."""
     w = np.asarray(state["fluctuation"])
     try:
+        deformation_batch(F, rve)
         build_neighbours(rve, F, w, relaxed.GAP_RADII * float(rve.radii.min()))
     except InadmissibleState:
         raise InadmissibleState(
