@@ -334,6 +334,8 @@ ENGINES = [
         ("1e308,0,0,1e308", "too large"),  # native, relaxed: tracebacks
         ("1,1e18,0,1", "ill-conditioned"),  # native: 7 contacts of round-off; LAMMPS: traceback
         ("1,0,1e18,1", "ill-conditioned"),
+        ("1e-160,0,0,1e-160", "too small"),  # det F = 1e-320: det(F H) underflowed to 0
+        ("5e-324,0,0,1", "too small"),
     ],
 )
 def test_extreme_F_is_refused_by_every_engine_in_one_line_at_once(F, message, options):

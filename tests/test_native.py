@@ -366,6 +366,7 @@ def test_search_size_counts_the_images_of_each_particle_in_a_thin_cell():
     [
         (1e308 * np.eye(2), "too large"),
         (np.array([[1.0, 1e18], [0.0, 1.0]]), "ill-conditioned"),
+        (1e-160 * np.eye(2), "too small"),  # a ZeroDivisionError in the search's budget
     ],
 )
 def test_F_beyond_double_precision_is_an_inadmissible_state(rve, F, message):

@@ -100,7 +100,8 @@ class MicroEngine(Protocol):
 
 #: the largest extent of the current cell ``F H`` an engine evaluates, as the d-th root of
 #: 1e300 [m]: 1e150 m in 2D, 1e100 m in 3D; squared lengths (the contact test, k-d trees,
-#: LAMMPS's pair distances) and the box volume stay finite in double precision
+#: LAMMPS's pair distances) and the box volume stay finite in double precision; its
+#: volume is at least 1e-300 m^d (1e-160 I gave a zero det of the deformed cell)
 MAX_EXTENT_POWER = 300.0
 #: the largest componentwise condition number ``|| |F| |F^-1| ||_inf`` (2 gamma + 1 for a
 #: simple shear by gamma, 1 for any diagonal F) an engine evaluates: both engines form the
@@ -114,8 +115,9 @@ def deformation_batch(F, rve: RVE) -> np.ndarray:
     """F as a validated (M, d, d) batch for an engine of ``rve``: the checks of
     :func:`coupler.tensors.as_deformation_batch` (shape, finite, det F > 0), then the
     engines' common limits of F, each a one-line :class:`~coupler.errors.InadmissibleState`:
-    det F finite, the current cell within ``10**(MAX_EXTENT_POWER / d)`` m, and the
-    condition number within ``MAX_CONDITION``."""
+    det F finite, the current cell within ``10**(MAX_EXTENT_POWER / d)`` m and of a volume
+    of at least ``10**-MAX_EXTENT_POWER`` m^d, and the condition number within
+    ``MAX_CONDITION``."""
     d = rve.dimension
     F = as_deformation_batch(F, d)
     with np.errstate(over="ignore", invalid="ignore"):
@@ -128,6 +130,16 @@ def deformation_batch(F, rve: RVE) -> np.ndarray:
             f"F[{m}] is too large to evaluate: the deformed cell F H spans {extent[m]:.3g} m "
             f"and det F = {J[m]:.3g} (limits: {limit:.0e} m in {d}D and a finite det F, "
             "beyond which squared lengths and volumes overflow double precision)"
+        )
+    smallest = 10.0**-MAX_EXTENT_POWER
+    volume = np.abs(J) * rve.volume
+    bad = ~(volume >= smallest)
+    if np.any(bad):
+        m = int(np.argmax(bad))
+        raise InadmissibleState(
+            f"F[{m}] is too small to evaluate: the deformed cell F H has a volume of "
+            f"{volume[m]:.3g} m^{d} (det F = {J[m]:.3g}; limit {smallest:.0e} m^{d}, below "
+            "which squared lengths and volumes underflow double precision)"
         )
     bad = ~(condition <= MAX_CONDITION)
     if np.any(bad):
