@@ -7,8 +7,9 @@ import sys
 
 from coupler.errors import InputError
 from coupler.provenance import file_sha256, provenance
+from coupler.rve_model import check_kn
 from coupler.units import PA
-from workflows.cli.common import integer, number, print_json, stiffness, writable_file
+from workflows.cli.common import integer, number, print_json, writable_file
 
 MAX_PARTICLES = 100_000
 """Largest ``--particles`` accepted.  Generation time grows faster than N (the FIRE
@@ -45,7 +46,7 @@ def register(groups) -> None:
     )
     p.add_argument(
         "--kn",
-        type=stiffness,
+        type=number,
         default=None,
         help="contact stiffness [2D: N/m^2, force per thickness per overlap; 3D: N/m] "
         "(default: 2D 2.8e7, the paper's; 3D 1e5, linearised Hertz for quartz sand)",
@@ -79,6 +80,8 @@ def run(args) -> int:
         )
     if args.p0 is not None and not (math.isfinite(args.p0) and args.p0 > 0):
         raise InputError(f"--p0 must be a positive finite number, got {args.p0}")
+    if args.kn is not None:
+        check_kn(args.kn, source="--kn")
     if not args.output.endswith((".h5", ".hdf5")):
         raise InputError(f"-o {args.output}: the RVE file must end in .h5 or .hdf5")
     writable_file(args.output)

@@ -15,6 +15,7 @@ import numpy as np
 from coupler.errors import InputError, TwoscaleError
 from coupler.micro import ENGINES
 from coupler.rve import RVE, load_rve, resolve_rve
+from coupler.rve_model import check_kn
 
 _FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|[+-]?(inf|infinity|nan)", re.I)
 _INT = re.compile(r"[+-]?\d+")
@@ -34,16 +35,6 @@ def number(text: str) -> float:
     if not is_number(text):
         raise argparse.ArgumentTypeError(f"{text!r} is not a number")
     return float(text)
-
-
-def stiffness(text: str) -> float:
-    """argparse type of ``--kn``: a number that :func:`coupler.rve_model.check_kn` accepts."""
-    from coupler.rve_model import check_kn
-
-    try:
-        return check_kn(number(text), source="--kn")
-    except InputError as exc:
-        raise argparse.ArgumentTypeError(str(exc).removeprefix("--kn: ")) from None
 
 
 def limit_load_tolerance(text: str) -> float:
@@ -214,7 +205,7 @@ def add_rve_arguments(p, name: str = "rve") -> None:
     p.add_argument(name, help=RVE_HELP)
     p.add_argument(
         "--kn",
-        type=stiffness,
+        type=number,
         default=None,
         help="contact stiffness [2D: N/m^2, 3D: N/m], at most 1e100; overrides the file's, "
         "needed for a LAMMPS data file without 'kn=' in its title",
@@ -235,6 +226,8 @@ def read_rve_argument(args, name: str = "rve") -> RVE:
     ``default`` and ``example`` name the package's RVEs (as in scene files), found
     from any folder; an existing file of that name in the current folder wins.
     """
+    if args.kn is not None:  # before the file is read
+        check_kn(args.kn, source="--kn")
     path = getattr(args, name)
     if path in ("default", "example") and not Path(path).exists():
         path = resolve_rve(path)
