@@ -41,9 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_path
+from coupler.atomic import write_text
 from coupler.errors import InputError, LammpsError
-from coupler.rve_model import RVE, placed_positions, right_handed, validate_arrays
+from coupler.rve_model import RVE, check_kn, placed_positions, right_handed, validate_arrays
 from coupler.tensors import qr_positive
 
 #: most atoms read from a data file (a guard against a typo'd count, not a LAMMPS limit)
@@ -68,7 +68,7 @@ def write_lammps_data(rve: RVE, path: str | os.PathLike) -> Path:
     by LAMMPS's own title.  LAMMPS writes 16 significant digits, so positions and
     radii round-trip to about one ulp, not bit for bit (HDF5 is the exact format).
     """
-    from coupler.lammps_runtime import open_lammps, render_template, run_commands
+    from coupler.lammps_runtime import lammps_folder, open_lammps, render_template, run_commands
 
     path = Path(path)
     rve = right_handed(rve)  # LAMMPS boxes are right-handed
@@ -98,14 +98,17 @@ def write_lammps_data(rve: RVE, path: str | os.PathLike) -> Path:
             raise LammpsError(f"LAMMPS created {created} of {n} atoms for {path}")
         atom_id = lmp.numpy.extract_atom("id")[:n]
         lmp.numpy.extract_atom("radius")[:n] = rve.radii[atom_id - 1]
-        with atomic_path(path) as tmp:
-            run_commands(lmp, f'set group all density 1.0\nwrite_data "{tmp}" nocoeff')
-            lines = tmp.read_text().split("\n", 1)
-            title = f"granular-twoscale RVE kn={rve.kn!r} dimension={d} | {lines[0]}"
-            tmp.write_text(title + "\n" + lines[1])
+        # LAMMPS writes into a folder whose path it can take (an ASCII path; the target's
+        # may not be), then the file is put in place atomically: nothing is left behind
+        with lammps_folder() as folder:
+            run_commands(
+                lmp, f'set group all density 1.0\nwrite_data "{folder / "rve.data"}" nocoeff'
+            )
+            lines = (folder / "rve.data").read_text().split("\n", 1)
     finally:
         lmp.close()
-    return path
+    title = f"granular-twoscale RVE kn={rve.kn!r} dimension={d} | {lines[0]}"
+    return write_text(path, title + "\n" + lines[1])
 
 
 # ------------------------------------------------------------------ reading
@@ -141,13 +144,17 @@ def read_lammps_data(
     src = str(path)
     text = _read_text(Path(path))
     title = text.split("\n", 1)[0].strip()
-    _guard(src, text)
+    axes = _guard(src, text)
     kn = _stiffness(src, title, kn)
+    m = _TITLE_DIMENSION.search(title)
+    if dimension == 3 or (dimension is None and m and m.group(1) == "3"):
+        _box_lines(src, axes, 3)  # known before LAMMPS runs
     box, ids, radii, x = _lammps_read(src)
     order = np.argsort(ids)
     radii, x = radii[order], x[order]
     lo, h = box
     d, why = _dimension(src, title, dimension, x, h)
+    _box_lines(src, axes, d)
     X = (x - lo)[:, :d]
     cell = h[:d, :d]
     validate_arrays(X, radii, cell, kn, source=src)
@@ -167,7 +174,7 @@ def _read_text(path: Path) -> str:
     if b"\x00" in raw:
         raise InputError(f"{path}: not a LAMMPS data file (binary content)")
     try:
-        return raw.decode("utf-8")
+        return raw.decode("utf-8-sig")  # no byte-order mark in the title
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a LAMMPS data file (not UTF-8 text)") from None
 
@@ -180,8 +187,20 @@ def _number(text: str) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def _guard(src: str, text: str) -> None:
-    """Refuse, before LAMMPS, what would make read_data hang or read the wrong atom style."""
+def _box_lines(src: str, axes, d: int) -> None:
+    """Refuse a file without the box lines a d-dimensional RVE needs (``xlo xhi``, ``ylo
+    yhi``, in 3D ``zlo zhi``): LAMMPS would read it with its default box, -0.5 to 0.5 m."""
+    missing = [f"{a}lo {a}hi" for a in "xyz"[:d] if a not in axes]
+    if missing:
+        raise InputError(
+            f"{src}: no '{missing[0]}' line: a {d}D RVE's data file must give its box "
+            f"(LAMMPS would take its default, -0.5 to 0.5 m)"
+        )
+
+
+def _guard(src: str, text: str) -> set:
+    """Refuse, before LAMMPS, what would make read_data hang or read the wrong atom style,
+    or read a box the file does not give; returns the axes whose bounds it gives."""
     lines = text.splitlines()
     bounds, tilt, atoms_at = {}, (0.0, 0.0, 0.0), None
     for k, line in enumerate(lines[1:], start=1):
@@ -213,6 +232,7 @@ def _guard(src: str, text: str) -> None:
             break
     if atoms_at is None:
         raise InputError(f"{src}: no Atoms section (not a LAMMPS data file of particles)")
+    _box_lines(src, bounds, 2)
     scale = max([abs(hi - lo) for lo, hi in bounds.values()] + [0.0])
     if not scale > 0.0:
         raise InputError(f"{src}: no box bounds (xlo xhi, ylo yhi, zlo zhi) of positive size")
@@ -220,6 +240,7 @@ def _guard(src: str, text: str) -> None:
     if max(abs(t) for t in tilt) > reach:
         raise InputError(f"{src}: tilt factors more than {MAX_BOX_LENGTHS:g} box lengths")
     _guard_atoms(src, lines, atoms_at, bounds, reach)
+    return set(bounds)
 
 
 def _guard_atoms(src, lines, atoms_at, bounds, reach) -> None:
@@ -247,8 +268,9 @@ def _guard_atoms(src, lines, atoms_at, bounds, reach) -> None:
 
 
 def _stiffness(src: str, title: str, kn) -> float:
+    """The given kn, else the title's ``kn=``; checked (``check_kn``) before LAMMPS runs."""
     if kn is not None:
-        return kn
+        return check_kn(kn, source=src)
     m = _TITLE_KN.search(title)
     if not m:
         raise InputError(
@@ -258,7 +280,7 @@ def _stiffness(src: str, title: str, kn) -> float:
     value = _number(m.group(1))
     if value is None:
         raise InputError(f"{src}: kn={m.group(1)} in the title line is not a finite number")
-    return value
+    return check_kn(value, source=src)
 
 
 def _dimension(src: str, title: str, dimension, x: np.ndarray, h: np.ndarray):
@@ -286,7 +308,7 @@ def _dimension(src: str, title: str, dimension, x: np.ndarray, h: np.ndarray):
 
 def _lammps_read(src: str):
     """``((box origin (3,), h (3, 3)), ids, radii, x)`` of the file, from LAMMPS."""
-    from coupler.lammps_runtime import open_lammps, render_template, run_commands
+    from coupler.lammps_runtime import lammps_readable, open_lammps, render_template, run_commands
 
     try:
         lmp = open_lammps()
@@ -294,7 +316,8 @@ def _lammps_read(src: str):
         raise InputError(f"{src}: reading LAMMPS data files needs LAMMPS ({exc})") from None
     try:
         try:
-            run_commands(lmp, render_template("data_read", data_file=str(Path(src).resolve())))
+            with lammps_readable(src) as data_file:  # a path LAMMPS can take (non-ASCII names)
+                run_commands(lmp, render_template("data_read", data_file=data_file))
         except LammpsError as exc:
             message = " ".join(str(exc.__cause__ or exc).split())
             raise InputError(f"{src}: LAMMPS cannot read it as a data file: {message}") from None

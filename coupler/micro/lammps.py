@@ -33,14 +33,12 @@ image n that LAMMPS's branch vector implies.
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
-
 import numpy as np
 
 from coupler.errors import InputError, LammpsError
 from coupler.lammps_data import write_lammps_data
 from coupler.lammps_runtime import (
+    lammps_folder,
     load_template,
     open_lammps,
     render_template,
@@ -49,7 +47,12 @@ from coupler.lammps_runtime import (
 )
 from coupler.micro.candidates import branch_vectors
 from coupler.micro.contact_order import canonical_contacts
-from coupler.micro.engine import ContactSet, MicroResponse, current_branch_vectors
+from coupler.micro.engine import (
+    ContactSet,
+    MicroResponse,
+    current_branch_vectors,
+    deformation_batch,
+)
 from coupler.micro.lammps_box import LammpsBoxes, lammps_boxes
 from coupler.micro.lammps_kernels import (
     neighbour_contact_sums,
@@ -60,7 +63,6 @@ from coupler.micro.lammps_limits import neighbour_plan
 from coupler.micro.lammps_neighbours import LammpsPointers
 from coupler.rve import RVE, right_handed
 from coupler.tensors import (
-    as_deformation_batch,
     cauchy_from_pressure,
     first_piola_from_cauchy,
     rotate_first_piola,
@@ -189,8 +191,8 @@ class LammpsEngine:
         rve = self.rve
         lmp = open_lammps(self._comm, log=self._log)
         try:
-            with tempfile.TemporaryDirectory(prefix="twoscale-rve-") as tmp:
-                data = write_lammps_data(rve, Path(tmp) / "rve.data")
+            with lammps_folder(prefix="twoscale-rve-") as tmp:
+                data = write_lammps_data(rve, tmp / "rve.data")
                 setup = render_template(
                     "rve_setup",
                     dimension=rve.dimension,
@@ -385,7 +387,7 @@ class LammpsEngine:
     # -- interface --------------------------------------------------------
     def _prepare(self, F) -> tuple[np.ndarray, LammpsBoxes, np.ndarray, np.ndarray]:
         """F batch, its boxes, ``F' = Q^T F`` and the plain bin sizes (:meth:`_plan`)."""
-        F = as_deformation_batch(F, self.rve.dimension)
+        F = deformation_batch(F, self.rve)
         boxes = lammps_boxes(F, self._box_rve.cell)
         Fp = np.einsum("mai,maJ->miJ", boxes.rotation, F)  # F' = Q^T F
         return F, boxes, Fp, self._plan(boxes)

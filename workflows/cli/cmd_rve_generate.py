@@ -7,6 +7,7 @@ import sys
 
 from coupler.errors import InputError
 from coupler.provenance import file_sha256, provenance
+from coupler.rve_model import check_kn
 from coupler.units import PA
 from workflows.cli.common import integer, number, print_json, writable_file
 
@@ -77,10 +78,10 @@ def run(args) -> int:
             f"--particles must be an integer >= 2 and <= {MAX_PARTICLES} "
             f"(generation time grows faster than N), got {args.particles}"
         )
-    for name in ("p0", "kn"):
-        v = getattr(args, name)
-        if v is not None and not (math.isfinite(v) and v > 0):
-            raise InputError(f"--{name} must be a positive finite number, got {v}")
+    if args.p0 is not None and not (math.isfinite(args.p0) and args.p0 > 0):
+        raise InputError(f"--p0 must be a positive finite number, got {args.p0}")
+    if args.kn is not None:
+        check_kn(args.kn, source="--kn")
     if not args.output.endswith((".h5", ".hdf5")):
         raise InputError(f"-o {args.output}: the RVE file must end in .h5 or .hdf5")
     writable_file(args.output)

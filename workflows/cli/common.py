@@ -10,9 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.errors import InputError
+from coupler.errors import InputError, TwoscaleError
 from coupler.micro import ENGINES
 from coupler.rve import RVE, load_rve, resolve_rve
+from coupler.rve_model import check_kn
 
 _FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|[+-]?(inf|infinity|nan)", re.I)
 _INT = re.compile(r"[+-]?\d+")
@@ -88,7 +89,8 @@ def check_deformation(values, dimension: int, where: str = "--F") -> np.ndarray:
     if not all(math.isfinite(v) for v in values):
         raise InputError(f"{where} values must be finite (no NaN or inf)")
     F = np.array(values, dtype=float).reshape(dimension, dimension)
-    det = float(np.linalg.det(F))
+    with np.errstate(over="ignore", under="ignore"):  # 1e308 I: det F = inf, for the engine
+        det = float(np.linalg.det(F))
     if not det > 0.0:
         raise InputError(f"{where} must have det F > 0, got det F = {det:.6g}")
     return F
@@ -130,7 +132,7 @@ def read_deformations(path: str, dimension: int) -> tuple[np.ndarray, list[int],
     if raw.startswith(NPY_MAGIC):
         return _npy_deformations(path, dimension)
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark (spreadsheet export) is no value
     except UnicodeDecodeError:
         raise InputError(f"--F-file {path}: neither a .npy array nor CSV text") from None
     rows = [
@@ -203,8 +205,8 @@ def add_rve_arguments(p, name: str = "rve") -> None:
         "--kn",
         type=number,
         default=None,
-        help="contact stiffness [2D: N/m^2, 3D: N/m]; overrides the file's, needed for a "
-        "LAMMPS data file without 'kn=' in its title",
+        help="contact stiffness [2D: N/m^2, 3D: N/m], at most 1e100; overrides the file's, "
+        "needed for a LAMMPS data file without 'kn=' in its title",
     )
     p.add_argument(
         "--dimension",
@@ -222,14 +224,35 @@ def read_rve_argument(args, name: str = "rve") -> RVE:
     ``default`` and ``example`` name the package's RVEs (as in scene files), found
     from any folder; an existing file of that name in the current folder wins.
     """
+    if args.kn is not None:  # before the file is read
+        check_kn(args.kn, source="--kn")
     path = getattr(args, name)
     if path in ("default", "example") and not Path(path).exists():
         path = resolve_rve(path)
     return load_rve(path, kn=args.kn, dimension=args.dimension)
 
 
+def non_finite(obj, where: str = "") -> str | None:
+    """Where ``obj`` (JSON-like: dicts, lists, numbers) holds a NaN or an infinity, or None."""
+    if isinstance(obj, float):
+        return None if math.isfinite(obj) else where or "the value"
+    if isinstance(obj, dict):
+        items = obj.items()
+    else:
+        items = enumerate(obj) if isinstance(obj, (list, tuple)) else ()
+    for key, value in items:
+        found = non_finite(value, f"{where}[{key}]" if where else str(key))
+        if found is not None:
+            return found
+    return None
+
+
 def print_json(obj) -> None:
-    print(json.dumps(obj))
+    """One JSON line; never Infinity or NaN (not JSON): a one-line error instead."""
+    where = non_finite(obj)
+    if where is not None:
+        raise TwoscaleError(f"the result is not finite ({where}); nothing printed for it")
+    print(json.dumps(obj, allow_nan=False))
 
 
 def _probe(folder: Path, what: str) -> None:

@@ -123,7 +123,7 @@ def resolve(spec: str) -> tuple[SceneType, Path | None]:
     if not path.is_file():
         raise InputError(f"scene {spec}: neither a shipped scene ({', '.join(SCENES)}) nor a file")
     try:
-        kind = tomllib.loads(path.read_text()).get("scene")
+        kind = tomllib.loads(path.read_text(encoding="utf-8-sig")).get("scene")
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise InputError(f"scene {spec}: not a readable TOML file ({exc})") from None
     if not isinstance(kind, str):
@@ -274,11 +274,13 @@ def solver_settings(data: dict, src: str):
     settings: returns ``(rve_path, NewtonSettings)``; one-line InputErrors."""
     from coupler.macro.newton import NewtonSettings
     from coupler.rve import load_rve, resolve_rve
+    from coupler.rve_model import check_kn
     from workflows.scene_file import limit_load_tolerance
 
     if data["solver"]["max_cuts"] < 0:
         raise InputError(f"{src}: solver.max_cuts: must be >= 0")
     limit_load_tolerance(data, src)
+    check_kn(data["material"]["kn"], source=f"{src}: material.kn")
     try:
         rve_path = resolve_rve(data["material"]["rve"])
         rve = load_rve(rve_path, kn=data["material"]["kn"])
