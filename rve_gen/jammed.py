@@ -15,6 +15,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
+from coupler.micro.contact import harmonic
 from coupler.rve import RVE
 
 
@@ -58,14 +59,15 @@ def jammed_packing(
         d = X[pr[:, 1]] - X[pr[:, 0]]
         d -= side * np.round(d / side)
         dist = np.linalg.norm(d, axis=1)
-        eps = r[pr[:, 0]] + r[pr[:, 1]] - dist
+        eps = harmonic.overlap(r[pr[:, 0]] + r[pr[:, 1]], dist)
         on = eps > 0
         pr, d, dist, eps = pr[on], d[on], dist[on], eps[on]
-        g = (eps / dist)[:, None] * d  # dE/dx_j = -eps n, dE/dx_i = +eps n
+        # the law at kn = 1: dE/dx_i = -f_c = -force(1, eps) n, dE/dx_j = -dE/dx_i
+        g = -(harmonic.force(1.0, eps) / dist)[:, None] * d
         grad = np.zeros_like(X)
         np.add.at(grad, pr[:, 0], g)
         np.add.at(grad, pr[:, 1], -g)
-        return 0.5 * float(np.sum(eps * eps)), grad.ravel()
+        return harmonic.energy(1.0, 1.0) * float(np.sum(eps * eps)), grad.ravel()
 
     res = minimize(
         energy,

@@ -53,6 +53,7 @@ from collections.abc import Callable
 import numpy as np
 
 from coupler.errors import ConvergenceError, InputError, LammpsError
+from coupler.micro.contact import ContactLaw
 from coupler.rve import RVE
 from rve_gen.psd import QUARTZ_SAND, SieveCurve, sample_radii
 
@@ -411,7 +412,7 @@ class _Packer:
         setup = self._render(
             "pack_setup",
             side=self.side,
-            kn=self.kn,
+            **ContactLaw(self.kn).lammps_pair("granular"),
             skin=0.25 * r_mean,
             dimension=d,
             zlo=z_range[0],

@@ -9,7 +9,6 @@ from brute_force import brute_force_response
 from coupler.errors import InadmissibleState, InputError, LammpsError
 from coupler.micro import lammps as lammps_module
 from coupler.micro import lammps_limits, make_engine
-from coupler.micro.contact_order import canonical_contacts
 from coupler.micro.crosscheck import battery, crosscheck, relative_deviation
 from coupler.micro.lammps import LammpsEngine, neighbour_binning
 from coupler.micro.lammps_neighbours import neighbour_pairs
@@ -236,7 +235,7 @@ def test_multi_rank_communicator_is_refused(rve):
 
 
 def same_contacts(a, b):
-    a, b = canonical_contacts(a), canonical_contacts(b)
+    a, b = a.canonical(), b.canonical()
     assert len(a) == len(b) > 0
     assert np.array_equal(a.i, b.i) and np.array_equal(a.j, b.j)
     assert np.array_equal(a.image, b.image)
@@ -258,7 +257,7 @@ def _same_rule_contacts(rve, F):
     """contacts() of both engines: the same pairs, images and overlaps (one rule, bitwise),
     forces to round-off of the force scale kn (r_i + r_j); evaluate counts the same."""
     with NativeEngine(rve) as native, LammpsEngine(rve) as lammps:
-        a, b = canonical_contacts(native.contacts(F)), canonical_contacts(lammps.contacts(F))
+        a, b = native.contacts(F).canonical(), lammps.contacts(F).canonical()
         count = int(lammps.evaluate(F).contacts[0])
     assert len(a) == len(b) == count > 0
     assert np.array_equal(a.i, b.i) and np.array_equal(a.j, b.j)

@@ -12,6 +12,7 @@ from coupler.micro import relaxed as R
 from coupler.micro import relaxed_kernels as rk
 from coupler.micro import relaxed_ldl as ldl
 from coupler.micro import relaxed_newton as RN
+from coupler.micro.contact import keys as contact_keys
 from coupler.rve import default_rve_path, load_rve
 
 SHEAR = np.array([[0.3, 1.0], [0.0, -0.2]])
@@ -269,7 +270,7 @@ def test_contact_set_lookup_by_packed_keys_equals_the_row_comparison(rve, loaded
     want = np.flatnonzero([tuple(r) in set(map(tuple, keys.tolist())) for r in rows])
     assert np.array_equal(got, want)
     # an image too large for the packing takes the row comparison
-    assert RN._packed(np.array([1]), np.array([2]), np.array([[5000, 0]]), 10) is None
+    assert contact_keys.codes(np.array([1]), np.array([2]), np.array([[5000, 0]]), 10) is None
 
 
 def _bench_increment():

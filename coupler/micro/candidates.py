@@ -21,6 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from coupler.errors import InadmissibleState, InputError
+from coupler.micro.contact import keys
 from coupler.rve import RVE
 
 #: relative slack on the reach cut-off, far above the round-off of sigma_min
@@ -222,7 +223,6 @@ def sorted_candidates(rve: RVE, i, j, image, stretch_limit: float, keep) -> Cand
     sort their common entries alike (the native engine's bitwise purity).
     """
     X, r, H = rve.positions, rve.radii, rve.cell
-    d = rve.dimension
     branch = branch_vectors(X, H, i, j, image)
     radius_sum = r[i] + r[j]
     length = np.linalg.norm(branch, axis=1)
@@ -234,8 +234,7 @@ def sorted_candidates(rve: RVE, i, j, image, stretch_limit: float, keep) -> Cand
     i, j, image, branch, radius_sum, reach = (
         a[mask] for a in (i, j, image, branch, radius_sum, reach)
     )
-    keys = [image[:, k] for k in range(d - 1, -1, -1)] + [j, i, reach]
-    order = np.lexsort(keys)
+    order = keys.order(i, j, image, first=reach)
     return Candidates(
         i=np.ascontiguousarray(i[order]),
         j=np.ascontiguousarray(j[order]),

@@ -41,6 +41,7 @@ from coupler.micro.candidates import (
     search_size,
     sorted_candidates,
 )
+from coupler.micro.contact import keys
 from coupler.micro.engine import current_branch_vectors
 from coupler.micro.lammps_box import pairwise_reduction
 from coupler.rve import RVE
@@ -133,15 +134,6 @@ def _pairs_of(rve: RVE, F: np.ndarray, index: int):
     return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_n)
 
 
-def _canonical(i, j, image):
-    """Each pair/image as (i, j, n) with n lexicographically positive, or n = 0 and i < j."""
-    nonzero = image != 0
-    first = np.argmax(nonzero, axis=1)
-    sign = np.sign(image[np.arange(len(image)), first]) * nonzero.any(axis=1)
-    flip = (sign < 0) | ((sign == 0) & (i > j))
-    return np.where(flip, j, i), np.where(flip, i, j), np.where(flip[:, None], -image, image)
-
-
 def deformed_candidates(
     rve: RVE, F: np.ndarray, indices: np.ndarray | None = None
 ) -> tuple[Candidates, np.ndarray]:
@@ -167,7 +159,7 @@ def deformed_candidates(
     indices = np.arange(len(F)) if indices is None else indices
     found, reach_max = [], []
     for m in range(len(F)):
-        i, j, image = _canonical(*_pairs_of(rve, F[m], int(indices[m])))
+        i, j, image, _ = keys.orient(*_pairs_of(rve, F[m], int(indices[m])))
         own = sorted_candidates(rve, i, j, image, np.inf, _touching_under(F[m], rve))
         if len(F) == 1:  # its own list is the union: no second sort (a copy less per entry)
             return own, np.array([len(own)], dtype=np.int64)

@@ -15,6 +15,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from coupler.errors import InadmissibleState
+from coupler.micro.contact import harmonic
+from coupler.micro.contact.record import ContactSet
 from coupler.rve import RVE
 from coupler.tensors import as_deformation_batch
 
@@ -39,43 +41,6 @@ class MicroResponse:
     first_piola: np.ndarray
     tangent: np.ndarray | None
     contacts: np.ndarray
-
-
-@dataclass(frozen=True)
-class ContactSet:
-    """Per-contact data of one RVE under one F (each pair/image once).
-
-    Attributes
-    ----------
-    i, j : ndarray (C,) int
-        Particle indices (0-based, RVE order); ``i == j`` is a self-image contact.
-    image : ndarray (C, d) int
-        Cell image n of j (docs/theory.md (2)).
-    branch : ndarray (C, d)
-        Reference branch vector ``L = X_j - X_i + H n`` [m].
-    current_branch : ndarray (C, d)
-        ``l = F L`` [m] (docs/theory.md (3)).
-    overlap : ndarray (C,)
-        ``eps = r_i + r_j - |l|`` >= 0 [m] (docs/theory.md (4)).
-    force : ndarray (C, d)
-        ``f_ij = -kn eps n``, force on i from j [2D: N/m, 3D: N] (docs/theory.md (7)).
-    """
-
-    i: np.ndarray
-    j: np.ndarray
-    image: np.ndarray
-    branch: np.ndarray
-    current_branch: np.ndarray
-    overlap: np.ndarray
-    force: np.ndarray
-
-    @property
-    def normal(self) -> np.ndarray:
-        """Unit normals n_ij from i to j (docs/theory.md (5))."""
-        return self.current_branch / np.linalg.norm(self.current_branch, axis=1)[:, None]
-
-    def __len__(self) -> int:
-        return len(self.i)
 
 
 @runtime_checkable
@@ -200,37 +165,14 @@ def contact_set_from_candidates(rve: RVE, F: np.ndarray, cand) -> ContactSet:
     """
     l = current_branch_vectors(F, cand.branch)
     dist = np.sqrt(np.sum(l * l, axis=1))
-    eps = cand.radius_sum - dist
+    eps = harmonic.overlap(cand.radius_sum, dist)
     keep = eps >= 0.0
-    n = l[keep] / dist[keep, None]
     return ContactSet(
-        i=cand.i[keep],
-        j=cand.j[keep],
-        image=cand.image[keep],
-        branch=cand.branch[keep],
-        current_branch=l[keep],
-        overlap=eps[keep],
-        force=-rve.kn * eps[keep, None] * n,
-    )
-
-
-def response_from_contacts(rve: RVE, cs: ContactSet, *, tangent: bool) -> tuple:
-    """W, P, A of one F from its contact set, straight from docs/theory.md (8)-(10).
-
-    A plain numpy reference used by tests and the LAMMPS engine.
-    """
-    V = rve.volume
-    d = rve.dimension
-    kn = rve.kn
-    W = 0.5 * kn * float(np.sum(cs.overlap**2)) / V
-    P = np.einsum("ci,cJ->iJ", cs.force, cs.branch) / V
-    A = None
-    if tangent:
-        dist = np.linalg.norm(cs.current_branch, axis=1)
-        n = cs.normal
-        rsum = cs.overlap + dist
-        LL = np.einsum("cJ,cL->cJL", cs.branch, cs.branch)
-        geo = -(kn / V) * np.einsum("c,cJL->JL", cs.overlap / dist, LL)
-        A = np.einsum("ik,JL->iJkL", np.eye(d), geo)
-        A += (kn / V) * np.einsum("c,ci,ck,cJL->iJkL", rsum / dist, n, n, LL)
-    return W, P, A
+        cand.i[keep],
+        cand.j[keep],
+        cand.image[keep],
+        cand.branch[keep],
+        l[keep],
+        eps[keep],
+        dist[keep],
+    ).with_forces(rve.kn)

@@ -46,7 +46,7 @@ from coupler.lammps_runtime import (
     run_commands,
 )
 from coupler.micro.candidates import branch_vectors
-from coupler.micro.contact_order import canonical_contacts
+from coupler.micro.contact import ContactLaw, harmonic
 from coupler.micro.engine import (
     ContactSet,
     MicroResponse,
@@ -158,6 +158,8 @@ class LammpsEngine:
                 f"{comm.Get_size()} (use one engine per rank on MPI.COMM_SELF)"
             )
         self.rve = rve
+        #: the contact law (docs/theory.md (6)-(7)), rendered into rve_setup.lmp
+        self.law = ContactLaw.from_rve(rve)
         self.debug = bool(debug)
         self.debug_records: list[dict] = []
         self._comm = comm
@@ -197,7 +199,7 @@ class LammpsEngine:
                     "rve_setup",
                     dimension=rve.dimension,
                     data_file=str(data),
-                    kn=rve.kn,
+                    **self.law.lammps_pair("granular"),
                     skin=self._skin,
                     neigh_one=self._neigh_one,
                     neigh_page=max(100000, 20 * self._neigh_one),
@@ -381,8 +383,8 @@ class LammpsEngine:
         fractional_branch = np.linalg.solve(rve.cell, np.linalg.solve(Fp, l.T)).T
         image = np.rint(fractional_branch - (S[j] - S[i])).astype(np.int64)
         branch = branch_vectors(rve.positions, rve.cell, i, j, image)
-        eps = rve.radii[i] + rve.radii[j] - rows[:, 0]
-        return ContactSet(i, j, image, branch, l, eps, rows[:, 1 : 1 + d])
+        eps = harmonic.overlap(rve.radii[i] + rve.radii[j], rows[:, 0])
+        return ContactSet(i, j, image, branch, l, eps, rows[:, 0], force=rows[:, 1 : 1 + d])
 
     # -- interface --------------------------------------------------------
     def _prepare(self, F) -> tuple[np.ndarray, LammpsBoxes, np.ndarray, np.ndarray]:
@@ -495,9 +497,10 @@ class LammpsEngine:
         image = np.rint(np.linalg.solve(rve.cell, L.T).T - (S[j] - S[i])).astype(np.int64)
         branch = branch_vectors(rve.positions, rve.cell, i, j, image)
         l = current_branch_vectors(F[0], branch)
-        eps = rve.radii[i] + rve.radii[j] - np.sqrt(np.sum(l * l, axis=1))
-        ours = canonical_contacts(ContactSet(i, j, image, branch, l, eps, np.zeros_like(l)))
-        theirs = canonical_contacts(lammps_pairs)
+        dist = np.sqrt(np.sum(l * l, axis=1))
+        eps = harmonic.overlap(rve.radii[i] + rve.radii[j], dist)
+        ours = ContactSet(i, j, image, branch, l, eps, dist).canonical()
+        theirs = lammps_pairs.canonical()
         row = {
             (a, b, *n): k
             for k, (a, b, n) in enumerate(
@@ -512,8 +515,9 @@ class LammpsEngine:
             if m is not None:
                 force[k] = theirs.force[m] @ Q.T
         return ContactSet(
-            ours.i, ours.j, ours.image, ours.branch, ours.current_branch, ours.overlap, force
-        )
+            ours.i, ours.j, ours.image, ours.branch, ours.current_branch, ours.overlap,
+            ours.distance, force=force,
+        )  # fmt: skip
 
     def _neighbour_list(self) -> tuple:
         """The pair style's neighbour list and the atom arrays, as the compiled readers take

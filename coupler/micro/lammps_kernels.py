@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from coupler.micro.contact import harmonic
 from coupler.micro.lammps_neighbours import _read_list, ids_view, positions_view
 
 
@@ -90,7 +91,7 @@ def touches(p, q, L, rule, rs):
                 Lb = Lb + n[c] * H[b, c]
             la += F[a, b] * Lb
         s += la * la
-    return rs - np.sqrt(s) >= 0.0
+    return harmonic.overlap(rs, np.sqrt(s)) >= 0.0
 
 
 @njit(cache=True)
@@ -104,8 +105,10 @@ def contact_sums(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A, rule, band):
     ``n = l / |l|``; the sums use these LAMMPS-frame quantities.  Accumulates
     into ``P`` (d, d) and, if ``tangent``, ``A`` (d, d, d, d) (both zeroed first)::
 
-        P_iJ   -= eps n_i L_J                                     (9)
-        A_iJkL += (r_i + r_j)/l n_i n_k L_J L_L - delta_ik eps/l L_J L_L   (10)
+        P_iJ   += f_c n_i L_J,  f_c = -eps                      (9)
+        A_iJkL += a l_i l_k L_J L_L - delta_ik b L_J L_L       (10)
+
+    with the law's terms at ``kn = 1`` (:mod:`coupler.micro.contact.harmonic`).
 
     Returns ``(sum eps^2 / 2, number of contacts)``; multiply by kn/V.
     """
@@ -127,7 +130,7 @@ def contact_sums(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A, rule, band):
             s += l[q] * l[q]
         dist = np.sqrt(s)
         rsum = radii[ids[a] - 1] + radii[ids[b] - 1]
-        eps = rsum - dist
+        eps = harmonic.overlap(rsum, dist)
         if eps < -band:
             continue
         for q in range(d):
@@ -140,17 +143,17 @@ def contact_sums(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A, rule, band):
         if eps <= band and not touches(ids[a] - 1, ids[b] - 1, L, rule, rsum):
             continue
         count += 1
-        W += 0.5 * eps * eps
+        W += harmonic.energy(1.0, eps)
+        fn = harmonic.force(1.0, eps)
         for i in range(d):
             for J in range(d):
-                P[i, J] -= eps * n[i] * L[J]
+                P[i, J] += fn * n[i] * L[J]
         if tangent:
-            g = eps / dist
-            c = rsum / dist
+            c, g = harmonic.stiffness(eps, dist)
             for i in range(d):
                 for J in range(d):
                     for kk in range(d):
-                        cn = c * n[i] * n[kk]
+                        cn = c * l[i] * l[kk]
                         for Lc in range(d):
                             A[i, J, kk, Lc] += cn * L[J] * L[Lc]
                     for Lc in range(d):
@@ -162,8 +165,9 @@ def contact_sums(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A, rule, band):
 def contact_sums_2d(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A, rule, band):
     """:func:`contact_sums` for d = 2 with scalar accumulators (same sums, same results).
 
-    Accumulates ``G_JL = -sum eps/l L_J L_L`` and the ten distinct entries of
-    ``sum (r_i+r_j)/l u u^T`` (``u = n (x) L`` flattened iJ), then assembles A.
+    Accumulates ``G_JL = -sum b L_J L_L`` and the ten distinct entries of
+    ``sum a v v^T`` (``v = l (x) L`` flattened iJ; ``a, b`` of ``harmonic.stiffness``),
+    then assembles A.
     """
     f00, f01 = Fp_inverse[0, 0], Fp_inverse[0, 1]
     f10, f11 = Fp_inverse[1, 0], Fp_inverse[1, 1]
@@ -180,7 +184,7 @@ def contact_sums_2d(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A, rule, band
         ly = x[b, 1] - x[a, 1]
         dist = np.sqrt(lx * lx + ly * ly)
         rsum = radii[ids[a] - 1] + radii[ids[b] - 1]
-        eps = rsum - dist
+        eps = harmonic.overlap(rsum, dist)
         if eps < -band:
             continue
         X = f00 * lx + f01 * ly
@@ -192,34 +196,38 @@ def contact_sums_2d(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A, rule, band
         count += 1
         nx = lx / dist
         ny = ly / dist
-        W += 0.5 * eps * eps
+        W += harmonic.energy(1.0, eps)
         u0 = nx * X
         u1 = nx * Y
         u2 = ny * X
         u3 = ny * Y
-        p[0] -= eps * u0
-        p[1] -= eps * u1
-        p[2] -= eps * u2
-        p[3] -= eps * u3
+        fn = harmonic.force(1.0, eps)
+        p[0] += fn * u0
+        p[1] += fn * u1
+        p[2] += fn * u2
+        p[3] += fn * u3
         if tangent:
-            e = eps / dist
+            c, e = harmonic.stiffness(eps, dist)
             g[0] -= e * X * X
             g[1] -= e * X * Y
             g[2] -= e * Y * Y
-            c = rsum / dist
-            cu0 = c * u0
-            cu1 = c * u1
-            cu2 = c * u2
-            m[0, 0] += cu0 * u0
-            m[0, 1] += cu0 * u1
-            m[0, 2] += cu0 * u2
-            m[0, 3] += cu0 * u3
-            m[1, 1] += cu1 * u1
-            m[1, 2] += cu1 * u2
-            m[1, 3] += cu1 * u3
-            m[2, 2] += cu2 * u2
-            m[2, 3] += cu2 * u3
-            m[3, 3] += c * u3 * u3
+            v0 = lx * X
+            v1 = lx * Y
+            v2 = ly * X
+            v3 = ly * Y
+            cv0 = c * v0
+            cv1 = c * v1
+            cv2 = c * v2
+            m[0, 0] += cv0 * v0
+            m[0, 1] += cv0 * v1
+            m[0, 2] += cv0 * v2
+            m[0, 3] += cv0 * v3
+            m[1, 1] += cv1 * v1
+            m[1, 2] += cv1 * v2
+            m[1, 3] += cv1 * v3
+            m[2, 2] += cv2 * v2
+            m[2, 3] += cv2 * v3
+            m[3, 3] += c * v3 * v3
     for q in range(4):
         P[q // 2, q % 2] = p[q]
     if tangent:
@@ -300,7 +308,7 @@ def touching_entries(ii, jj, ids, x, radii, Fp_inverse, rule, band):
             l[r] = x[b, r] - x[a, r]
             s += l[r] * l[r]
         rsum = radii[ids[a] - 1] + radii[ids[b] - 1]
-        eps = rsum - np.sqrt(s)
+        eps = harmonic.overlap(rsum, np.sqrt(s))
         if eps < -band:
             continue
         for r in range(d):

@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from coupler.micro.contact import harmonic, keys
 from coupler.micro.lammps_neighbours import _read_list, ids_view, positions_view
 
 
@@ -132,7 +133,7 @@ def _pair(x, ids, radii, a, b, l):
         l[r] = x[b, r] - x[a, r]
         s += l[r] * l[r]
     dd = np.sqrt(s)
-    return dd, radii[ids[a] - 1] + radii[ids[b] - 1] - dd
+    return dd, harmonic.overlap(radii[ids[a] - 1] + radii[ids[b] - 1], dd)
 
 
 @njit(cache=True)
@@ -190,7 +191,7 @@ def canonical_entries(p, q, l, wp, Fp_inverse, H, H_inverse, X, S):
     The image n is the one LAMMPS's branch implies,
     ``rint(H^-1 F'^-1 (l - w'_q + w'_p) - (S_q - S_p))``; an entry is flipped,
     ``(p, q, n, l) -> (q, p, -n, -l)``, unless n is lexicographically positive
-    or n = 0 and p < q (``contact_order``).  ``L = (X_j - X_i) + sum_c n_c H[:, c]``
+    or n = 0 and p < q (``contact.keys``).  ``L = (X_j - X_i) + sum_c n_c H[:, c]``
     element-wise as ``candidates.branch_vectors``.
 
     Returns ``(i, j, image, L, l)`` in entry order (``l`` possibly flipped).
@@ -209,74 +210,6 @@ def canonical_entries(p, q, l, wp, Fp_inverse, H, H_inverse, X, S):
         for r in range(d):
             lo[k, r] = s * l[k, r]
     return i, j, image, L, lo
-
-
-@njit(cache=True)
-def canonical_order(i, j, image, n_particles):
-    """The permutation sorting entries by (i, j, n) (``contact_order``), or None where the
-    combined integer key could overflow (the caller then sorts with ``np.lexsort``)."""
-    K, d = image.shape
-    big = 0
-    for k in range(K):
-        for r in range(d):
-            big = max(big, abs(image[k, r]))
-    base = 2 * big + 1
-    span = float(n_particles) * float(n_particles) * float(base) ** d
-    if span >= 2.0**62:
-        return None
-    key = np.empty(K, dtype=np.int64)
-    for k in range(K):
-        v = i[k] * n_particles + j[k]
-        for r in range(d):
-            v = v * base + (image[k, r] + big)
-        key[k] = v
-    return np.argsort(key)
-
-
-@njit(cache=True)
-def match_rows(rows, wanted):
-    """Index in ``rows`` of each row of ``wanted`` (-1 where absent); both (K, m) int64 and
-    sorted lexicographically (the canonical contact order)."""
-    K, m = rows.shape
-    out = np.full(len(wanted), -1, dtype=np.int64)
-    k = 0
-    for t in range(len(wanted)):
-        while k < K:
-            cmp = 0
-            for r in range(m):
-                if rows[k, r] != wanted[t, r]:
-                    cmp = -1 if rows[k, r] < wanted[t, r] else 1
-                    break
-            if cmp < 0:
-                k += 1
-                continue
-            if cmp == 0:
-                out[t] = k
-            break
-    return out
-
-
-#: half-width of the image components a packed contact code holds (``_code``; as
-#: ``relaxed_newton._packed``)
-IMAGE_HALF = 1 << 10
-
-
-@njit(cache=True)
-def _fits(n_particles, d):
-    """Whether ``_code`` is injective in 63 bits for this many particles in d dimensions."""
-    return float(n_particles) ** 2 * float(2 * IMAGE_HALF) ** d < 2.0**62
-
-
-@njit(cache=True)
-def _code(i, j, image, n_particles):
-    """One int64 per contact (i, j, image), increasing in the canonical (lexicographic) order
-    while every image component is below ``IMAGE_HALF`` in magnitude (-1 otherwise)."""
-    v = i * n_particles + j
-    for r in range(len(image)):
-        if abs(image[r]) >= IMAGE_HALF:
-            return -1
-        v = v * (2 * IMAGE_HALF) + (image[r] + IMAGE_HALF)
-    return v
 
 
 @njit(cache=True)
@@ -299,7 +232,7 @@ def _entry(a, b, l, wp, Fp_inverse, H, H_inverse, X, S, image, L, u):
         image[r] = n
         if lead == 0 and n != 0:
             lead = 1 if n > 0 else -1
-    flip = lead < 0 or (lead == 0 and a > b)
+    flip = keys.flips(lead, a, b)
     if flip:
         a, b = b, a
         for r in range(d):
@@ -319,9 +252,9 @@ def list_contacts(
 ):  # fmt: skip
     """The contacts of LAMMPS's neighbour list in the canonical order, in one pass:
     :func:`neighbour_overlaps`, :func:`canonical_entries` and the sort by (i, j, n) of
-    ``canonical_order`` (the same operations, so the same numbers, bitwise).
+    ``contact.keys.packed_order`` (the same operations, so the same numbers, bitwise).
 
-    ``held`` (K, 2 + d) int64 (the rows of ``relaxed_newton.contact_keys``), or an empty
+    ``held`` (K, 2 + d) int64 (the key rows ``Contacts.key``), or an empty
     (0, 2 + d) array.  Returns ``(touching, held_rows, found)``: ``touching`` the
     contacts (eps >= 0) and, for a held set, ``held_rows`` exactly the entries of those
     rows whatever the sign of eps (a held set, the smooth model E_S), both in the
@@ -338,11 +271,11 @@ def list_contacts(
     H_n = len(held)
     hcode = np.empty(H_n, dtype=np.int64)
     image_t = np.empty(d, dtype=np.int64)
-    ok = _fits(N, d)
+    ok = keys.fits(N, d)
     for t in range(H_n):
         for r in range(d):
             image_t[r] = held[t, 2 + r]
-        hcode[t] = _code(held[t, 0], held[t, 1], image_t, N)
+        hcode[t] = keys.code(held[t, 0], held[t, 1], image_t, N)
         if hcode[t] < 0:
             ok = False
     if not ok:
@@ -356,7 +289,7 @@ def list_contacts(
     # the held rows of particle i are hsorted[first[i]:first[i + 1]] (codes grow with i)
     span = np.int64(N)
     for _ in range(d):
-        span *= 2 * IMAGE_HALF
+        span *= 2 * keys.IMAGE_HALF
     first = np.zeros(N + 1, dtype=np.int64)
     for t in range(H_n):
         first[hsorted[t] // span + 1] += 1
@@ -380,7 +313,7 @@ def list_contacts(
             continue
         a, b, sign = _entry(ids[a0] - 1, ids[b0] - 1, l, wp, Fp_inverse, H, H_inverse, X, S,
                             image, L, u)  # fmt: skip
-        code = _code(a, b, image, N)
+        code = keys.code(a, b, image, N)
         if code < 0:
             return _rows(0, d), _rows(0, d), -1
         if e >= 0.0:
@@ -435,8 +368,8 @@ def _put(out, slot, a, b, image, L, l, sign, dd, e):
 def held_gradient(kn, i, j, l, dist, eps, n_particles):
     """g = dE_S/dw (N, d) of a held set (docs/theory.md (14)): ``relaxed_kernels.gradient``
     in one compiled loop, the same sums in the same order (``np.bincount`` of the
-    contact forces ``f_c = (-kn eps_c/|l_c|) l_c`` over j minus that over i, pairs only),
-    so bitwise the same."""
+    contact forces ``f_c = force(kn, eps_c / |l_c|) l_c`` over j minus that over i, pairs
+    only), so bitwise the same."""
     C, d = l.shape
     gj = np.zeros((n_particles, d))
     gi = np.zeros((n_particles, d))
@@ -444,7 +377,7 @@ def held_gradient(kn, i, j, l, dist, eps, n_particles):
         a, b = i[c], j[c]
         if a == b:
             continue
-        q = -kn * (eps[c] / dist[c])
+        q = harmonic.force(kn, eps[c] / dist[c])
         for r in range(d):
             f = q * l[c, r]
             gj[b, r] += f

@@ -21,20 +21,19 @@ from coupler.errors import InadmissibleState, LammpsError
 from coupler.lammps_runtime import load_template, run_command_list
 from coupler.micro import relaxed_fire as fire_params
 from coupler.micro import relaxed_kernels as rk
+from coupler.micro.contact import keys
+from coupler.micro.contact.record import Contacts
 from coupler.micro.lammps import LammpsEngine
 from coupler.micro.lammps_relaxed_kernels import (
     canonical_entries,
-    canonical_order,
     fluctuations_at,
     forces_at,
     held_gradient,
     list_contacts,
-    match_rows,
     neighbour_overlaps,
     place_relaxed_at,
 )
 from coupler.micro.relaxed import NeighbourCache
-from coupler.micro.relaxed_newton import contact_keys
 
 #: largest FIRE move per step, in units of the smallest radius
 FIRE_DMAX_RADII = 0.1
@@ -112,7 +111,7 @@ class LammpsRelaxer(LammpsEngine):
         rve = self.rve
         t_unit = float(np.sqrt(1.0 / rve.kn))
         commands = load_template("rve_relaxed_setup").render_commands(
-            kn=float(rve.kn),
+            **self.law.lammps_pair(self.pair_list),
             dmax=FIRE_DMAX_RADII * float(rve.radii.min()),
             tmax=fire_params.DT_MAX / fire_params.DT_START,
             timestep=fire_params.DT_START * t_unit,
@@ -174,7 +173,7 @@ class LammpsRelaxer(LammpsEngine):
     def at(self, fr: _Frame, wp: np.ndarray, held: np.ndarray | None = None):
         """Scatter ``x = h wrap(M^-1 S) + w'``, ``run 0 post no``, read forces and contacts.
 
-        With ``held`` (contact keys, ``relaxed_newton.contact_keys``): the
+        With ``held`` (contact key rows, ``Contacts.key``): the
         :class:`_HeldModel` of that set instead (raises :class:`_NotCovered` where one of
         them is not in the neighbour list).
         """
@@ -232,7 +231,7 @@ class LammpsRelaxer(LammpsEngine):
             d = self.rve.dimension
             entries = neighbour_overlaps(*self._neighbour_list(), self.rve.radii, d, -np.inf)
             c = self._contacts(fr, wp, *entries)
-            rows = match_rows(contact_keys(c), held)
+            rows = keys.match_sorted(c.key(), held)
             if np.any(rows < 0):
                 raise _NotCovered
             return _HeldModel(self.rve.kn, wp, rk.subset(c, rows), n)
@@ -243,7 +242,7 @@ class LammpsRelaxer(LammpsEngine):
         m.touching = touching  # the true contacts of the same run (``again``)
         return m
 
-    def _model(self, fr: _Frame, wp: np.ndarray, c: rk.Contacts | None = None) -> _Model:
+    def _model(self, fr: _Frame, wp: np.ndarray, c: Contacts | None = None) -> _Model:
         ptr = self._pointers
         n, d = self.rve.n_particles, self.rve.dimension
         forces = forces_at(n, d, ptr.atom(b"f"), ptr.atom(b"id"))
@@ -270,11 +269,12 @@ class LammpsRelaxer(LammpsEngine):
             return None
 
         def contacts(cols):
-            return rk.Contacts(np.arange(len(cols[0])), *cols)
+            i, j, image, L, l, dist, eps = cols
+            return Contacts(i, j, image, L, l, eps, dist, index=np.arange(len(i)))
 
         return contacts(touching), contacts(rows), found
 
-    def _contacts(self, fr, wp, p, q, l, dist, eps) -> rk.Contacts:
+    def _contacts(self, fr, wp, p, q, l, dist, eps) -> Contacts:
         """Canonical contacts (LAMMPS frame) with the exact reference branch ``X_j - X_i + H n``
         (``lammps_relaxed_kernels.canonical_entries``), sorted by (i, j, n)."""
         rve = self.rve
@@ -282,12 +282,11 @@ class LammpsRelaxer(LammpsEngine):
         i, j, image, L, l = canonical_entries(
             p, q, l, wp, fr.Fp_inverse, rve.cell, Hinv, rve.positions, S
         )
-        order = canonical_order(i, j, image, rve.n_particles)
-        if order is None:
-            order = np.lexsort([image[:, k] for k in range(rve.dimension - 1, -1, -1)] + [j, i])
-        return rk.Contacts(
-            np.arange(len(i)), i[order], j[order], image[order], L[order], l[order],
-            dist[order], eps[order],
+        order = keys.packed_order(i, j, image, rve.n_particles)
+        i, j = i[order], j[order]
+        return Contacts(
+            i, j, image[order], L[order], l[order], eps[order], dist[order],
+            index=np.arange(len(i)),
         )  # fmt: skip
 
     def _moving(self, fr: _Frame, commands: list[str]) -> None:

@@ -15,13 +15,14 @@ Layout of the computation
   an evaluation is a pure function of F, bitwise, whatever batch it is in and
   whatever was evaluated before.
 
-Accumulated per Gauss point (``kn/V`` applied at the end), each sum over
-contacts c with ``eps_c >= 0``:
+Accumulated per Gauss point, each sum over contacts c with ``eps_c >= 0``, the law's
+terms from :mod:`coupler.micro.contact.harmonic` at ``kn = 1`` (the law is linear in
+kn; ``kn/V`` is applied at the end):
 
-    W      : eps^2 / 2                                   docs/theory.md (8)
-    P_iJ   : -eps n_i L_J                                docs/theory.md (9)
-    G_JL   : -(eps / l) L_J L_L        (A_geo = delta_ik G_JL)  docs/theory.md (10)
-    M_ikJL : ((r_i + r_j) / l) n_i n_k L_J L_L  (A_mat)        docs/theory.md (10)
+    W      : E_c = eps^2 / 2                               docs/theory.md (8)
+    P_iJ   : f_c n_i L_J,  f_c = -eps                      docs/theory.md (9)
+    G_JL   : -b L_J L_L,  b = eps / |l|  (A_geo = delta_ik G_JL)   docs/theory.md (10)
+    M_ikJL : a l_i l_k L_J L_L,  a = (r_i + r_j) / |l|^3  (A_mat)   docs/theory.md (10)
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from numba import njit, prange
 
 from coupler.errors import InputError
 from coupler.micro.candidates import Candidates, build_candidates, stretch_level
+from coupler.micro.contact import harmonic
 from coupler.micro.deformed_candidates import deformed_candidates, search_floor
 from coupler.micro.engine import (
     ContactSet,
@@ -57,14 +59,15 @@ _JIT = dict(parallel=True, cache=True, error_model="numpy")
 
 @njit(inline="always", error_model="numpy")
 def _contact_2d(a11, a12, a21, a22, X, Y, rs):
-    """Overlap (masked), normal and 1/|l| of one candidate under one F (docs/theory.md (3)-(5))."""
+    """Contact flag h, overlap (masked), normal, l and |l| of one candidate under one F
+    (docs/theory.md (3)-(5))."""
     lx = a11 * X + a12 * Y
     ly = a21 * X + a22 * Y
     dist = np.sqrt(lx * lx + ly * ly)
-    eps = rs - dist
+    eps = harmonic.overlap(rs, dist)
     h = 1.0 if eps >= 0.0 else 0.0
     inv = 1.0 / dist
-    return h, h * eps, lx * inv, ly * inv, inv
+    return h, h * eps, lx * inv, ly * inv, lx, ly, dist
 
 
 @njit(**_JIT)
@@ -81,13 +84,14 @@ def _stress_2d(f, starts, counts, Lx, Ly, rsum, out):
         for k in range(counts[c]):
             X, Y, rs = Lx[k], Ly[k], rsum[k]
             for q in range(w):
-                h, he, nx, ny, inv = _contact_2d(a11[q], a12[q], a21[q], a22[q], X, Y, rs)
-                aW[q] += 0.5 * he * he
+                h, he, nx, ny, lx, ly, dist = _contact_2d(a11[q], a12[q], a21[q], a22[q], X, Y, rs)
+                aW[q] += harmonic.energy(1.0, he)
                 aN[q] += h
-                p11[q] -= he * nx * X
-                p12[q] -= he * nx * Y
-                p21[q] -= he * ny * X
-                p22[q] -= he * ny * Y
+                fn = harmonic.force(1.0, he)
+                p11[q] += fn * nx * X
+                p12[q] += fn * nx * Y
+                p21[q] += fn * ny * X
+                p22[q] += fn * ny * Y
         out[:, m0 : m0 + w] = acc[:, :w]
 
 
@@ -109,19 +113,20 @@ def _tangent_2d(f, starts, counts, Lx, Ly, rsum, out):
             X, Y, rs = Lx[k], Ly[k], rsum[k]
             XX, XY, YY = X * X, X * Y, Y * Y
             for q in range(w):
-                h, he, nx, ny, inv = _contact_2d(a11[q], a12[q], a21[q], a22[q], X, Y, rs)
-                aW[q] += 0.5 * he * he
+                h, he, nx, ny, lx, ly, dist = _contact_2d(a11[q], a12[q], a21[q], a22[q], X, Y, rs)
+                aW[q] += harmonic.energy(1.0, he)
                 aN[q] += h
-                p11[q] -= he * nx * X
-                p12[q] -= he * nx * Y
-                p21[q] -= he * ny * X
-                p22[q] -= he * ny * Y
-                g = he * inv
-                g11[q] -= g * XX
-                g12[q] -= g * XY
-                g22[q] -= g * YY
-                b = h * rs * inv
-                bxx, bxy, byy = b * nx * nx, b * nx * ny, b * ny * ny
+                fn = harmonic.force(1.0, he)
+                p11[q] += fn * nx * X
+                p12[q] += fn * nx * Y
+                p21[q] += fn * ny * X
+                p22[q] += fn * ny * Y
+                a, b = harmonic.stiffness(he, dist)
+                g11[q] -= b * XX
+                g12[q] -= b * XY
+                g22[q] -= b * YY
+                a = h * a
+                bxx, bxy, byy = a * lx * lx, a * lx * ly, a * ly * ly
                 m11[q] += bxx * XX
                 m12[q] += bxx * XY
                 m13[q] += bxx * YY
@@ -154,26 +159,26 @@ def _kernel_generic(F, starts, counts, L, rsum, tangent, W, NC, P, G, Mt):
                     l[i] = li
                     s += li * li
                 dist = np.sqrt(s)
-                eps = rsum[k] - dist
+                eps = harmonic.overlap(rsum[k], dist)
                 if eps < 0.0:
                     continue
                 for i in range(d):
                     nrm[i] = l[i] / dist
-                W[m] += 0.5 * eps * eps
+                W[m] += harmonic.energy(1.0, eps)
                 NC[m] += 1.0
+                fn = harmonic.force(1.0, eps)
                 for i in range(d):
                     for J in range(d):
-                        P[m, i, J] -= eps * nrm[i] * L[k, J]
+                        P[m, i, J] += fn * nrm[i] * L[k, J]
                 if tangent:
-                    g = eps / dist
-                    b = rsum[k] / dist
+                    a, g = harmonic.stiffness(eps, dist)
                     for J in range(d):
                         for Lc in range(d):
                             LL = L[k, J] * L[k, Lc]
                             G[m, J, Lc] -= g * LL
                             for i in range(d):
                                 for kk in range(d):
-                                    Mt[m, i, kk, J, Lc] += b * nrm[i] * nrm[kk] * LL
+                                    Mt[m, i, kk, J, Lc] += a * l[i] * l[kk] * LL
 
 
 def _chunks(counts_per_gp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

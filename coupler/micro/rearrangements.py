@@ -24,11 +24,10 @@ function of (F, w_n) only).
 
 from __future__ import annotations
 
-import hashlib
-
 import numpy as np
 
 from coupler.micro import relaxed_kernels as rk
+from coupler.micro.contact import keys
 from coupler.micro.relaxed_neighbours import build_neighbours
 from coupler.micro.state import MicroState, StateStore
 from coupler.rve import RVE
@@ -43,9 +42,7 @@ def contact_signature(rve: RVE, F: np.ndarray, state: MicroState) -> tuple[np.nd
     F = np.asarray(F, dtype=float)
     nb = build_neighbours(rve, F, w, _GAP_RADII * float(rve.radii.min()))
     c = rk.touching(nb, F, w)
-    key = np.concatenate([c.i[:, None], c.j[:, None], c.image], axis=1).astype(np.int64)
-    digest = hashlib.blake2b(np.ascontiguousarray(key).tobytes(), digest_size=16).digest()
-    return np.frombuffer(digest, dtype=np.uint8).copy(), rk.energy(rve.kn, c) / rve.volume
+    return keys.digest(c.key()), rk.energy(rve.kn, c) / rve.volume
 
 
 def annotate(rve: RVE, store: StateStore, F: np.ndarray, F_initial=None) -> dict:

@@ -9,7 +9,8 @@ equivariant (vector operations only), so the relaxation stays a pure,
 objective function of (F, w_n).
 
 Time is scaled so that a contact has unit stiffness per unit mass
-(``d2w/dt2 = -g / kn``).
+(``d2w/dt2 = -g / kn``): the law's terms (:mod:`coupler.micro.contact.harmonic`) are
+summed at ``kn = 1``.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from coupler.micro.contact import harmonic
 from coupler.micro.relaxed_kernels import APART, branch2
 
 DT_START, DT_MAX = 0.1, 0.5
@@ -52,14 +54,15 @@ def _energy_gradient_nd(branch, i, j, rsum, F, w, g):
             l[a] = la
             s += la * la
         dist = np.sqrt(s)
-        eps = rsum[c] - dist
+        eps = harmonic.overlap(rsum[c], dist)
         if eps < 0.0:
             continue
-        E += 0.5 * eps * eps
+        E += harmonic.energy(1.0, eps)
         if i[c] == j[c]:
             continue
+        fn = harmonic.force(1.0, eps)
         for a in range(d):
-            f = -eps * l[a] / dist
+            f = fn * l[a] / dist
             g[j[c], a] += f
             g[i[c], a] -= f
     return E
@@ -80,14 +83,15 @@ def _energy_gradient2(branch, i, j, rsum, F, w, g):
         if s > r * r * (1.0 + APART):
             continue
         dist = np.sqrt(s)
-        eps = r - dist
+        eps = harmonic.overlap(r, dist)
         if eps < 0.0:
             continue
-        E += 0.5 * eps * eps
+        E += harmonic.energy(1.0, eps)
         if a == b:
             continue
-        f0 = -eps * l0 / dist
-        f1 = -eps * l1 / dist
+        fn = harmonic.force(1.0, eps)
+        f0 = fn * l0 / dist
+        f1 = fn * l1 / dist
         g[b, 0] += f0
         g[a, 0] -= f0
         g[b, 1] += f1

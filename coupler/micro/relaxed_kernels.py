@@ -18,65 +18,16 @@ reproducible for a given contact set.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numba import njit
 
-
-@dataclass(frozen=True)
-class Contacts:
-    """The touching pair/images of one (F, w), in list order.
-
-    Attributes
-    ----------
-    index : ndarray (C,) int
-        Rows of the neighbour list.
-    i, j : ndarray (C,) int
-    image : ndarray (C, d) int
-        Image n of j.
-    branch : ndarray (C, d)
-        Reference branch L [m].
-    current_branch : ndarray (C, d)
-        l [m] (13).
-    distance, overlap : ndarray (C,)
-        |l| and eps [m].
-    """
-
-    index: np.ndarray
-    i: np.ndarray
-    j: np.ndarray
-    image: np.ndarray
-    branch: np.ndarray
-    current_branch: np.ndarray
-    distance: np.ndarray
-    overlap: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.i)
-
-    @property
-    def normal(self) -> np.ndarray:
-        return self.current_branch / self.distance[:, None]
-
-    @property
-    def pair(self) -> np.ndarray:
-        """Mask of contacts between two particles (not self-images)."""
-        return self.i != self.j
+from coupler.micro.contact import harmonic
+from coupler.micro.contact.record import Contacts
 
 
 def subset(c: Contacts, mask: np.ndarray) -> Contacts:
     """The contacts of ``c`` selected by ``mask`` (C,) bool, in the same order."""
-    return Contacts(
-        c.index[mask],
-        c.i[mask],
-        c.j[mask],
-        c.image[mask],
-        c.branch[mask],
-        c.current_branch[mask],
-        c.distance[mask],
-        c.overlap[mask],
-    )
+    return c.subset(mask)
 
 
 def touching(nb, F: np.ndarray, w: np.ndarray) -> Contacts:
@@ -107,7 +58,7 @@ def contact_model(kn: float, nb, F: np.ndarray, w: np.ndarray, n_particles: int,
         float(kn),
         int(n_particles),
     )
-    return Contacts(sel, i, j, image, L, l, dist, eps), E, g, res
+    return Contacts(i, j, image, L, l, eps, dist, index=sel), E, g, res
 
 
 #: a list row with |l|^2 above (r_i + r_j)^2 (1 + this) is apart for certain, and its sqrt
@@ -175,7 +126,7 @@ def _branches_nd(branch, ci, cj, rsum, F, w, rows, held, sel, l, dist, eps):
             lc[x] = v
             s += v * v
         dd = np.sqrt(s)
-        e = rsum[r] - dd
+        e = harmonic.overlap(rsum[r], dd)
         if held or e >= 0.0:
             sel[cnt] = r
             for x in range(d):
@@ -192,15 +143,15 @@ def _forces_nd(ci, cj, sel, l, dist, eps, cnt, kn, g):
     d = l.shape[1]
     E = 0.0
     for c in range(cnt):
-        E += eps[c] * eps[c]
+        E += harmonic.energy(1.0, eps[c])
         a, b = ci[sel[c]], cj[sel[c]]
         if a != b:
-            q = -kn * eps[c] / dist[c]
+            q = harmonic.force(kn, eps[c]) / dist[c]
             for x in range(d):
                 f = q * l[c, x]
                 g[b, x] += f
                 g[a, x] -= f
-    E *= 0.5 * kn
+    E *= kn
     res = 0.0
     for p in range(g.shape[0]):
         s = 0.0
@@ -241,7 +192,7 @@ def _branches2(branch, ci, cj, rsum, F, w, rows, held, sel, l, dist, eps):
         if not held and s > rs * rs * (1.0 + APART):
             continue
         dd = np.sqrt(s)
-        e = rs - dd
+        e = harmonic.overlap(rs, dd)
         if held or e >= 0.0:
             sel[cnt] = r
             l[cnt, 0] = v0
@@ -258,17 +209,17 @@ def _forces2(ci, cj, sel, l, dist, eps, cnt, kn, g):
     (the sums of :func:`_contact_model` in the same order)."""
     E = 0.0
     for c in range(cnt):
-        E += eps[c] * eps[c]
+        E += harmonic.energy(1.0, eps[c])
         a, b = ci[sel[c]], cj[sel[c]]
         if a != b:
-            q = -kn * eps[c] / dist[c]
+            q = harmonic.force(kn, eps[c]) / dist[c]
             f0 = q * l[c, 0]
             f1 = q * l[c, 1]
             g[b, 0] += f0
             g[a, 0] -= f0
             g[b, 1] += f1
             g[a, 1] -= f1
-    E *= 0.5 * kn
+    E *= kn
     res = 0.0
     for p in range(g.shape[0]):
         s = 0.0
@@ -279,13 +230,14 @@ def _forces2(ci, cj, sel, l, dist, eps, cnt, kn, g):
 
 
 def energy(kn: float, c: Contacts) -> float:
-    """E = sum kn eps^2 / 2 (not divided by V)."""
-    return 0.5 * kn * float(np.dot(c.overlap, c.overlap))
+    """E = sum kn eps^2 / 2 (not divided by V): ``harmonic.energy(kn, 1)`` times sum eps^2."""
+    return harmonic.energy(float(kn), 1.0) * float(np.dot(c.overlap, c.overlap))
 
 
 def contact_forces(kn: float, c: Contacts) -> np.ndarray:
-    """f_c = -kn eps n (C, d), force on i from j (docs/theory.md (7))."""
-    return -kn * (c.overlap / c.distance)[:, None] * c.current_branch
+    """f_c = -kn eps n (C, d), force on i from j (docs/theory.md (7)), formed as
+    ``force(kn, eps / |l|) l`` (the force is linear in eps)."""
+    return harmonic.force(float(kn), c.overlap / c.distance)[:, None] * c.current_branch
 
 
 def gradient(kn: float, c: Contacts, n_particles: int) -> np.ndarray:
@@ -301,7 +253,7 @@ def gradient(kn: float, c: Contacts, n_particles: int) -> np.ndarray:
 
 
 def contact_stiffness(kn: float, c: Contacts) -> np.ndarray:
-    """k_c = kn [(r_i+r_j)/|l| n n - (eps/|l|) I] (C, d, d) (§7; = the form of (10))."""
+    """k_c = kn (a l l - b I) (C, d, d) (§7; = the form of (10); ``harmonic.stiffness``)."""
     return _contact_stiffness(
         float(kn),
         np.ascontiguousarray(c.current_branch, dtype=float),
@@ -316,9 +268,7 @@ def _contact_stiffness(kn, l, dist, eps):
     k = np.empty((C, d, d))
     if d == 2:  # written out: the same operations in the same order
         for c in range(C):
-            q = 1.0 / dist[c]
-            a_ = (eps[c] + dist[c]) * q * q * q
-            b_ = eps[c] * q
+            a_, b_ = harmonic.stiffness(eps[c], dist[c])
             l0, l1 = l[c, 0], l[c, 1]
             k[c, 0, 0] = kn * (a_ * l0 * l0 - b_)
             k[c, 0, 1] = kn * (a_ * l0 * l1)
@@ -334,9 +284,7 @@ def _contact_stiffness_nd(kn, l, dist, eps):
     C, d = l.shape
     k = np.empty((C, d, d))
     for c in range(C):
-        q = 1.0 / dist[c]
-        a_ = (eps[c] + dist[c]) * q * q * q  # (r_i + r_j)/|l| times 1/|l|^2 for n n = l l/|l|^2
-        b_ = eps[c] * q
+        a_, b_ = harmonic.stiffness(eps[c], dist[c])
         for a in range(d):
             for b in range(d):
                 v = a_ * l[c, a] * l[c, b]

@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from coupler.micro.candidates import build_candidates, check_search
+from coupler.micro.contact import keys
 from coupler.rve import RVE
 from coupler.tensors import smallest_singular_value
 
@@ -105,19 +106,6 @@ def max_distance(a: np.ndarray, b: np.ndarray) -> float:
     return out
 
 
-def _canonical(i, j, image):
-    """Flip rows to the canonical orientation; returns (i, j, image, sign)."""
-    nonzero = image != 0
-    first = np.argmax(nonzero, axis=1)
-    lead = np.sign(image[np.arange(len(image)), first]) * nonzero.any(axis=1)
-    flip = (lead < 0) | ((lead == 0) & (i > j))
-    return (
-        np.where(flip, j, i),
-        np.where(flip, i, j),
-        np.where(flip[:, None], -image, image),
-    )
-
-
 def relaxed_reach(rve: RVE, F: np.ndarray, gap: float) -> float:
     """The stretch limit the list's candidate search serves at F: ``sigma_min(F)`` reduced
     by the gap, ``sigma_min(F) / (1 + gap / (2 r_min))``."""
@@ -149,7 +137,6 @@ def build_neighbours(rve: RVE, F: np.ndarray, w: np.ndarray, gap: float) -> Neig
         Margin [m] (> 0).
     """
     H = rve.cell
-    d = rve.dimension
     X1 = rve.positions + np.linalg.solve(F, w.T).T  # pulled back: F X1 = F X + w
     frac = np.linalg.solve(H, X1.T).T
     shift = np.floor(frac).astype(np.int64)
@@ -169,9 +156,8 @@ def build_neighbours(rve: RVE, F: np.ndarray, w: np.ndarray, gap: float) -> Neig
     dist = np.linalg.norm(Lp @ F.T, axis=1)
     keep = dist <= cand.radius_sum + gap
     i, j, image = i[keep], j[keep], image[keep]
-    i, j, image = _canonical(i, j, image)
-    keys = [image[:, k] for k in range(d - 1, -1, -1)] + [j, i]
-    order = np.lexsort(keys)
+    i, j, image, _ = keys.orient(i, j, image)
+    order = keys.order(i, j, image)
     i, j, image = i[order], j[order], image[order]
     branch = rve.positions[j] - rve.positions[i] + image.astype(float) @ H.T
     radius_sum = rve.radii[i] + rve.radii[j]

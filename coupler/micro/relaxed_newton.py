@@ -51,6 +51,8 @@ from numba import njit
 from coupler.errors import InadmissibleState
 from coupler.micro import relaxed_kernels as rk
 from coupler.micro import relaxed_ldl as ldl
+from coupler.micro.contact import harmonic
+from coupler.micro.contact.keys import member
 from coupler.micro.relaxed_fire import fire
 from coupler.micro.relaxed_neighbours import max_distance
 
@@ -314,21 +316,22 @@ def _newton_direction2(kn, l, dist, eps, i, j, rattler, g, pos, mu0, pivot_floor
 
 @njit(cache=True, nogil=True)
 def _newton_stiffness(kn, l, dist, eps, i, j, rattler):
-    """k_c (rk.contact_stiffness), with ``kn n n`` alone on contacts of rattlers, and the
-    largest sum over a particle's pair contacts of eps/|l| (non-rattler contacts): the
-    Gershgorin bound of ``newton_direction``."""
+    """k_c (rk.contact_stiffness), with the Gauss-Newton part ``kn n n`` alone on contacts of
+    rattlers, and the largest sum over a particle's pair contacts of ``b = eps/|l|`` (the
+    geometric stiffness per unit kn, non-rattler contacts): the Gershgorin bound of
+    ``newton_direction``."""
     k = rk._contact_stiffness(kn, l, dist, eps)
     n_particles = len(rattler)
     row = np.zeros(n_particles)
     C, d = l.shape
     for c in range(C):
         if rattler[i[c]] or rattler[j[c]]:
-            q = 1.0 / (dist[c] * dist[c])
+            q = harmonic.gauss_newton(dist[c])
             for a in range(d):
                 for b in range(d):
                     k[c, a, b] = kn * (l[c, a] * l[c, b] * q)
         elif i[c] != j[c]:
-            geo = eps[c] / dist[c]
+            geo = harmonic.geometric_bound(eps[c], dist[c])
             row[i[c]] += geo
             row[j[c]] += geo
     return k, max(0.0, row.max()) if n_particles > 0 else 0.0
@@ -466,50 +469,12 @@ def force_free(c: rk.Contacts, n_particles: int, floor: float | None = None) -> 
 
 def contact_keys(c: rk.Contacts) -> np.ndarray:
     """The contact set as rows (i, j, image...) (C, 2 + d) int64, in list (canonical) order."""
-    return np.column_stack([c.i, c.j, c.image]).astype(np.int64)
+    return c.key()
 
 
-#: half-width of the image components a packed contact key holds (``_packed``)
-_IMAGE_HALF = 1 << 10
-
-
-def _packed(i, j, image, n_particles):
-    """One int64 per contact (i, j, image) (an injective packing), or None where an
-    image component or the particle count is too large for 63 bits."""
-    image = np.asarray(image, dtype=np.int64).reshape(len(i), -1)
-    base = 2 * _IMAGE_HALF
-    d = image.shape[1]
-    if (
-        float(n_particles) ** 2 * float(base) ** d >= 2.0**62
-        or np.abs(image).max(initial=0) >= _IMAGE_HALF
-    ):
-        return None
-    code = np.asarray(i, dtype=np.int64) * n_particles + np.asarray(j, dtype=np.int64)
-    for a in range(d):
-        code = code * base + (image[:, a] + _IMAGE_HALF)
-    return code
-
-
-def _rows_of(nb, keys: np.ndarray) -> np.ndarray:
-    """Rows of the list ``nb`` whose (i, j, image) is among ``keys`` (sorted; others skipped)."""
-    if len(keys) == 0 or len(nb) == 0:
-        return np.zeros(0, dtype=np.int64)
-    keys = np.asarray(keys, dtype=np.int64).reshape(len(keys), -1)
-    n = int(max(nb.i.max(), nb.j.max(), keys[:, :2].max())) + 1
-    mine = _packed(nb.i, nb.j, nb.image, n)
-    want = _packed(keys[:, 0], keys[:, 1], keys[:, 2:], n)
-    if mine is not None and want is not None:
-        want = np.sort(want)
-        at = np.searchsorted(want, mine)
-        at[at == len(want)] = 0
-        return np.flatnonzero(want[at] == mine)
-    rows = np.column_stack([nb.i, nb.j, nb.image]).astype(np.int64)
-    both = np.concatenate([rows, keys])
-    _, inverse = np.unique(both, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
-    wanted = np.zeros(inverse.max() + 1, dtype=bool)
-    wanted[inverse[len(rows) :]] = True
-    return np.flatnonzero(wanted[inverse[: len(rows)]])
+def _rows_of(nb, key: np.ndarray) -> np.ndarray:
+    """Rows of the list ``nb`` whose (i, j, image) is among ``key``'s (others skipped)."""
+    return member(nb.i, nb.j, nb.image, key)
 
 
 class _Minimiser:

@@ -153,15 +153,10 @@ def relaxed_contact_set(rve, F, fluctuation):
 def contact_set(kn: float, c) -> ContactSet:
     """A :class:`~coupler.micro.engine.ContactSet` of relaxed contacts ``c``
     (``relaxed_kernels`` contacts, current branches in the frame of F) with the forces (7)
-    at normal stiffness ``kn`` [N/m^2]."""
+    at normal stiffness ``kn`` [N/m^2], as the relaxed kernels form them."""
     from coupler.micro import relaxed_kernels as rk
 
     return ContactSet(
-        i=c.i,
-        j=c.j,
-        image=c.image,
-        branch=c.branch,
-        current_branch=c.current_branch,
-        overlap=c.overlap,
+        c.i, c.j, c.image, c.branch, c.current_branch, c.overlap, c.distance,
         force=rk.contact_forces(kn, c),
-    )
+    )  # fmt: skip
