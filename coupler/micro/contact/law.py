@@ -135,7 +135,7 @@ class ContactLaw:
         The harmonic normal spring is GRANULAR's ``hooke`` with zero damping
         coefficient; ``tangential linear_nohistory 0.0 0.0`` switches the tangential
         force off (``tangential none`` and ``damping none`` are refused, zero
-        coefficients are accepted; LAMMPS-NOTES, "The contact law").
+        coefficients are accepted; docs/lammps_engine.md).
         """
         return f"* * hooke {self.kn!r} 0.0 tangential linear_nohistory 0.0 0.0 damping velocity"
 
