@@ -16,6 +16,6 @@ A tangential sub-model (spring and Coulomb slider with one history value per con
 ``law.TANGENTIAL``; its history travels keyed by :mod:`keys`.
 """
 
-from coupler.micro.contact.law import ContactLaw, check_stiffness
+from coupler.micro.contact.law import ContactLaw
 
-__all__ = ["ContactLaw", "check_stiffness"]
+__all__ = ["ContactLaw"]

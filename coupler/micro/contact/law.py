@@ -19,15 +19,11 @@ Where the values come from: ``kn`` is an attribute of the RVE file
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from coupler.errors import InputError
 from coupler.micro.contact import harmonic
-
-#: the largest contact stiffness accepted [2D: N/m^2]: forces and energies of overlaps up
-#: to a radius stay finite far beyond it, and no packing of sand comes near (quartz: ~1e10)
-KN_MAX = 1e100
+from coupler.rve_model import check_kn
 
 
 @dataclass(frozen=True)
@@ -70,19 +66,6 @@ TANGENTIAL: dict[str, SubModel] = {}
 ROLLING: dict[str, SubModel] = {}
 
 
-def check_stiffness(kn, where: str = "kn") -> float:
-    """``kn`` as a float: finite, > 0 and at most :data:`KN_MAX`; else a one-line InputError."""
-    try:
-        value = float(kn)
-    except (TypeError, ValueError):
-        raise InputError(f"{where} must be a number, got {kn!r}") from None
-    if not (math.isfinite(value) and 0.0 < value <= KN_MAX):
-        raise InputError(
-            f"{where} must be a positive finite contact stiffness of at most {KN_MAX:g}, got {kn!r}"
-        )
-    return value
-
-
 @dataclass(frozen=True)
 class ContactLaw:
     """The contact law of an RVE.
@@ -103,7 +86,7 @@ class ContactLaw:
             raise InputError(
                 f"unknown normal contact model {self.normal!r}; choose one of {', '.join(NORMAL)}"
             )
-        object.__setattr__(self, "kn", check_stiffness(self.kn))
+        object.__setattr__(self, "kn", check_kn(self.kn, source="contact law"))
 
     @classmethod
     def from_rve(cls, rve, kn: float | None = None) -> ContactLaw:
