@@ -11,7 +11,7 @@ finest mesh does in one step, is timed all the same: ``status``).  This part is 
 and is repeated on every rank of an MPI run (docs/mpi.md: SPMD).
 
 ``gather``: the communication of one engine call of the distributed engine
-(``coupler/micro/distributed.py``: one allgather of status and time, four Allgatherv
+(``coupler/micro/state/distributed.py``: one allgather of status and time, four Allgatherv
 of W, P, A and the contact counts, 176 bytes per Gauss point) over a batch of M Gauss
 points, with a local engine that answers at once (so the time is the communication and
 the split alone); best of ``--repeats``, rank 0 prints.
@@ -99,7 +99,7 @@ class _Instant:
 def gather_rows(points, repeats: int):
     from mpi4py import MPI
 
-    from coupler.micro.distributed import DistributedEngine
+    from coupler.micro.state.distributed import DistributedEngine
 
     comm = MPI.COMM_WORLD
     eng = DistributedEngine(_Instant(), comm)

@@ -3,14 +3,14 @@
     python benchmarks/extremes_table.py [--large 4] [--engines native,lammps] [--only LABEL]
     python benchmarks/extremes_table.py --kinematics relaxed [--large 0] [--only lattice]
 
-Cases and checks: :mod:`coupler.micro.extremes`.  The base RVE is the
+Cases and checks: :mod:`coupler.validation.extremes`.  The base RVE is the
 70-disc example RVE; ``--large k`` adds the default 700-disc RVE tiled k x k
 (k = 4: 11 200 discs; 0 to skip); a last row is the default RVE under shear 50.
-``--kinematics relaxed``: the native relaxed RVE (coupler/micro/extremes_relaxed.py)
+``--kinematics relaxed``: the native relaxed RVE (coupler/validation/extremes_relaxed.py)
 on the same cases; its last row is the default RVE under shear 0.1 x 0.95 I.  A tangent
 check across a kink of E reads "not differentiable: ...".  With ``lammps`` in
 ``--engines`` (the default) each row is also relaxed by the LAMMPS relaxed engine from
-the native row's start, and compared with it (coupler/micro/extremes_relaxed_lammps.py).
+the native row's start, and compared with it (coupler/validation/extremes_relaxed_lammps.py).
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ import argparse
 
 import numpy as np
 
-from coupler.micro.extremes import Case, micro_cases, run_case, shear, tiled
 from coupler.rve import default_rve_path, example_rve_path, load_rve
+from coupler.validation.extremes import Case, micro_cases, run_case, shear, tiled
 
 
 def _cell(row, agreement) -> list[str]:
@@ -86,8 +86,8 @@ def _relaxed_cells(r) -> list[str]:
 
 def relaxed_table(large_k: int, only: str = "", lammps: bool = True) -> int:
     """The relaxed rows (module docstring)."""
-    from coupler.micro import extremes_relaxed_lammps as XL
-    from coupler.micro.extremes_relaxed import RelaxedBattery
+    from coupler.validation import extremes_relaxed_lammps as XL
+    from coupler.validation.extremes_relaxed import RelaxedBattery
 
     default = load_rve(default_rve_path())
     large = tiled(default, large_k) if large_k else None

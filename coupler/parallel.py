@@ -6,7 +6,7 @@ reads the size from the launcher's environment (MPICH/Hydra and Intel MPI
 ``srun --mpi=pmix`` asks MPI itself), and only a size above 1 starts MPI.
 
 The runs are SPMD: every rank makes the same deterministic macro solve and
-only the micro evaluation is split (``coupler.micro.distributed``); rank 0
+only the micro evaluation is split (``coupler.micro.state.distributed``); rank 0
 alone prints and writes.  Waits of ranks with nothing to do (rank 0 writes
 the outputs, the others wait for its exit code) sleep instead of spinning
 (:func:`quiet_wait`), so a waiting rank leaves its core to the others.

@@ -1,4 +1,4 @@
-"""RVE files: HDF5 (layout below) and, through :mod:`coupler.lammps_data`, LAMMPS data files.
+"""RVE files: HDF5 (layout below) and, through :mod:`coupler.lammps.data`, LAMMPS data files.
 
 HDF5 layout (fixed; other tools read it)::
 
@@ -75,7 +75,7 @@ def load_rve(
 
     HDF5 files are recognised by their signature, whatever their name; any
     other file is read as a LAMMPS data file through LAMMPS
-    (:func:`coupler.lammps_data.read_lammps_data`).
+    (:func:`coupler.lammps.data.read_lammps_data`).
 
     Parameters
     ----------
@@ -83,7 +83,7 @@ def load_rve(
         Contact stiffness; overrides the file's (HDF5: kept as ``kn_in_file``
         in the metadata); needed for a LAMMPS data file without ``kn=`` in its title.
     dimension : int, optional
-        For a LAMMPS data file that does not say (see :mod:`coupler.lammps_data`);
+        For a LAMMPS data file that does not say (see :mod:`coupler.lammps.data`);
         for HDF5 it must match the file's.
 
     Raises
@@ -103,7 +103,7 @@ def load_rve(
     except OSError as exc:
         raise InputError(f"{path}: cannot read it ({exc.strerror})") from None
     if not hdf5:
-        from coupler.lammps_data import read_lammps_data
+        from coupler.lammps.data import read_lammps_data
 
         return read_lammps_data(path, kn=kn, dimension=dimension)
     import h5py
@@ -196,7 +196,7 @@ def save_rve(rve: RVE, path: str | os.PathLike) -> Path:
     Metadata values must be numbers, strings or numeric arrays.
     """
 
-    from coupler.atomic import write_h5
+    from coupler.atomic_files import write_h5
 
     path = Path(path)
 

@@ -14,7 +14,7 @@ cell, up to 1e-12 in fractional coordinates) are refused: the contact
 normal (5) is undefined.  Both engines see the same rule because it is
 applied here, on load.
 
-File formats are :mod:`coupler.rve` (HDF5) and :mod:`coupler.lammps_data`; both
+File formats are :mod:`coupler.rve` (HDF5) and :mod:`coupler.lammps.data`; both
 build an :class:`RVE` from here (the HDF5 reader dispatches to the LAMMPS one, which
 imports only this model).
 """

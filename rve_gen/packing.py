@@ -397,7 +397,7 @@ class _Packer:
     SEARCH_ITERATIONS = 20000  #: FIRE iterations a search relaxation may take (final: 10x)
 
     def __init__(self, radii: np.ndarray, positions: np.ndarray, side: float, kn: float):
-        from coupler.lammps_runtime import open_lammps, render_template, run_commands
+        from coupler.lammps.runtime import open_lammps, render_template, run_commands
 
         self._render, self._run = render_template, run_commands
         self.kn, self.radii, self.side = float(kn), radii, float(side)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler import atomic
+from coupler import atomic_files as atomic
 from coupler.rve import RVE
 from rve_gen.fabric import ANGLES_DEG, density
 from rve_gen.psd import SieveCurve, sample_passing

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import write_json
+from coupler.atomic_files import write_json
 from coupler.errors import InputError
 from coupler.provenance import file_sha256, provenance
 from coupler.rve import RVE, load_rve, save_rve, user_default_rve_path

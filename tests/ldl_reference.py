@@ -1,4 +1,4 @@
-"""A frozen copy of the d = 2 kernels of coupler/micro/relaxed_ldl.py as they were on main
+"""A frozen copy of the d = 2 kernels of coupler/micro/relaxed/ldl.py as they were on main
 at b983d49 (scalar inner loops), the reference of tests/test_relaxed_ldl_bitwise.py: the
 kernels there must give the same bits for every input.  Do not edit (a change here would
 hide a change of results there).  ``_elimination_tree``, ``_ldl`` (any d) and ``_ldl_solve``
@@ -8,11 +8,11 @@ compare the new assembly and solve wrappers over that one general factorisation.
 import numpy as np
 from numba import njit
 
-from coupler.micro.relaxed_ldl import _elimination_tree, _ldl, _ldl_solve
+from coupler.micro.relaxed.ldl import _elimination_tree, _ldl, _ldl_solve
 
 
 def factorise(k, i, j, held, pos, kn, mu=0.0, pivot_floor=1e-12):
-    """``relaxed_ldl.factorise`` of b983d49: (Ap, Ai, Ax, Lp, Li, Lx, Lk, D, pd)."""
+    """``relaxed.ldl.factorise`` of b983d49: (Ap, Ai, Ax, Lp, Li, Lx, Lk, D, pd)."""
     return _factorise(
         np.ascontiguousarray(k, dtype=float),
         np.ascontiguousarray(i, dtype=np.int64),
@@ -26,7 +26,7 @@ def factorise(k, i, j, held, pos, kn, mu=0.0, pivot_floor=1e-12):
 
 
 def solve(Lp, Li, Lx, Lk, D, pos, held, rhs):
-    """``relaxed_ldl.Factor.solve`` of b983d49."""
+    """``relaxed.ldl.Factor.solve`` of b983d49."""
     d = Lk.shape[1]
     rhs = np.asarray(rhs, dtype=float)
     one = rhs.ndim == 1

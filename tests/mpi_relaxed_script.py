@@ -12,7 +12,7 @@ import numpy as np
 from mpi4py import MPI
 
 from coupler.micro import make_engine
-from coupler.micro.distributed import distribute
+from coupler.micro.state.distributed import distribute
 from coupler.rve import example_rve_path, load_rve
 
 FIELDS = ("energy", "first_piola", "tangent", "contacts")

@@ -1,10 +1,10 @@
-"""coupler.atomic: a failed write keeps the old file and leaves no temporary file."""
+"""coupler.atomic_files: a failed write keeps the old file and leaves no temporary file."""
 
 import numpy as np
 import pytest
 
-from coupler.atomic import atomic_path, write_json, write_text
-from coupler.lammps_data import write_lammps_data
+from coupler.atomic_files import atomic_path, write_json, write_text
+from coupler.lammps.data import write_lammps_data
 from coupler.rve import example_rve_path, load_rve, save_rve
 
 
@@ -34,7 +34,7 @@ def test_rve_writers_leave_no_temporary_on_failure(tmp_path):
 
 @pytest.mark.parametrize("exchange", [True, False])
 def test_atomic_folder_replaces_the_whole_folder_or_nothing(tmp_path, monkeypatch, exchange):
-    import coupler.atomic as atomic
+    import coupler.atomic_files as atomic
 
     if not exchange:  # the two-rename path of systems without renameat2
         monkeypatch.setattr(atomic, "_exchange", lambda a, b: False)
@@ -57,7 +57,7 @@ def test_leftovers_of_dead_writers_are_removed_and_of_live_ones_kept(tmp_path):
     import subprocess
     import sys
 
-    from coupler.atomic import atomic_folder, leftovers
+    from coupler.atomic_files import atomic_folder, leftovers
 
     dead = subprocess.run(
         [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True
@@ -75,7 +75,7 @@ def test_leftovers_of_dead_writers_are_removed_and_of_live_ones_kept(tmp_path):
 
 
 def test_atomic_folder_follows_a_symlink_and_refuses_the_current_folder(tmp_path, monkeypatch):
-    from coupler.atomic import atomic_folder
+    from coupler.atomic_files import atomic_folder
 
     real = tmp_path / "real"
     real.mkdir()
@@ -103,7 +103,7 @@ def test_ctrl_c_at_the_edges_of_a_write_leaves_no_temporary(tmp_path, monkeypatc
     import os
     import signal
 
-    import coupler.atomic as atomic
+    import coupler.atomic_files as atomic
 
     target = tmp_path / "x.json"
     name = "close" if at == "create" else "replace"
@@ -133,7 +133,7 @@ def test_an_hdf5_write_that_fails_is_one_oserror_naming_the_file_and_no_crash(tm
 
     code = (
         "import errno, sys, numpy as np\n"
-        "from coupler.atomic import write_h5\n"
+        "from coupler.atomic_files import write_h5\n"
         "path = sys.argv[1]\n"
         "def fill(f):\n"
         "    for i in range(100):\n"
@@ -158,7 +158,7 @@ def test_an_hdf5_write_that_fails_is_one_oserror_naming_the_file_and_no_crash(tm
 def test_an_hdf5_file_built_in_memory_has_the_bytes_of_one_written_on_disk(tmp_path):
     import h5py
 
-    from coupler.atomic import write_h5
+    from coupler.atomic_files import write_h5
 
     def fill(f):
         f.attrs["kind"] = "test"

@@ -10,7 +10,8 @@ import pytest
 
 from coupler.errors import InputError
 from coupler.macro.material_point import biaxial_measures
-from coupler.micro import make_engine, relaxed
+from coupler.micro import make_engine
+from coupler.micro.relaxed import native as relaxed
 from coupler.rve import example_rve_path, load_rve, save_rve
 from coupler.tensors import cauchy_from_first_piola
 from workflows import biaxial_set as et

@@ -394,7 +394,7 @@ def test_kn_beyond_its_bound_is_refused_in_one_line_naming_the_bound(tmp_path, m
 
 
 def _data_file_with_title_kn(tmp, kn):
-    from coupler.lammps_data import write_lammps_data
+    from coupler.lammps.data import write_lammps_data
 
     path = write_lammps_data(load_rve(EXAMPLE), tmp / "r.data")
     path.write_text(path.read_text().replace("kn=28000000.0", f"kn={kn}", 1))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from coupler.errors import InputError
-from coupler.lammps_runtime import render_template
+from coupler.lammps.runtime import render_template
 from coupler.micro.contact import ContactLaw, harmonic, keys
 from coupler.micro.contact.record import Contacts
 
@@ -105,8 +105,10 @@ def test_matching_finds_exactly_the_shared_contacts(packed):
     assert np.array_equal(keys.member(key[:, 0], key[:, 1], key[:, 2:], wanted), expect)
     at = keys.find(key, wanted)
     for t, row in enumerate(wanted.tolist()):
-        assert (at[t] < 0) if tuple(row) not in set(map(tuple, key.tolist())) else (
-            key[at[t]].tolist() == row
+        assert (
+            (at[t] < 0)
+            if tuple(row) not in set(map(tuple, key.tolist()))
+            else (key[at[t]].tolist() == row)
         )
     ordered = key[keys.order(key[:, 0], key[:, 1], key[:, 2:])]
     wanted_sorted = wanted[keys.order(wanted[:, 0], wanted[:, 1], wanted[:, 2:])]
@@ -168,9 +170,7 @@ def test_lammps_lines_render_the_law_as_the_templates_had_it():
         "pair_style": "gran/hooke 28000000.0 0.0 0.0 0.0 0.0 0",
         "pair_coeff": "* *",
     }
-    text = render_template(
-        "pack_setup", side=1.0, skin=0.1, dimension=2, zlo=-0.5, zhi=0.5, **g
-    )
+    text = render_template("pack_setup", side=1.0, skin=0.1, dimension=2, zlo=-0.5, zhi=0.5, **g)
     assert "pair_coeff      * * hooke 28000000.0 0.0 tangential linear_nohistory" in text
     with pytest.raises(ValueError):
         law.lammps_pair("lj/cut")

@@ -7,7 +7,7 @@ import pytest
 from coupler.errors import InputError
 from coupler.micro import ENGINES, make_engine
 from coupler.micro import registry as R
-from coupler.micro.native import NativeEngine
+from coupler.micro.affine.native import NativeEngine
 
 
 def test_every_registered_engine_loads_its_class_lazily():
@@ -36,7 +36,7 @@ def test_make_engine_passes_options_and_refuses_unknown_ones_in_one_line(rve):
 
 
 def test_a_registered_engine_is_made_by_name(rve):
-    spec = R.EngineSpec("native-copy", "affine", "coupler.micro.native:NativeEngine", {})
+    spec = R.EngineSpec("native-copy", "affine", "coupler.micro.affine.native:NativeEngine", {})
     try:
         R.register(spec)
         assert isinstance(make_engine("native-copy", rve), NativeEngine)

@@ -11,8 +11,8 @@ objectivity holds to round-off of the force scale only.
 import numpy as np
 import pytest
 
-from coupler.micro.extremes import micro_cases, run_case
 from coupler.rve import example_rve_path, load_rve
+from coupler.validation.extremes import micro_cases, run_case
 
 
 # the affine rows run both engines: LAMMPS, slow; the relaxed rows below are native and fast
@@ -108,7 +108,7 @@ def test_p_is_proportional_to_kn():
     assert np.max(np.abs(a - b)) <= 1e-14 * np.max(np.abs(a))
 
 
-# --- relaxed kinematics (coupler/micro/extremes_relaxed.py): native, no LAMMPS ---
+# --- relaxed kinematics (coupler/validation/extremes_relaxed.py): native, no LAMMPS ---
 
 RELAXED_FAST = [
     "rotation 180 deg x 0.9 I",
@@ -119,7 +119,7 @@ RELAXED_FAST = [
 
 @pytest.fixture(scope="module")
 def relaxed_battery():
-    from coupler.micro.extremes_relaxed import RelaxedBattery
+    from coupler.validation.extremes_relaxed import RelaxedBattery
 
     return RelaxedBattery()
 
@@ -140,7 +140,7 @@ def test_relaxed_extreme_case_converges_objective_with_a_consistent_tangent(labe
 
 
 def test_relaxed_p_is_proportional_to_kn():
-    from coupler.micro import relaxed
+    from coupler.micro.relaxed import native as relaxed
 
     got = []
     for label in ("kn = 0.001 at 0.9 I", "kn = 1e+12 at 0.9 I"):
@@ -159,8 +159,9 @@ def test_relaxed_failure_is_one_line_naming_the_reason(relaxed_battery, monkeypa
     with the Newton limit at 1 the direct jump and both paths fail, each named."""
     import functools
 
-    from coupler.micro import relaxed, relaxed_newton
-    from coupler.micro.extremes_relaxed import check_relaxed
+    from coupler.micro.relaxed import native as relaxed
+    from coupler.micro.relaxed import newton as relaxed_newton
+    from coupler.validation.extremes_relaxed import check_relaxed
 
     case = CASES["J = 0.3"]
     start = relaxed_battery.start(case.rve)
@@ -172,8 +173,8 @@ def test_relaxed_failure_is_one_line_naming_the_reason(relaxed_battery, monkeypa
 
 
 def test_relaxed_path_ends_at_f_and_rotates_continuously():
-    from coupler.micro.extremes import rotation
-    from coupler.micro.extremes_relaxed import path_points, polar
+    from coupler.validation.extremes import rotation
+    from coupler.validation.extremes_relaxed import path_points, polar
 
     F = rotation(180.0) @ np.array([[1.0, 5.0], [0.0, 1.0]])
     pts = path_points(F, 10)
@@ -189,7 +190,9 @@ def test_relaxed_path_ends_at_f_and_rotates_continuously():
 def test_relaxed_row_over_its_budget_tries_no_path(relaxed_battery, monkeypatch):
     import functools
 
-    from coupler.micro import extremes_relaxed, relaxed, relaxed_newton
+    from coupler.micro.relaxed import native as relaxed
+    from coupler.micro.relaxed import newton as relaxed_newton
+    from coupler.validation import extremes_relaxed
 
     case = CASES["J = 0.3"]
     start = relaxed_battery.start(case.rve)
@@ -221,8 +224,8 @@ def test_relaxed_lattice_tangent_check_across_a_kink_says_so_in_one_line(relaxed
 def test_relaxed_tangent_check_failure_without_a_kink_fails_the_row(relaxed_battery, monkeypatch):
     """Away from a kink a relaxation that fails at F +- h still fails the row, named."""
     from coupler.errors import InadmissibleState
-    from coupler.micro import relaxed
-    from coupler.micro.extremes_relaxed import check_relaxed, kink_pairs
+    from coupler.micro.relaxed import native as relaxed
+    from coupler.validation.extremes_relaxed import check_relaxed, kink_pairs
 
     case = CASES["cell smaller than a particle, 0.95 I"]
     start = relaxed_battery.start(case.rve)
@@ -283,7 +286,7 @@ LAMMPS_RELAXED_FAST = [
 
 @pytest.fixture(scope="module")
 def lammps_battery():
-    from coupler.micro.extremes_relaxed import RelaxedBattery
+    from coupler.validation.extremes_relaxed import RelaxedBattery
 
     battery = RelaxedBattery(lammps=True)
     yield battery
@@ -298,8 +301,8 @@ def test_lammps_relaxed_row_converges_and_agrees_with_native_from_the_same_start
     """The LAMMPS relaxation at F from the native row's start converges to the same minimum
     (same load-bearing network and rattlers), P within 1e-8 and A_rel within 1e-6 of the
     native relaxation (issue 12), and is objective."""
-    from coupler.micro.crosscheck_relaxed import TOLERANCE_A, TOLERANCE_P
-    from coupler.micro.extremes_relaxed_lammps import lammps_cells
+    from coupler.validation.crosscheck_relaxed import TOLERANCE_A, TOLERANCE_P
+    from coupler.validation.extremes_relaxed_lammps import lammps_cells
 
     row = lammps_battery(CASES[label])
     assert row.refusal is None
@@ -324,8 +327,8 @@ def test_lammps_relaxed_rearranging_row_agrees_or_names_another_minimum(lammps_b
     minimum within the tolerances, or another minimum that the row names, which the native
     engine, relaxed from LAMMPS's minimum, confirms: it stays there, P within 1e-8 and A
     within 1e-6 of LAMMPS."""
-    from coupler.micro.crosscheck_relaxed import TOLERANCE_A, TOLERANCE_P
-    from coupler.micro.extremes_relaxed_lammps import lammps_cells
+    from coupler.validation.crosscheck_relaxed import TOLERANCE_A, TOLERANCE_P
+    from coupler.validation.extremes_relaxed_lammps import lammps_cells
 
     row = lammps_battery(CASES["shear gamma = 5"])
     assert row.refusal is None
@@ -349,7 +352,7 @@ def test_lammps_relaxed_state_without_a_native_answer_is_checked_natively(lammps
     w = 0 (every disc a link of a compressed chain, so a rattler) and the native engine left
     it for a state of 0.46 of its energy; since, LAMMPS fails there in one line, as native
     (docs/extremes.md)."""
-    from coupler.micro.extremes_relaxed_lammps import lammps_cells
+    from coupler.validation.extremes_relaxed_lammps import lammps_cells
 
     row = lammps_battery(CASES["lattice, exactly touching, shear 1.3"])
     assert row.refusal
@@ -366,7 +369,7 @@ def test_lammps_relaxed_state_without_a_native_answer_is_checked_natively(lammps
 def test_lammps_relaxed_refuses_f_beyond_its_limits_in_one_line(lammps_battery):
     """J = 1e-6: refused by the native contact search and by LAMMPS's limits of F alone
     (neighbour pairs and ghost atoms), each in one line."""
-    from coupler.micro.extremes_relaxed_lammps import lammps_cells
+    from coupler.validation.extremes_relaxed_lammps import lammps_cells
 
     row = lammps_battery(CASES["J = 1e-06"])
     assert row.refusal and row.refusal.endswith("(F itself is refused: no path tried)")
@@ -380,9 +383,9 @@ def test_lammps_relaxed_refuses_f_beyond_its_limits_in_one_line(lammps_battery):
 def test_lammps_relaxed_failure_is_one_line_naming_the_reason(lammps_battery, monkeypatch):
     """A LAMMPS relaxation that cannot converge (its Newton limit at 1) is the row's one-line
     reason; the native columns are unaffected."""
-    from coupler.micro import lammps_relaxed
-    from coupler.micro.extremes_relaxed import check_relaxed
-    from coupler.micro.extremes_relaxed_lammps import lammps_cells
+    from coupler.micro.relaxed import lammps_minimiser as lammps_relaxed
+    from coupler.validation.extremes_relaxed import check_relaxed
+    from coupler.validation.extremes_relaxed_lammps import lammps_cells
 
     case = CASES["rotation 180 deg x 0.9 I"]
     start = lammps_battery.start(case.rve)
@@ -399,7 +402,7 @@ def test_lammps_relaxed_failure_is_one_line_naming_the_reason(lammps_battery, mo
 def test_lammps_relaxed_row_over_the_contact_bound_is_skipped_with_its_reason(
     lammps_battery, monkeypatch
 ):
-    from coupler.micro import extremes_relaxed_lammps as XL
+    from coupler.validation import extremes_relaxed_lammps as XL
 
     monkeypatch.setattr(XL, "MAX_CONTACTS", 100)
     row = lammps_battery(CASES["rotation 180 deg x 0.9 I"])
@@ -412,7 +415,7 @@ def test_lammps_relaxed_row_over_the_contact_bound_is_skipped_with_its_reason(
 def test_lammps_relaxed_cells_say_another_minimum_and_mark_a_disagreement():
     """A rearranged row in another minimum says so (not a failure); a deviation beyond the
     tolerance, or another network without FIRE, is marked."""
-    from coupler.micro.extremes_relaxed_lammps import LammpsRow, lammps_cells
+    from coupler.validation.extremes_relaxed_lammps import LammpsRow, lammps_cells
 
     same = dict(native=True, iterations=3, fire_steps=0, residual=1e-14)
     other = LammpsRow(**same, same_network=False, fire=True, energies=(2.0, 1.5),
@@ -446,7 +449,7 @@ def test_lammps_relaxed_worker_gives_the_in_process_row_and_is_ended_past_the_bu
     """The table's worker process (extremes_table.py) answers a row bitwise as in process;
     a call still running past ROW_BUDGET_S + KILL_MARGIN_S (here 0 + 0.001 s) ends the
     worker and the row says so in one line."""
-    from coupler.micro import extremes_relaxed_lammps as XL
+    from coupler.validation import extremes_relaxed_lammps as XL
 
     case = CASES["rotation 180 deg x 0.9 I"]
     start = lammps_battery.start(case.rve)
@@ -469,7 +472,7 @@ def test_lammps_relaxed_worker_gives_the_in_process_row_and_is_ended_past_the_bu
 
 @pytest.mark.lammps
 def test_lammps_relaxed_row_stops_at_its_budget_in_one_line(lammps_battery, monkeypatch):
-    from coupler.micro import extremes_relaxed_lammps as XL
+    from coupler.validation import extremes_relaxed_lammps as XL
 
     case = CASES["rotation 180 deg x 0.9 I"]
     start = lammps_battery.start(case.rve)

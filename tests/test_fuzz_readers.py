@@ -313,7 +313,7 @@ TOKENS = st.sampled_from(
 
 @pytest.fixture(scope="module")
 def data_text(tmp_path_factory):
-    from coupler.lammps_data import write_lammps_data
+    from coupler.lammps.data import write_lammps_data
 
     path = tmp_path_factory.mktemp("data") / "example.data"
     write_lammps_data(load_rve(example_rve_path()), path)
@@ -354,7 +354,7 @@ def _mutate(text: str, ops) -> str:
 @given(ops=mutations())
 def test_lammps_data_reader_gives_an_rve_or_an_input_error(tmp_path, data_text, ops):
     pytest.importorskip("lammps")
-    from coupler.lammps_data import read_lammps_data
+    from coupler.lammps.data import read_lammps_data
 
     path = tmp_path / "fuzz.data"
     path.write_text(_mutate(data_text, ops))

@@ -1,9 +1,9 @@
-"""The LAMMPS box of a deformed cell (coupler.micro.lammps_box), docs/theory.md (17); no LAMMPS."""
+"""The LAMMPS box of a deformed cell (coupler.lammps.box), docs/theory.md (17); no LAMMPS."""
 
 import numpy as np
 import pytest
 
-from coupler.micro.lammps_box import lammps_boxes, pairwise_reduction, qr_2d
+from coupler.lammps.box import lammps_boxes, pairwise_reduction, qr_2d
 from coupler.tensors import qr_positive
 
 

@@ -1,4 +1,4 @@
-"""LAMMPS data files through LAMMPS (coupler/lammps_data.py): round trips against
+"""LAMMPS data files through LAMMPS (coupler/lammps/data.py): round trips against
 LAMMPS's own write_data, dimension and kn where the file lacks them, content
 detection, the general (rotated) cell, ``rve convert`` and one-line errors."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from coupler.errors import InputError
-from coupler.lammps_data import read_lammps_data, write_lammps_data
+from coupler.lammps.data import read_lammps_data, write_lammps_data
 from coupler.micro import make_engine
 from coupler.rve import RVE, example_rve_path, load_rve, save_rve
 from coupler.tensors import qr_positive
@@ -31,7 +31,7 @@ def _close(a, b, scale):
 
 def lammps_write_data(path, dimension, box, x, diameters, tilt=(0.0, 0.0, 0.0)):
     """A data file written by a plain LAMMPS session (no title of ours, no kn)."""
-    from coupler.lammps_runtime import open_lammps
+    from coupler.lammps.runtime import open_lammps
 
     lmp = open_lammps()
     try:

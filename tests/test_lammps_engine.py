@@ -1,4 +1,4 @@
-"""The LAMMPS micro engine (coupler.micro.lammps) against the native engine and itself."""
+"""The LAMMPS micro engine (coupler.micro.affine.lammps) against the native engine and itself."""
 
 import json
 
@@ -7,13 +7,14 @@ import pytest
 from brute_force import brute_force_response
 
 from coupler.errors import InadmissibleState, InputError, LammpsError
-from coupler.micro import lammps as lammps_module
-from coupler.micro import lammps_limits, make_engine
-from coupler.micro.crosscheck import battery, crosscheck, relative_deviation
-from coupler.micro.lammps import LammpsEngine, neighbour_binning
-from coupler.micro.lammps_neighbours import neighbour_pairs
-from coupler.micro.native import NativeEngine
+from coupler.lammps import limits as lammps_limits
+from coupler.lammps.neighbours import neighbour_pairs
+from coupler.micro import make_engine
+from coupler.micro.affine import lammps as lammps_module
+from coupler.micro.affine.lammps import LammpsEngine, neighbour_binning
+from coupler.micro.affine.native import NativeEngine
 from coupler.rve import RVE, example_rve_path, load_rve
+from coupler.validation.crosscheck import battery, crosscheck, relative_deviation
 from workflows.cli import main
 
 pytestmark = pytest.mark.lammps
@@ -275,7 +276,7 @@ def _same_rule_contacts(rve, F):
 def test_contacts_follow_the_shared_rule_on_the_touching_lattice(F, n):
     """Failed before the fix: LAMMPS contacts() listed 4 of 48 pairs at F = I, 19 of 32 at
     shear 0.1 (LAMMPS's own rule r < r_i + r_j), while evaluate counted 48 and 32."""
-    from coupler.micro.extremes import touching_lattice
+    from coupler.validation.extremes import touching_lattice
 
     assert _same_rule_contacts(touching_lattice(), F) == n
 

@@ -1,4 +1,5 @@
-"""The relaxed RVE in LAMMPS (coupler.micro.lammps_relaxed) against the native relaxed RVE and
+"""The relaxed RVE in LAMMPS (coupler.micro.relaxed.lammps_minimiser) against the native relaxed RVE
+and
 docs/theory.md §7: the same minimum from the same start, A_rel = central differences of relaxed
 P, purity in (F, w_n), objectivity, the engine interface and its state objects."""
 
@@ -9,11 +10,11 @@ import pytest
 from compare import rel
 
 from coupler.errors import InadmissibleState
-from coupler.micro import lammps_relaxed as LR
 from coupler.micro import make_engine
-from coupler.micro import relaxed as R
-from coupler.micro import relaxed_kernels as rk
-from coupler.micro.lammps_relaxed_engine import RelaxedLammpsEngine
+from coupler.micro.relaxed import lammps_minimiser as LR
+from coupler.micro.relaxed import model as rk
+from coupler.micro.relaxed import native as R
+from coupler.micro.relaxed.lammps import RelaxedLammpsEngine
 from coupler.rve import example_rve_path, load_rve
 from coupler.tensors import rotate_first_piola, rotate_tangent
 
@@ -188,7 +189,7 @@ def test_rve_crosscheck_relaxed_passes_on_the_example_rve(capsys):
 
 
 def test_rve_crosscheck_relaxed_exits_1_outside_the_tolerance(capsys, monkeypatch):
-    from coupler.micro import crosscheck_relaxed as C
+    from coupler.validation import crosscheck_relaxed as C
     from workflows.cli import main
 
     monkeypatch.setattr(C, "battery", lambda d: [("shear", np.eye(d) + 1e-4 * SHEAR, np.eye(d))])
@@ -199,7 +200,7 @@ def test_rve_crosscheck_relaxed_exits_1_outside_the_tolerance(capsys, monkeypatc
 
 
 def test_crosscheck_rows_report_another_minimum_only_after_a_rearrangement():
-    from coupler.micro.crosscheck_relaxed import RelaxedRow, deviation
+    from coupler.validation.crosscheck_relaxed import RelaxedRow, deviation
 
     def row(same, fire):
         return RelaxedRow(
@@ -220,7 +221,7 @@ def test_contact_onset_stall_falls_back_to_fire_down_to_the_round_off_floor(
     # the first line search pretends that neither E nor the residual decreases (contact
     # onset); FIRE then takes the residual to the floor and the minimum is the native one.
     # Without the committed contact set: no warm start, the usual path at once
-    from coupler.micro.state import MicroState
+    from coupler.micro.state.store import MicroState
 
     cold = MicroState(fluctuation=start.state["fluctuation"], rattler=start.state["rattler"])
     F = np.eye(2) + 1e-3 * SHEAR
@@ -274,8 +275,8 @@ def test_three_dimensional_lammps_relaxation_matches_the_native_one():
 
 
 def test_warm_start_from_the_committed_contact_set_reaches_the_cold_minimum(rve, lmp, start):
-    from coupler.micro.relaxed_newton import contact_keys
-    from coupler.micro.state import MicroState
+    from coupler.micro.relaxed.newton import contact_keys
+    from coupler.micro.state.store import MicroState
 
     F = np.eye(2) + 1e-4 * SHEAR
     warm = LR.evaluate(lmp, F, start.state)  # the native start carries its contact set
@@ -353,7 +354,7 @@ class _RunCount:
     """Counts LAMMPS runs (``LammpsRelaxer.at``) inside and outside line-search trials."""
 
     def __init__(self, monkeypatch):
-        from coupler.micro import lammps_relaxer
+        from coupler.micro.relaxed import lammps_instance as lammps_relaxer
 
         self.trials = self.other = self.reads = 0
         self._in_search = False
@@ -425,7 +426,7 @@ def _assert_same_model(x, y):
 
 
 def test_again_reads_bitwise_what_a_fresh_lammps_run_gives(rve, lmp, start):
-    from coupler.micro.relaxed_newton import contact_keys
+    from coupler.micro.relaxed.newton import contact_keys
 
     F = np.eye(2) + 1e-3 * SHEAR
     fr = lmp.frame(F)
@@ -459,7 +460,7 @@ def test_again_reads_bitwise_what_a_fresh_lammps_run_gives(rve, lmp, start):
 
 
 def test_compiled_contact_read_equals_the_general_path(rve, lmp, start, monkeypatch):
-    from coupler.micro import lammps_relaxer
+    from coupler.micro.relaxed import lammps_instance as lammps_relaxer
 
     F = np.eye(2) + 1e-3 * SHEAR
     fr = lmp.frame(F)
@@ -516,7 +517,7 @@ def test_bench_increments_of_the_default_rve_take_the_native_warm_path_in_lammps
 def test_a_committed_contact_outside_the_list_starts_cold_as_without_a_contact_set(rve, lmp, start):
     # the start reads the committed set's held model in the same pass as the true model;
     # a row no list entry has ends the warm start there, and the relaxation is the cold one
-    from coupler.micro.state import MicroState
+    from coupler.micro.state.store import MicroState
 
     keys = np.asarray(start.state["contacts"]).copy()
     keys[-1, 2:] = 7
@@ -532,9 +533,9 @@ def test_a_committed_contact_outside_the_list_starts_cold_as_without_a_contact_s
 
 
 def _battery_case(label):
-    """A case of the stability battery (coupler/micro/extremes.py) on the example RVE: the
+    """A case of the stability battery (coupler/validation/extremes.py) on the example RVE: the
     case, its RVE and the RVE relaxed natively at F = I (the battery's start)."""
-    from coupler.micro.extremes import micro_cases
+    from coupler.validation.extremes import micro_cases
 
     case = {c.label: c for c in micro_cases(load_rve(example_rve_path()), None)}[label]
     start = R.evaluate(case.rve, np.eye(2), R.initial_state(case.rve), tangent=False)

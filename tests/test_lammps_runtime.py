@@ -1,8 +1,8 @@
-"""Rendering of the LAMMPS templates (coupler.lammps_runtime); no LAMMPS needed."""
+"""Rendering of the LAMMPS templates (coupler.lammps.runtime); no LAMMPS needed."""
 
 import pytest
 
-from coupler.lammps_runtime import Template, command_lines, load_template, render_template
+from coupler.lammps.runtime import Template, command_lines, load_template, render_template
 
 TEXT = """# a comment
 variable a equal {{v}}*2   # trailing comment

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from macro_small import SMALL_MESH_TOML
 
-from coupler.micro import lammps as lammps_engine
 from coupler.micro import make_engine
+from coupler.micro.affine import lammps as lammps_engine
 from coupler.rve import example_rve_path, load_rve
 from workflows.scenes.slope.run import run_slope
 from workflows.scenes.slope.scene import load_scene

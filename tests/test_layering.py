@@ -104,8 +104,8 @@ def test_the_graph_sees_the_imports_it_must():
     """The parser finds lazy and relative imports (else the checks below prove nothing)."""
     g = import_graph()
     assert "coupler.micro.engine" in g["coupler.micro"]
-    assert "coupler.lammps_runtime" in g["coupler.micro.lammps"]  # imported at top level
-    assert "coupler.lammps_data" in g["coupler.rve"]  # imported inside load_rve
+    assert "coupler.lammps.runtime" in g["coupler.micro.affine.lammps"]  # imported at top level
+    assert "coupler.lammps.data" in g["coupler.rve"]  # imported inside load_rve
     assert "rve_gen.packing" in g["workflows.cli.cmd_rve_generate"]
 
 
@@ -139,4 +139,4 @@ def test_the_macro_solver_never_imports_lammps():
                 else []
             )
             for n in names:
-                assert not n.startswith(("lammps", "coupler.micro.lammps")), f"{f.name}: {n}"
+                assert not n.startswith(("lammps", "coupler.micro.affine.lammps")), f"{f.name}: {n}"

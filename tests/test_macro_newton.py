@@ -150,7 +150,7 @@ def test_macro_solver_never_imports_lammps():
 
     code = (
         "import sys, workflows.scenes.slope.problem, coupler.macro.newton; "
-        "sys.exit(any(m == 'lammps' or m.startswith(('lammps.', 'coupler.micro.lammps'))"
+        "sys.exit(any(m == 'lammps' or m.startswith(('lammps.', 'coupler.micro.affine.lammps'))"
         " for m in sys.modules))"
     )
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0

@@ -67,7 +67,7 @@ def test_an_engine_refusal_in_a_trial_is_a_failed_load_step_not_a_user_error(
     """The native engine refuses sigma_min(F) < 0.9 here (the candidate cap lowered so a
     70-disc RVE reaches it as the 700-disc default does at 0.001); before the fix the
     refusal was an InputError: exit 2, nothing written."""
-    import coupler.micro.candidates as candidates
+    import coupler.micro.geometry.candidates as candidates
 
     monkeypatch.setattr(candidates, "MAX_CANDIDATES", 220)
     code, out, std = _run(tmp_path, capsys)

@@ -93,7 +93,7 @@ def test_cli_bad_scene_exits_2(tmp_path, capsys):
 
 def _lammps_available():
     try:
-        importlib.import_module("coupler.micro.lammps")
+        importlib.import_module("coupler.micro.affine.lammps")
     except ImportError:
         return False
     return True
@@ -102,7 +102,7 @@ def _lammps_available():
 @pytest.mark.lammps
 def test_both_engines_give_the_same_slope(tmp_path):
     if not _lammps_available():
-        pytest.skip("coupler.micro.lammps not importable")
+        pytest.skip("coupler.micro.affine.lammps not importable")
     scene = load_scene(_scene(tmp_path, sample=4))
     native = run_slope(scene, engine="native", progress=lambda s: None)
     lammps = run_slope(scene, engine="lammps", progress=lambda s: None)

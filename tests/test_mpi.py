@@ -32,7 +32,7 @@ from macro_small import SMALL_MESH_TOML
 from results_compare import differences, numeric_datasets
 
 from coupler.errors import InputError
-from coupler.micro.distributed import balanced_bounds
+from coupler.micro.state.distributed import balanced_bounds
 from workflows.benchsuite.mpi import mpiexec, parse_timings
 from workflows.checkpoint import (
     CHECKPOINT_NAME,

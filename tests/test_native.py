@@ -6,7 +6,7 @@ import pytest
 from brute_force import brute_force_response
 from compare import rel
 
-from coupler.micro.native import NativeEngine
+from coupler.micro.affine.native import NativeEngine
 from coupler.rve import RVE, example_rve_path, load_rve
 from coupler.tensors import rotate_first_piola, rotate_tangent
 
@@ -212,7 +212,7 @@ DISTORTED = [
 @pytest.fixture()
 def searching_engine(rve, monkeypatch):
     """The 70-disc RVE with the deformed-cell search for every F below sigma_min 0.9."""
-    from coupler.micro import deformed_candidates
+    from coupler.micro.geometry import deformed as deformed_candidates
 
     monkeypatch.setattr(deformed_candidates, "REFERENCE_BUDGET", 200)
     monkeypatch.setattr(deformed_candidates, "REFERENCE_STRETCH", 1.0)
@@ -264,7 +264,7 @@ def test_shear_50_of_the_default_rve_is_answered_in_little_memory():
 
 
 def test_deformed_cell_search_in_3d_matches_brute_force(monkeypatch):
-    from coupler.micro import deformed_candidates
+    from coupler.micro.geometry import deformed as deformed_candidates
 
     monkeypatch.setattr(deformed_candidates, "REFERENCE_BUDGET", 1)
     monkeypatch.setattr(deformed_candidates, "REFERENCE_STRETCH", 1.0)
@@ -301,7 +301,7 @@ def test_deformed_search_keeps_only_pairs_within_their_radius_sum():
     selection (25 M for 2.2 M contacts on the default RVE at diag(5e-4, 1), 3.9 GB);
     here the polydisperse example RVE at diag(5e-4, 2) kept several times its contacts.
     """
-    from coupler.micro.deformed_candidates import _pairs_of, deformed_candidates
+    from coupler.micro.geometry.deformed import _pairs_of, deformed_candidates
 
     rve = load_rve(example_rve_path())
     F = np.diag([5e-4, 2.0])
@@ -349,8 +349,8 @@ def _thin_cell_rve():
 
 def test_search_size_counts_the_images_of_each_particle_in_a_thin_cell():
     """diag(1e-4, 1e4): det F = 1, but each disc meets about 2 (2 r) / w of its own images."""
-    from coupler.micro.candidates import search_size
-    from coupler.micro.deformed_candidates import _pairs_of
+    from coupler.micro.geometry.candidates import search_size
+    from coupler.micro.geometry.deformed import _pairs_of
 
     rve = load_rve(example_rve_path())
     F = np.diag([1e-4, 1e4])
@@ -373,7 +373,7 @@ def test_F_beyond_double_precision_is_an_inadmissible_state(rve, F, message):
     """Failed before the fix: a cKDTree overflow (1e308 I) and 7 contacts of round-off (the
     shear by 1e18). A macro solver backs off an InadmissibleState, so it is not an InputError."""
     from coupler.errors import InadmissibleState, InputError
-    from coupler.micro.relaxed import RelaxedNativeEngine
+    from coupler.micro.relaxed.native import RelaxedNativeEngine
 
     for engine in (NativeEngine(rve), RelaxedNativeEngine(rve)):
         with pytest.raises(InadmissibleState, match=message) as info:

@@ -6,12 +6,12 @@ import pytest
 from compare import near_touching_offsets, rel
 
 from coupler.errors import InadmissibleState
-from coupler.micro import relaxed as R
-from coupler.micro import relaxed_kernels as rk
-from coupler.micro import relaxed_ldl as ldl
-from coupler.micro.native import NativeEngine
-from coupler.micro.relaxed_newton import relax
-from coupler.micro.state import MicroState, StateStore
+from coupler.micro.affine.native import NativeEngine
+from coupler.micro.relaxed import ldl
+from coupler.micro.relaxed import model as rk
+from coupler.micro.relaxed import native as R
+from coupler.micro.relaxed.newton import relax
+from coupler.micro.state.store import MicroState, StateStore
 from coupler.rve import RVE, default_rve_path, example_rve_path, load_rve
 from coupler.tensors import rotate_first_piola, rotate_tangent
 
@@ -316,7 +316,7 @@ def test_rve_eval_relaxed_prints_the_relaxed_response_and_its_iterations(capsys,
 
 
 def test_fire_kernel_matches_the_numpy_kernels(rve):
-    from coupler.micro.relaxed_fire import energy_gradient
+    from coupler.micro.relaxed.fire import energy_gradient
 
     rng = np.random.default_rng(9)
     w = 3e-6 * rng.standard_normal((rve.n_particles, 2))
@@ -331,10 +331,10 @@ def test_fire_kernel_matches_the_numpy_kernels(rve):
 
 
 def test_fire_kernels_written_out_for_2d_are_bitwise_the_general_loops(rve):
-    """The d = 2 FIRE kernels (relaxed_fire.py) against the general loops on the same
+    """The d = 2 FIRE kernels (relaxed/fire.py) against the general loops on the same
     input: E, g, the step's powers and the update, the same bits; with rows placed within
     ulps of touching on both sides (the sqrt the 2D kernel skips is on rows apart only)."""
-    from coupler.micro import relaxed_fire as RF
+    from coupler.micro.relaxed import fire as RF
 
     rng = np.random.default_rng(9)
     w = 3e-6 * rng.standard_normal((rve.n_particles, 2))
@@ -390,7 +390,7 @@ def test_rearranging_increment_on_the_default_rve_converges():
 
 def test_active_set_iterations_reach_the_same_minimum(rve, start):
     """The contact-onset path (contact set held, then updated) from a perturbed minimum."""
-    from coupler.micro import relaxed_newton as RN
+    from coupler.micro.relaxed import newton as RN
 
     F = np.eye(2) + 3e-3 * SHEAR
     ref = R.evaluate(rve, F, start.state, tangent=False)
@@ -426,8 +426,8 @@ def test_particle_on_the_lower_cell_face_keeps_its_contacts_under_a_negative_rou
     image shift by one cell: contacts across that face got the wrong image and were lost
     (a 4 x 4 triangular lattice, a Bravais lattice, relaxed under 0.99 I to 0.82 of the
     affine energy with 42 of its 48 contacts and a false rattler)."""
-    from coupler.micro.extremes import touching_lattice
-    from coupler.micro.relaxed_neighbours import build_neighbours
+    from coupler.micro.geometry.neighbours import build_neighbours
+    from coupler.validation.extremes import touching_lattice
 
     lattice = touching_lattice()  # particles 0 and 8 sit on the face x = 0
     F = 0.99 * np.eye(2)
@@ -447,8 +447,8 @@ def test_negative_curvature_direction_with_a_pinned_particle():
     """A compressed periodic chain buckles: K_ww has a negative eigenvalue.  The curvature
     v.K v was taken with v over all particles against K over the unknowns (one particle
     pinned): a ValueError traceback (found by the relaxed battery on the lattice rows)."""
-    from coupler.micro.relaxed_neighbours import build_neighbours
-    from coupler.micro.relaxed_newton import negative_curvature
+    from coupler.micro.geometry.neighbours import build_neighbours
+    from coupler.micro.relaxed.newton import negative_curvature
 
     n, a = 4, 1e-3
     X = np.array([[(i + 0.5) * a, 0.5 * a] for i in range(n)])
@@ -486,7 +486,7 @@ def _dense_k(k, c, N, held):
 def test_ldl_solves_and_gives_the_inertia_of_k_ww(rve):
     """relaxed_ldl: the fill-reducing LDL^T solves K_ww (held particles decoupled, kn I) like
     a dense solve, and its pivots say positive definite exactly when the eigenvalues do."""
-    from coupler.micro import relaxed_ldl as ldl
+    from coupler.micro.relaxed import ldl
 
     rng = np.random.default_rng(8)
     N = rve.n_particles
@@ -624,7 +624,7 @@ def test_a_failed_contact_onset_path_falls_back_to_fire_once(rve, start, monkeyp
     """Where the held-set iterations fail (a 2800-disc RVE cycled at 1.3e-5 of the force
     scale, increment 1e-4), FIRE on the true forces takes over once, down to the round-off
     floor, and Newton finishes at the same minimum (it raised before)."""
-    from coupler.micro import relaxed_newton as RN
+    from coupler.micro.relaxed import newton as RN
 
     F = np.eye(2) + 3e-3 * SHEAR
     plain = R.MicroState(fluctuation=start.state["fluctuation"], rattler=start.state["rattler"])
@@ -661,7 +661,7 @@ def test_touching_lattice_under_shear_leaves_the_saddle_at_w_zero():
     two at eps = 0): a compressed chain, w = 0 a saddle.  With the rattler flags counted on
     contacts above round-off every disc was held out of the stability check and w = 0 was
     returned as a minimum at the affine energy; the check holds out force-free discs only."""
-    from coupler.micro.extremes import shear, touching_lattice
+    from coupler.validation.extremes import shear, touching_lattice
 
     lattice = touching_lattice()
     F = shear(1.3)
@@ -685,7 +685,7 @@ def test_unjamming_shear_increment_of_a_700_disc_set_rve_converges(monkeypatch):
     with the minimiser of the study's run).  Now a residual stagnant below the FIRE
     handover goes to FIRE once, down to the round-off floor, and Newton finishes."""
     pytest.importorskip("lammps")
-    from coupler.micro import relaxed_newton as RN
+    from coupler.micro.relaxed import newton as RN
     from rve_gen.packing import generate_rve
     from rve_gen.sets import set_seed
     from workflows.study_cases import LOAD_CASES

@@ -8,11 +8,11 @@ import pytest
 from compare import near_touching_offsets, rel
 
 from coupler.errors import InadmissibleState
-from coupler.micro import relaxed as R
-from coupler.micro import relaxed_kernels as rk
-from coupler.micro import relaxed_ldl as ldl
-from coupler.micro import relaxed_newton as RN
 from coupler.micro.contact import keys as contact_keys
+from coupler.micro.relaxed import ldl
+from coupler.micro.relaxed import model as rk
+from coupler.micro.relaxed import native as R
+from coupler.micro.relaxed import newton as RN
 from coupler.rve import default_rve_path, load_rve
 
 SHEAR = np.array([[0.3, 1.0], [0.0, -0.2]])
@@ -361,7 +361,7 @@ def test_a_line_search_at_contact_onset_hands_over_to_the_held_set(rve, monkeypa
 def test_max_distance_gives_the_bits_of_the_numpy_norm(d):
     """The list's coverage check and the line search's step bound use the compiled
     ``max_distance``: bitwise ``np.linalg.norm(a - b, axis=1).max()``."""
-    from coupler.micro.relaxed_neighbours import max_distance
+    from coupler.micro.geometry.neighbours import max_distance
 
     rng = np.random.default_rng(3)
     a, b = rng.standard_normal((2, 50, d)) * 1e-6

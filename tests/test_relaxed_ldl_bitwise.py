@@ -1,4 +1,4 @@
-"""The LDL^T of relaxed_ldl.py gives, bit for bit, what the kernels of b983d49 gave
+"""The LDL^T of relaxed/ldl.py gives, bit for bit, what the kernels of b983d49 gave
 (tests/ldl_reference.py, scalar inner loops): the assembled upper blocks, L, the pivots,
 the unit lower factors of the diagonal blocks and the solves, on K_ww of real RVE states
 (held particles, rattlers, shifts) and on random contact sets in d = 2 and 3 (self-image
@@ -10,10 +10,10 @@ import ldl_reference as ref
 import numpy as np
 import pytest
 
-from coupler.micro import relaxed as R
-from coupler.micro import relaxed_kernels as rk
-from coupler.micro import relaxed_ldl as ldl
-from coupler.micro import relaxed_newton as RN
+from coupler.micro.relaxed import ldl
+from coupler.micro.relaxed import model as rk
+from coupler.micro.relaxed import native as R
+from coupler.micro.relaxed import newton as RN
 from coupler.rve import default_rve_path, example_rve_path, load_rve
 
 SHEAR = np.array([[0.3, 1.0], [0.0, -0.2]])

@@ -4,7 +4,7 @@ carry no stiffness, so A_rel equals central differences of relaxed P (docs/theor
 import numpy as np
 import pytest
 
-from coupler.micro import relaxed as R
+from coupler.micro.relaxed import native as R
 from coupler.rve import default_rve_path, load_rve
 
 SHEAR = np.array([[0.3, 1.0], [0.0, -0.2]])

@@ -22,10 +22,11 @@ from results_compare import differences, numeric_datasets
 from coupler.errors import InputError
 from coupler.macro.newton import LoadNotReached, NewtonSettings, solve_increment
 from coupler.macro.schedule import LoadState
-from coupler.micro import make_engine, rearrangements
-from coupler.micro.relaxed import evaluate as relaxed_evaluate
-from coupler.micro.state import RAGGED, MicroState, StateStore, stack_states, unstack_states
-from coupler.micro.stateful import relaxed_contact_set
+from coupler.micro import make_engine
+from coupler.micro.relaxed.native import evaluate as relaxed_evaluate
+from coupler.micro.state import rearrangements
+from coupler.micro.state.engine import relaxed_contact_set
+from coupler.micro.state.store import RAGGED, MicroState, StateStore, stack_states, unstack_states
 from coupler.rve import example_rve_path, load_rve
 from workflows.checkpoint import read_checkpoint, restart_checkpoint_path
 from workflows.scenes.slope.problem import slope_system
@@ -425,7 +426,7 @@ def _keys(rows) -> list:
 
 @pytest.mark.slow
 def test_von_mises_panels_draw_the_committed_states_not_a_relaxation(relaxed_run, monkeypatch):
-    import coupler.micro.stateful as stateful
+    import coupler.micro.state.engine as stateful
     from workflows.scenes.slope.output import rve_panels
     from workflows.scenes.slope.points import points_of_interest
 

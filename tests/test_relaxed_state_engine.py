@@ -1,4 +1,5 @@
-"""Both relaxed engines share one trial/commit batch (coupler.micro.stateful.RelaxedStateEngine):
+"""Both relaxed engines share one trial/commit batch
+(coupler.micro.state.engine.RelaxedStateEngine):
 a batch records a trial per Gauss point, discard forgets them, commit makes them the
 start of the next batch, and the last batch's Newton iterations, rattlers and FIRE steps
 are kept per Gauss point."""
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 
 from coupler.micro import make_engine
-from coupler.micro.stateful import RelaxedStateEngine
+from coupler.micro.state.engine import RelaxedStateEngine
 from coupler.rve import example_rve_path, load_rve
 
 

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from slope_output_fixture import AREA, GAUSS, engine_factory, small_run
 
+from coupler.citation import PAPER_ABSTRACT_START, RELATED_ARTICLE
 from coupler.errors import InputError
 from coupler.provenance import file_sha256
-from coupler.reference import PAPER_ABSTRACT_START, RELATED_ARTICLE
 from coupler.rve import example_rve_path
 from coupler.units import datasets_without_units
 from workflows.fields import (

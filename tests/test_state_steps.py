@@ -173,7 +173,7 @@ def test_every_field_of_a_state_is_written_whatever_its_name(tmp_path):
     import h5py
     import numpy as np
 
-    from coupler.micro.state import MicroState, StateStore
+    from coupler.micro.state.store import MicroState, StateStore
     from workflows.results import _read_step, _write_step
     from workflows.run_data import StepData
     from workflows.runner import micro_states

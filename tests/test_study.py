@@ -85,7 +85,7 @@ def test_stress_curves_reproduce_engine_values_at_the_same_F(tmp_path, sets_dir)
 
 @pytest.mark.lammps
 def test_stress_curves_with_lammps_match_native(tmp_path, sets_dir):
-    pytest.importorskip("coupler.micro.lammps", exc_type=ImportError)
+    pytest.importorskip("coupler.micro.affine.lammps", exc_type=ImportError)
     out, task_list = _prepared(tmp_path, sets_dir, engine="lammps")
     picks = [0, 3]
     study.run_tasks(out, picks)

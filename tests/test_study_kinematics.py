@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from coupler.errors import InadmissibleState, InputError
-from coupler.micro import make_engine, relaxed
+from coupler.micro import make_engine
+from coupler.micro.relaxed import native as relaxed
 from coupler.rve import example_rve_path, load_rve, save_rve
 from rve_gen.jammed import jammed_packing
 from workflows import study, tasks

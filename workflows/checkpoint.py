@@ -3,7 +3,7 @@
 After every converged load step rank 0 writes the run's checkpoint
 *beside* its ``--out`` folder, as the hidden ``.<out>.checkpoint.h5``
 (:func:`running_checkpoint_path`), atomically (a temporary file renamed into
-place, ``coupler/atomic.py``), so a kill at any moment leaves the last
+place, ``coupler/atomic_files.py``), so a kill at any moment leaves the last
 complete checkpoint, and ``--out`` itself always holds one consistent run
 (the earlier one, until the new run's folder is swapped in whole; issue 9
 item 10).  With the outputs, the checkpoint moves into the new folder as
@@ -53,13 +53,13 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import write_h5
+from coupler.atomic_files import write_h5
 from coupler.errors import InputError
 from coupler.macro.kinematics import deformation_gradient
 from coupler.macro.schedule import LoadState
 from coupler.macro.system import MacroSystem, Response, State
-from coupler.micro.state import stack_states, unstack_states
-from coupler.micro.stateful import restore_states
+from coupler.micro.state.engine import restore_states
+from coupler.micro.state.store import stack_states, unstack_states
 from coupler.provenance import git_commit, package_version, rve_record, utc_now
 from coupler.units import ONE, PA
 from workflows.results import _write_step, read_steps, step_key, to_json
@@ -140,7 +140,7 @@ def write_checkpoint(
     ``scene`` is the run's :class:`~workflows.settings.RunSettings` (or a scene that
     has them); ``last_step`` the index of the schedule's last load step.
     ``evaluations`` and ``timings`` are the macro system's so far;
-    ``micro_states`` (one :class:`~coupler.micro.state.MicroState` per Gauss point)
+    ``micro_states`` (one :class:`~coupler.micro.state.store.MicroState` per Gauss point)
     the committed states of a path-dependent engine.
     """
 

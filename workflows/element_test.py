@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import save_figure, write_json, write_text
+from coupler.atomic_files import save_figure, write_json, write_text
 from coupler.macro.material_point import MaterialPointPath, biaxial_measures
 from workflows.scenes.biaxial.figures import plot_biaxial
 

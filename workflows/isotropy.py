@@ -201,7 +201,7 @@ def main(argv=None) -> int:
     text = markdown(rows)
     print(text, end="")
     if args.out:
-        from coupler.atomic import write_text
+        from coupler.atomic_files import write_text
 
         write_text(args.out, text)
     return 0

@@ -14,7 +14,7 @@ gets results.h5, report.md, run.json and those of the others it lists only.
 
 ``write_run_folder(out_dir, run)`` is what the commands use: it writes
 the same files into a fresh staging folder beside ``out_dir`` and swaps it in
-when all are written (``coupler.atomic.atomic_folder``), so ``out_dir`` is
+when all are written (``coupler.atomic_files.atomic_folder``), so ``out_dir`` is
 always one whole run: the previous one (after an interrupt or a kill) or the
 new one, never a mix.  ``check_out_folder`` refuses, before any work, an
 ``out_dir`` that holds files other than a run's: those would be lost.
@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_folder, remove_leftovers, write_text
+from coupler.atomic_files import atomic_folder, remove_leftovers, write_text
 from coupler.errors import InputError
 from workflows.checkpoint import CHECKPOINT_NAME, checkpoint_path, running_checkpoint_path
 from workflows.results import write_results
@@ -261,10 +261,10 @@ def contact_networks(step, points, engine_factory, rve=None) -> tuple:
 def committed_networks(step, points, rve) -> list[dict]:
     """The contact networks of the committed micro states of ``points`` ((element, gauss)
     pairs) of ``step``: each point's contacts at its F and committed fluctuation w
-    (:func:`coupler.micro.stateful.relaxed_contact_set`, docs/theory.md (12)-(13)),
+    (:func:`coupler.micro.state.engine.relaxed_contact_set`, docs/theory.md (12)-(13)),
     the state the run converged to, not a new relaxation; the panels of
     :func:`contact_networks`."""
-    from coupler.micro.stateful import relaxed_contact_set
+    from coupler.micro.state.engine import relaxed_contact_set
 
     w = step.micro_state["fluctuation"]
     panels = []

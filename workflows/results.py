@@ -36,7 +36,7 @@ Layout::
         stopped; workflows.runner.failure_record)
 
 Relaxed RVEs add per step: rearranged (ne, 4) bool (jumped to another minimum in the
-step, coupler/micro/rearrangements.py) and attr micro (JSON: the step's counts); on the
+step, coupler/micro/state/rearrangements.py) and attr micro (JSON: the step's counts); on the
 last converged step and the steps the scene names (``[output] states``,
 workflows/state_steps.py) micro_state/<field>: the committed state of every Gauss point
 (fluctuation (ne, 4, N, d) [m], rattler (ne, 4, N), contact_digest (ne, 4, 16), energy
@@ -56,7 +56,7 @@ import json
 
 import numpy as np
 
-from coupler.atomic import write_h5
+from coupler.atomic_files import write_h5
 from coupler.rve import read_rve_group, write_rve_group
 from coupler.units import (
     METRE,
@@ -154,7 +154,7 @@ def _write_step(g, step) -> None:
     }
     for name, value in data.items():
         create_dataset(g, name, value, STEP_UNITS[name])
-    if step.rearranged is not None:  # relaxed RVEs (coupler/micro/rearrangements.py)
+    if step.rearranged is not None:  # relaxed RVEs (coupler/micro/state/rearrangements.py)
         create_dataset(g, "rearranged", np.asarray(step.rearranged, dtype=bool), ONE)
     if step.micro is not None:
         g.attrs["micro"] = to_json(step.micro)

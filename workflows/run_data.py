@@ -61,7 +61,7 @@ class StepData:
     rearranged : ndarray (ne, 4) bool or None
         Relaxed RVEs: Gauss points whose committed state jumped to another minimum
         in this step (contact set changed and energy dropped,
-        ``coupler/micro/rearrangements.py``); None for affine runs.
+        ``coupler/micro/state/rearrangements.py``); None for affine runs.
     micro : dict or None
         Relaxed RVEs: the step's counts ("jumped", "contact_set_changed",
         "energy_dropped", "damped": line-search steps with alpha < 1,

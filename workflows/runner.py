@@ -38,17 +38,18 @@ from pathlib import Path
 import numpy as np
 
 from coupler import parallel
-from coupler.atomic import remove_leftovers
+from coupler.atomic_files import remove_leftovers
 from coupler.errors import ConvergenceError, InadmissibleState, InputError, LammpsError
 from coupler.macro.limit_load import bisect_limit
 from coupler.macro.newton import IncrementResult, LoadNotReached, solve_increment
 from coupler.macro.problem import MacroProblem
 from coupler.macro.system import MacroSystem
-from coupler.micro import make_engine, rearrangements
-from coupler.micro.distributed import distribute
+from coupler.micro import make_engine
 from coupler.micro.registry import partner
-from coupler.micro.state import RAGGED, stack_states
-from coupler.micro.stateful import annotate_step, committed_states, is_stateful, restore_states
+from coupler.micro.state import rearrangements
+from coupler.micro.state.distributed import distribute
+from coupler.micro.state.engine import annotate_step, committed_states, is_stateful, restore_states
+from coupler.micro.state.store import RAGGED, stack_states
 from coupler.provenance import provenance
 from coupler.rve import RVE, load_rve
 from coupler.tensors import smallest_singular_value
@@ -183,7 +184,7 @@ def progress_line(step: StepData, last: int, damped: int, describe=None, floor=N
 
 def micro_step(engine, step: StepData, damped: int) -> None:
     """A path-dependent engine after a converged (and committed) step: which Gauss points
-    jumped to another minimum (coupler/micro/rearrangements.py, docs/relaxed.md)."""
+    jumped to another minimum (coupler/micro/state/rearrangements.py, docs/relaxed.md)."""
     flags = annotate_step(engine, step.F.reshape(-1, 2, 2))
     step.rearranged = flags["jumped"].reshape(step.contacts.shape)
     step.micro = {

@@ -61,7 +61,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_write, write_h5, write_json
+from coupler.atomic_files import atomic_write, write_h5, write_json
 from coupler.errors import InadmissibleState, InputError
 from coupler.provenance import file_sha256, provenance
 from coupler.rve import load_rve

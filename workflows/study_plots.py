@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_write
+from coupler.atomic_files import atomic_write
 from coupler.units import stress_scale
 from workflows.study_cases import LOAD_CASES
 

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_write, h5_image, write_json
+from coupler.atomic_files import atomic_write, h5_image, write_json
 from coupler.errors import InputError
 from coupler.provenance import provenance
 from coupler.units import create_dataset

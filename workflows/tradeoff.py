@@ -196,7 +196,7 @@ def fd_errors(engine, A: np.ndarray) -> np.ndarray:
 
 def lammps_available() -> bool:
     try:
-        import coupler.micro.lammps  # noqa: F401
+        import coupler.micro.affine.lammps  # noqa: F401
     except ImportError:
         return False
     return True

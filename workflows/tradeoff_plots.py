@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_write
+from coupler.atomic_files import atomic_write
 from workflows.tasks import read_result_h5, result_path
 from workflows.tradeoff_cases import FD_STEPS, QUANTITIES
 

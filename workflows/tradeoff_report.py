@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler import atomic
-from coupler.atomic import atomic_write, write_json
+from coupler import atomic_files as atomic
+from coupler.atomic_files import atomic_write, write_json
 from coupler.provenance import provenance
 from coupler.units import create_dataset
 from workflows.tasks import (

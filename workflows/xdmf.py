@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import write_h5, write_text
+from coupler.atomic_files import write_h5, write_text
 from coupler.units import METRE, ONE, PA, create_dataset
 from workflows.fields import cauchy, gauss_displacement, von_mises_gauss
 from workflows.results import step_key

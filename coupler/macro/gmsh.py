@@ -490,7 +490,7 @@ def write_gmsh(mesh: MacroMesh, path) -> None:
     nodes, or, where it has no such facet (a single node), a physical point per
     node; the quadrangles form the physical surface "domain".  Tags count from 1.
     """
-    from coupler.atomic import write_text
+    from coupler.atomic_files import write_text
 
     X = mesh.nodes
     lines = ["$MeshFormat", "2.2 0 8", "$EndMeshFormat"]

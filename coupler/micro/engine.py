@@ -160,7 +160,7 @@ def current_branch_vectors(F: np.ndarray, L: np.ndarray) -> np.ndarray:
 def contact_set_from_candidates(rve: RVE, F: np.ndarray, cand) -> ContactSet:
     """Select the touching pairs of a candidate list under one F (docs/theory.md (2)-(7)).
 
-    ``cand`` is a :class:`coupler.micro.candidates.Candidates`.  Used by the
+    ``cand`` is a :class:`coupler.micro.geometry.candidates.Candidates`.  Used by the
     native engine and as the independent reference in cross-checks.
     """
     l = current_branch_vectors(F, cand.branch)

@@ -97,7 +97,7 @@ register(
     EngineSpec(
         "native",
         "affine",
-        "coupler.micro.native:NativeEngine",
+        "coupler.micro.affine.native:NativeEngine",
         {"kernel": "'auto' (2D fast path) or 'generic' (any dimension)"},
         partner="lammps",
     )
@@ -106,7 +106,7 @@ register(
     EngineSpec(
         "lammps",
         "affine",
-        "coupler.micro.lammps:LammpsEngine",
+        "coupler.micro.affine.lammps:LammpsEngine",
         {
             "neigh_one": "LAMMPS neigh_modify one: most neighbours of one particle",
             "log": "LAMMPS log file (default: none)",
@@ -120,7 +120,7 @@ register(
     EngineSpec(
         "native",
         "relaxed",
-        "coupler.micro.relaxed:RelaxedNativeEngine",
+        "coupler.micro.relaxed.native:RelaxedNativeEngine",
         {"threads": "threads over Gauss points (default: the cores this process may use)"},
         partner="lammps",
     )
@@ -129,7 +129,7 @@ register(
     EngineSpec(
         "lammps",
         "relaxed",
-        "coupler.micro.lammps_relaxed_engine:RelaxedLammpsEngine",
+        "coupler.micro.relaxed.lammps:RelaxedLammpsEngine",
         {
             "neigh_one": "LAMMPS neigh_modify one: most neighbours of one particle",
             "log": "LAMMPS log file (default: none)",

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from coupler.lammps.box import lammps_boxes
 from coupler.micro import make_engine
-from coupler.micro.lammps_box import lammps_boxes
-from coupler.micro.lammps_kernels import place_affine_at
+from coupler.micro.affine.lammps_kernels import place_affine_at
 from workflows.benchsuite.timing import interleaved_times
 
 

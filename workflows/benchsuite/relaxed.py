@@ -28,7 +28,7 @@ class Relaxer:
     """``evaluate(F, state, tangent)`` of one engine's pure relaxed evaluation."""
 
     def __init__(self, engine: str, rve):
-        from coupler.micro import relaxed as R
+        from coupler.micro.relaxed import native as R
 
         self.engine, self.rve = engine, rve
         if engine == "native":
@@ -36,7 +36,7 @@ class Relaxer:
             self._fn = lambda F, s, t: R.evaluate(rve, F, s, tangent=t, neighbours=cache)
             self._close = lambda: None
         elif engine == "lammps":
-            from coupler.micro import lammps_relaxed as LR
+            from coupler.micro.relaxed import lammps_minimiser as LR
 
             lmp = LR.LammpsRelaxer(rve)
             self._fn = lambda F, s, t: LR.evaluate(lmp, F, s, tangent=t)
@@ -53,7 +53,7 @@ class Relaxer:
 
 def committed_state(relaxer: Relaxer):
     """``(F_n, state)``: relaxed at I from the file positions, then at F_n from there."""
-    from coupler.micro.relaxed import initial_state
+    from coupler.micro.relaxed.native import initial_state
 
     d = relaxer.rve.dimension
     start = relaxer.evaluate(np.eye(d), initial_state(relaxer.rve), False)

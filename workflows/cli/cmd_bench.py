@@ -26,7 +26,7 @@ def register(groups) -> None:
 
 
 def run(args) -> int:
-    from coupler.atomic import write_json, write_text
+    from coupler.atomic_files import write_json, write_text
     from workflows.benchsuite.report import bench_markdown
     from workflows.benchsuite.suite import run_suite
 

@@ -37,7 +37,7 @@ def run(args) -> int:
 
         path = save_rve(rve, args.output)
     else:
-        from coupler.lammps_data import write_lammps_data
+        from coupler.lammps.data import write_lammps_data
 
         path = write_lammps_data(rve, args.output)
     print_json(

@@ -6,10 +6,10 @@ import math
 
 from coupler.errors import InputError
 from coupler.micro import KINEMATICS, make_engine
-from coupler.micro.crosscheck import RELAXED_TOLERANCE_A as TOLERANCE_A
-from coupler.micro.crosscheck import RELAXED_TOLERANCE_P as TOLERANCE_P
-from coupler.micro.crosscheck import crosscheck, format_table, relative_deviation
 from coupler.provenance import provenance
+from coupler.validation.crosscheck import RELAXED_TOLERANCE_A as TOLERANCE_A
+from coupler.validation.crosscheck import RELAXED_TOLERANCE_P as TOLERANCE_P
+from coupler.validation.crosscheck import crosscheck, format_table, relative_deviation
 from workflows.cli.common import add_rve_arguments, number, print_json, read_rve_argument
 
 DEFAULT_TOLERANCE = 1e-10
@@ -88,9 +88,10 @@ def run(args) -> int:
 
 
 def run_relaxed(args, rve) -> int:
-    """``--kinematics relaxed``: coupler.micro.crosscheck_relaxed (exit 1 outside tolerance)."""
-    from coupler.micro.crosscheck_relaxed import crosscheck_relaxed, format_table
-    from coupler.micro.lammps_relaxed import LammpsRelaxer
+    """``--kinematics relaxed``: coupler.validation.crosscheck_relaxed (exit 1 outside
+    tolerance)."""
+    from coupler.micro.relaxed.lammps_minimiser import LammpsRelaxer
+    from coupler.validation.crosscheck_relaxed import crosscheck_relaxed, format_table
 
     tol_P = TOLERANCE_P if args.tolerance is None else args.tolerance
     tol_A = TOLERANCE_A if args.tolerance is None else args.tolerance

@@ -256,8 +256,8 @@ def print_json(obj) -> None:
 
 
 def _probe(folder: Path, what: str) -> None:
-    """Create, rename and remove a file in ``folder`` (``coupler.atomic.probe_folder``)."""
-    from coupler.atomic import probe_folder
+    """Create, rename and remove a file in ``folder`` (``coupler.atomic_files.probe_folder``)."""
+    from coupler.atomic_files import probe_folder
 
     try:
         probe_folder(folder)
@@ -293,7 +293,7 @@ def run_folder(path: str) -> Path:
     """Check, creating nothing, that a run can write ``--out path`` where its writers
     write, before any work: its checkpoint, lock and staging folder beside it (the
     nearest existing folder above it), and, where it exists, the folder itself, which
-    the new run's folder replaces by a rename (``coupler.atomic.atomic_folder``): it
+    the new run's folder replaces by a rename (``coupler.atomic_files.atomic_folder``): it
     must be writable (its files are removed) and no mount point (a rename of one fails
     with "Device or resource busy")."""
     writable_parent(path)

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_write, write_json, write_text
+from coupler.atomic_files import atomic_write, write_json, write_text
 from coupler.provenance import provenance
 from workflows.sweep.runner import frozen_sweep
 from workflows.sweep.scenes import adapter

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from coupler.atomic import save_figure
+from coupler.atomic_files import save_figure
 
 MARKERS = "osD^v<>pPX*h"
 

@@ -185,7 +185,7 @@ def _quiet(line: str) -> None:
 
 def write_results_folder(run_dir: Path, run) -> None:
     """``results.h5`` and the Newton tables of a slope run, swapped in as one folder."""
-    from coupler.atomic import atomic_folder, write_text
+    from coupler.atomic_files import atomic_folder, write_text
     from workflows.results import write_results
     from workflows.scenes.slope import tables as slope_tables
 

@@ -70,7 +70,7 @@ def stiffness(eps, distance):
 def geometric_bound(eps, distance):
     """``eps / |l|``, by division: the geometric stiffness per unit kn (``b`` of
     :func:`stiffness`, which multiplies by ``1/|l|`` instead) as the Gershgorin bound of
-    K_ww's negative part sums it (``relaxed_newton.newton_direction``).  Kept apart on
+    K_ww's negative part sums it (``relaxed.newton.newton_direction``).  Kept apart on
     purpose: near jamming the minimum a relaxation finds depends on the last bit of that
     bound (the shifts it sets decide between saddles)."""
     return eps / distance

@@ -1,6 +1,6 @@
 """Figures of the biaxial scene: deviatoric stress and volumetric strain against
 axial strain.  Functions return a matplotlib figure; saving is the caller's job
-(:func:`coupler.atomic.save_figure`).
+(:func:`coupler.atomic_files.save_figure`).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ from __future__ import annotations
 import csv
 import io
 
-from coupler.atomic import save_figure, write_text
+from coupler.atomic_files import save_figure, write_text
 from workflows.output import SceneWriter
 from workflows.scenes.biaxial.analysis import analyse
 from workflows.scenes.biaxial.figures import plot_biaxial

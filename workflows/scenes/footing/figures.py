@@ -1,5 +1,5 @@
 """Figures of the footing scene: the load-settlement curve.  Functions return a
-matplotlib figure; saving is the caller's job (:func:`coupler.atomic.save_figure`).
+matplotlib figure; saving is the caller's job (:func:`coupler.atomic_files.save_figure`).
 """
 
 from __future__ import annotations

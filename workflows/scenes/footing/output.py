@@ -18,7 +18,7 @@ import io
 
 import numpy as np
 
-from coupler.atomic import save_figure, write_text
+from coupler.atomic_files import save_figure, write_text
 from workflows.output import SceneWriter
 from workflows.scenes.footing.figures import plot_deformed, plot_load_settlement
 from workflows.scenes.footing.problem import BODY

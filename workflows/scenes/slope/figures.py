@@ -1,7 +1,7 @@
 """Figures of the slope benchmark: mesh and boundary conditions (Fig. 6),
 von Mises stress with four RVE force networks (Fig. 7), Newton convergence
 (Table 2 as a plot).  Every function returns a matplotlib figure; saving is
-the caller's job (:func:`coupler.atomic.save_figure`).
+the caller's job (:func:`coupler.atomic_files.save_figure`).
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coupler.atomic import save_figure, write_text
+from coupler.atomic_files import save_figure, write_text
 from workflows.fields import von_mises_gauss
 from workflows.output import ALWAYS, SceneWriter, contact_networks
 from workflows.scenes.slope import figures as figures_slope

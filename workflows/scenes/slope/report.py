@@ -11,8 +11,8 @@ import re
 
 import numpy as np
 
+from coupler.citation import citation_line
 from coupler.micro.registry import partner
-from coupler.reference import citation_line
 from coupler.tensors import smallest_singular_value
 from workflows.fields import von_mises_gauss
 from workflows.report import flatten, kv_table, limit_search_lines, note_lines, provenance_rows
@@ -215,7 +215,8 @@ def _micro_section(run) -> list[str]:
         "Each Gauss point keeps its committed fluctuations w_n; every Newton evaluation "
         "relaxes from them, and a converged (sub-)increment commits (docs/relaxed.md). A "
         "Gauss point *jumped* to another minimum in a step when the contact set of its "
-        "committed state changed and its energy W dropped (`coupler/micro/rearrangements.py`; "
+        "committed state changed and its energy W dropped "
+        "(`coupler/micro/state/rearrangements.py`; "
         "an upper estimate: an elastic unloading that opens a contact counts too). A jump "
         "that spoils a Newton step shows as line-search dampings (α < 1) and step cuts.", "",
         "| step | load factor | jumped | contact set changed | energy dropped | "

@@ -1,7 +1,7 @@
 """The native relaxed RVE: W, P (15) and A_rel (16) at a local minimum of E over w (§7).
 
 ``evaluate(rve, F, state)`` is a pure function of (F, w_n): it relaxes from the
-committed fluctuations ``state["fluctuation"]`` (relaxed_newton.py) and returns the
+committed fluctuations ``state["fluctuation"]`` (relaxed/newton.py) and returns the
 response and the trial state; the committed state is never changed.
 :class:`RelaxedNativeEngine` wraps it in the engine interface
 (coupler/micro/engine.py) with one committed state per Gauss point (batch
@@ -23,15 +23,15 @@ import numpy as np
 from numba import njit
 
 from coupler.errors import InadmissibleState, InputError
-from coupler.micro import relaxed_kernels as rk
-from coupler.micro import relaxed_ldl as ldl
 from coupler.micro.engine import deformation_batch
-from coupler.micro.relaxed_neighbours import (
+from coupler.micro.geometry.neighbours import (
     NeighbourList,
     build_neighbours,
     check_relaxed_reach,
 )
-from coupler.micro.relaxed_newton import (
+from coupler.micro.relaxed import ldl
+from coupler.micro.relaxed import model as rk
+from coupler.micro.relaxed.newton import (
     ROUNDOFF_FLOOR,
     Relaxation,
     bearing,
@@ -39,8 +39,8 @@ from coupler.micro.relaxed_newton import (
     relax,
     system_dofs,
 )
-from coupler.micro.state import MicroState
-from coupler.micro.stateful import RelaxedStateEngine
+from coupler.micro.state.engine import RelaxedStateEngine
+from coupler.micro.state.store import MicroState
 from coupler.rve import RVE
 
 #: neighbour-list margin, in units of the smallest radius
@@ -62,7 +62,7 @@ class NeighbourCache:
 
     @property
     def order(self) -> np.ndarray:
-        """Minimum-degree order of the pairs within reach at F = I, w = 0 (relaxed_ldl.py):
+        """Minimum-degree order of the pairs within reach at F = I, w = 0 (relaxed/ldl.py):
         a function of the RVE alone, so results stay a pure function of (F, w_n)."""
         if self._order is None:
             d = self.rve.dimension
@@ -107,7 +107,7 @@ def initial_state(rve: RVE) -> MicroState:
 def find_rattlers(c: rk.Contacts, n_particles: int, d: int) -> np.ndarray:
     """Particles with fewer than d + 1 contacts to non-rattlers, removed iteratively.
 
-    Contacts at eps = 0 within round-off (``relaxed_newton.bearing``) do not count.
+    Contacts at eps = 0 within round-off (``relaxed.newton.bearing``) do not count.
     """
     return _rattlers(
         np.ascontiguousarray(c.i, dtype=np.int64),
@@ -122,7 +122,7 @@ def find_rattlers(c: rk.Contacts, n_particles: int, d: int) -> np.ndarray:
 
 @njit(cache=True, nogil=True)
 def _rattlers(i, j, eps, dist, n_particles, d, ulps):
-    """Rattlers over the pair contacts that bear (``relaxed_newton.bearing``: eps above
+    """Rattlers over the pair contacts that bear (``relaxed.newton.bearing``: eps above
     ``ulps`` of r_i + r_j = eps + |l|)."""
     rattler = np.zeros(n_particles, dtype=np.bool_)
     count = np.zeros(n_particles, dtype=np.int64)
@@ -158,7 +158,7 @@ def network_contacts(c: rk.Contacts, rattler: np.ndarray) -> rk.Contacts:
     the rattler were held in place: on the default RVE three such contacts at
     eps ~ 1e-20 made A_rel differ from central differences of P by 3.5 %, and
     whether round-off counts them (eps >= 0) decided A between two engines.
-    Contacts at eps = 0 within round-off (``relaxed_newton.bearing``) are left
+    Contacts at eps = 0 within round-off (``relaxed.newton.bearing``) are left
     out for the same reason.
     A rattler's contact that bears load (overlap above ``LOADED_RATTLER`` of the largest,
     far above round-off) stays: a disc in a straight compressed chain has two contacts,
@@ -187,9 +187,9 @@ def condensed_tangent(
     Over the contacts between non-rattlers (:func:`network_contacts`); K_ww and
     B are restricted to the non-rattlers, one of them pinned (B is orthogonal
     to the translations, so the pinned inverse acts as K_ww^+); the d^2
-    columns of B are solved with one LDL^T (relaxed_ldl.py).  ``factor`` is
+    columns of B are solved with one LDL^T (relaxed/ldl.py).  ``factor`` is
     that factorisation where the minimiser already made it
-    (``relaxed_newton.negative_curvature`` over the same network);
+    (``relaxed.newton.negative_curvature`` over the same network);
     ``order`` the fill-reducing particle order.
 
     Raises
@@ -317,7 +317,7 @@ class RelaxedNativeEngine(RelaxedStateEngine):
     """Native engine with relaxed kinematics (docs/theory.md §7); implements ``MicroEngine``.
 
     Batch index m is Gauss point m; the batch, trials, commits and contacts are
-    :class:`~coupler.micro.stateful.RelaxedStateEngine`'s.
+    :class:`~coupler.micro.state.engine.RelaxedStateEngine`'s.
 
     Gauss points are relaxed on ``threads`` threads (default: :func:`default_threads`,
     the cores this process may use, or fewer where numba was told fewer: under MPI

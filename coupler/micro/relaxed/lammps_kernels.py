@@ -6,7 +6,7 @@ arrays LAMMPS owns, by atom id, so that no per-atom or per-contact work is left
 to Python:
 
 * :func:`place_relaxed_at` writes ``h wrap(M^-1 S_k) + w'_k`` into LAMMPS's
-  position array (the affine placement of ``lammps_kernels.place_affine`` plus
+  position array (the affine placement of ``affine.lammps_kernels.place_affine`` plus
   the fluctuation);
 * :func:`fluctuations_at` reads the positions back and returns w' (each
   particle's displacement from its affine place, reduced to the nearest
@@ -25,13 +25,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from coupler.lammps.neighbours import _read_list, ids_view, positions_view
 from coupler.micro.contact import harmonic, keys
-from coupler.micro.lammps_neighbours import _read_list, ids_view, positions_view
 
 
 @njit(cache=True)
 def _affine(fractional, cell_map_inverse, h, k, out, s):
-    """``out = h wrap(M^-1 S_k)`` (as ``lammps_kernels.place_affine``, same operations;
+    """``out = h wrap(M^-1 S_k)`` (as ``affine.lammps_kernels.place_affine``, same operations;
     ``s``: scratch of length d)."""
     d = h.shape[0]
     row = fractional[k]
@@ -192,7 +192,7 @@ def canonical_entries(p, q, l, wp, Fp_inverse, H, H_inverse, X, S):
     ``rint(H^-1 F'^-1 (l - w'_q + w'_p) - (S_q - S_p))``; an entry is flipped,
     ``(p, q, n, l) -> (q, p, -n, -l)``, unless n is lexicographically positive
     or n = 0 and p < q (``contact.keys``).  ``L = (X_j - X_i) + sum_c n_c H[:, c]``
-    element-wise as ``candidates.branch_vectors``.
+    element-wise as ``geometry.candidates.branch_vectors``.
 
     Returns ``(i, j, image, L, l)`` in entry order (``l`` possibly flipped).
     """
@@ -366,7 +366,7 @@ def _put(out, slot, a, b, image, L, l, sign, dd, e):
 
 @njit(cache=True)
 def held_gradient(kn, i, j, l, dist, eps, n_particles):
-    """g = dE_S/dw (N, d) of a held set (docs/theory.md (14)): ``relaxed_kernels.gradient``
+    """g = dE_S/dw (N, d) of a held set (docs/theory.md (14)): ``relaxed.model.gradient``
     in one compiled loop, the same sums in the same order (``np.bincount`` of the
     contact forces ``f_c = force(kn, eps_c / |l_c|) l_c`` over j minus that over i, pairs
     only), so bitwise the same."""

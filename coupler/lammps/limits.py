@@ -4,7 +4,7 @@ LAMMPS sizes its neighbour lists, ghost atoms and bins from the *current*
 box.  Extreme F break its defaults: strong compression overflows
 ``neigh_modify one`` ("Neighbor list overflow"), strong tension creates more
 bins than fit in memory ("Too many neighbor bins").  For each box ``h`` of
-F (``coupler/micro/lammps_box.py``) with current number density
+F (``coupler/lammps/box.py``) with current number density
 ``rho = N / det h`` and pair cutoff ``c`` (largest radius sum plus skin):
 
 * neighbours of one atom (full count)   ``rho * ball_d(c)``
@@ -17,7 +17,7 @@ F (``coupler/micro/lammps_box.py``) with current number density
 An F whose list or ghosts exceed the budgets below is refused with one line
 (:class:`~coupler.errors.InadmissibleState`: to a macro solver an inadmissible trial,
 to `rve eval` exit 2) naming the limit; the native engine has
-the same budget for its contact search (``candidates.MAX_CANDIDATES``).
+the same budget for its contact search (``geometry.candidates.MAX_CANDIDATES``).
 ``neigh_modify one`` is sized from the largest neighbour count of the batch.
 An F whose default bins exceed ``MAX_BINS`` (strong tension), or whose box is
 thinner in some direction than the default bins allow (a stretch of about 5e-4

@@ -1,6 +1,6 @@
 """The micro stability battery (issue 9) for the relaxed RVE (docs/theory.md §7).
 
-Each case of :func:`coupler.micro.extremes.micro_cases` is relaxed as the
+Each case of :func:`coupler.validation.extremes.micro_cases` is relaxed as the
 relaxed engine does it: first at F = I from the file positions (the start
 state, once per RVE), then at the case's F from that state.  Where that direct
 jump does not converge, F is reached along a path of ``n`` increments
@@ -32,7 +32,7 @@ say "not differentiable" with the count and what the perturbed relaxations
 gave (docs/extremes.md, "Relaxed RVE").  Elsewhere such a failure fails the row.
 
 A relaxation that cannot converge raises
-:class:`~coupler.errors.InadmissibleState` (relaxed_newton.py: at most
+:class:`~coupler.errors.InadmissibleState` (relaxed/newton.py: at most
 ``MAX_ITERATIONS`` Newton iterations, ``MAX_FIRE_STEPS`` FIRE steps per
 FIRE phase); the row records its one-line reason and where it happened.
 Paths are not tried once a row has run ``ROW_BUDGET_S`` seconds (the time of
@@ -48,14 +48,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from coupler.errors import InadmissibleState, InputError
-from coupler.micro import relaxed
-from coupler.micro import relaxed_kernels as rk
-from coupler.micro.crosscheck import relative_deviation
 from coupler.micro.engine import deformation_batch
-from coupler.micro.extremes import FD_STEP, OBJECTIVITY_ANGLE, _perturbed, rotation
-from coupler.micro.relaxed_neighbours import build_neighbours
+from coupler.micro.geometry.neighbours import build_neighbours
+from coupler.micro.relaxed import model as rk
+from coupler.micro.relaxed import native as relaxed
 from coupler.rve import RVE
 from coupler.tensors import rotate_first_piola, rotate_tangent
+from coupler.validation.crosscheck import relative_deviation
+from coupler.validation.extremes import FD_STEP, OBJECTIVITY_ANGLE, _perturbed, rotation
 
 #: increments of the paths tried after a failed direct jump, in order
 PATHS = (10, 50)
@@ -161,15 +161,15 @@ def check_relaxed(rve: RVE, F: np.ndarray, start=None, lammps=None) -> RelaxedRo
     """The relaxed checks of one case, or its refusal (module docstring).
 
     ``start``: the relaxed F = I result of this RVE (computed if None).  ``lammps``: a
-    :class:`~coupler.micro.lammps_relaxer.LammpsRelaxer` of this RVE, to relax F in LAMMPS
-    too, from the same start (:mod:`coupler.micro.extremes_relaxed_lammps`; the row's
+    :class:`~coupler.micro.relaxed.lammps_instance.LammpsRelaxer` of this RVE, to relax F in LAMMPS
+    too, from the same start (:mod:`coupler.validation.extremes_relaxed_lammps`; the row's
     ``lammps``).
     """
     at: dict = {}
     row = _check_native(rve, F, start, at)
     if lammps is None:
         return row
-    from coupler.micro.extremes_relaxed_lammps import LammpsRow, check_lammps
+    from coupler.validation.extremes_relaxed_lammps import LammpsRow, check_lammps
 
     if "start" not in at:
         lrow = LammpsRow(failure="no start state (the native relaxation at F = I failed)")
@@ -300,9 +300,9 @@ class RelaxedBattery:
     """:func:`check_relaxed` over cases, relaxing each RVE at F = I once (cached by id).
 
     ``lammps=True``: each row is also relaxed by the LAMMPS relaxed engine from the same
-    start (one :class:`~coupler.micro.extremes_relaxed_lammps.BudgetedRelaxer` per RVE,
+    start (one :class:`~coupler.validation.extremes_relaxed_lammps.BudgetedRelaxer` per RVE,
     cached by id; ``isolated``: in a spawned worker process instead, ended where one LAMMPS
-    call overruns the row budget, ``extremes_relaxed_lammps.LammpsWorker``;
+    call overruns the row budget, ``validation.extremes_relaxed_lammps.LammpsWorker``;
     :meth:`close` ends them).
     """
 
@@ -311,7 +311,7 @@ class RelaxedBattery:
         self._lammps: dict[int, object] | None = {} if lammps else None
         self._worker = None
         if lammps and isolated:
-            from coupler.micro.extremes_relaxed_lammps import LammpsWorker
+            from coupler.validation.extremes_relaxed_lammps import LammpsWorker
 
             self._worker = LammpsWorker()
 
@@ -334,7 +334,7 @@ class RelaxedBattery:
             return self._worker.bound(rve)
         key = id(rve)
         if key not in self._lammps:
-            from coupler.micro.extremes_relaxed_lammps import BudgetedRelaxer
+            from coupler.validation.extremes_relaxed_lammps import BudgetedRelaxer
 
             self._lammps[key] = (rve, BudgetedRelaxer(rve))  # rve kept: its id stays unique
         return self._lammps[key][1]
@@ -345,7 +345,7 @@ class RelaxedBattery:
         if isinstance(start, str):
             row = RelaxedRow(refusal=start, seconds=time.perf_counter() - t0)
             if self._lammps is not None:
-                from coupler.micro.extremes_relaxed_lammps import LammpsRow
+                from coupler.validation.extremes_relaxed_lammps import LammpsRow
 
                 row = replace(row, lammps=LammpsRow(failure=f"no start state ({start})"))
             return row

@@ -2,7 +2,7 @@
 
 For each deformation gradient F (docs/theory.md §4):
 
-1. ``F H M = Q h`` (:mod:`coupler.micro.lammps_box`): h is the LAMMPS box,
+1. ``F H M = Q h`` (:mod:`coupler.lammps.box`): h is the LAMMPS box,
    M an integer cell map that keeps the tilt inside LAMMPS's limits (large
    shear), Q the rotation of the LAMMPS frame; LAMMPS evaluates ``F' = Q^T F``.
 2. Every particle is placed affinely from its **reference** position
@@ -24,7 +24,7 @@ For each deformation gradient F (docs/theory.md §4):
 
 Boxes, the virial-to-Piola conversion and the rotations are vectorised over
 the batch; per F the LAMMPS calls remain, plus two compiled loops
-(:mod:`coupler.micro.lammps_kernels`: placing the atoms, summing over the
+(:mod:`coupler.micro.affine.lammps_kernels`: placing the atoms, summing over the
 neighbour list).  In (c) the reference branch vector is ``L = F'^-1 l``;
 :meth:`contacts` instead
 rebuilds ``L = X_j - X_i + H n`` exactly as the native engine does, from the
@@ -36,8 +36,11 @@ from __future__ import annotations
 import numpy as np
 
 from coupler.errors import InputError, LammpsError
-from coupler.lammps_data import write_lammps_data
-from coupler.lammps_runtime import (
+from coupler.lammps.box import LammpsBoxes, lammps_boxes
+from coupler.lammps.data import write_lammps_data
+from coupler.lammps.limits import neighbour_plan
+from coupler.lammps.neighbours import LammpsPointers
+from coupler.lammps.runtime import (
     lammps_folder,
     load_template,
     open_lammps,
@@ -45,7 +48,11 @@ from coupler.lammps_runtime import (
     run_command_list,
     run_commands,
 )
-from coupler.micro.candidates import branch_vectors
+from coupler.micro.affine.lammps_kernels import (
+    neighbour_contact_sums,
+    neighbour_touching_entries,
+    place_affine_at,
+)
 from coupler.micro.contact import ContactLaw, harmonic
 from coupler.micro.engine import (
     ContactSet,
@@ -53,14 +60,7 @@ from coupler.micro.engine import (
     current_branch_vectors,
     deformation_batch,
 )
-from coupler.micro.lammps_box import LammpsBoxes, lammps_boxes
-from coupler.micro.lammps_kernels import (
-    neighbour_contact_sums,
-    neighbour_touching_entries,
-    place_affine_at,
-)
-from coupler.micro.lammps_limits import neighbour_plan
-from coupler.micro.lammps_neighbours import LammpsPointers
+from coupler.micro.geometry.candidates import branch_vectors
 from coupler.rve import RVE, right_handed
 from coupler.tensors import (
     cauchy_from_pressure,
@@ -134,7 +134,7 @@ class LammpsEngine:
         LAMMPS log file (default: none).
     neigh_one : int
         ``neigh_modify one``: most neighbours per atom at the start; raised from
-        each batch's F as needed (``coupler/micro/lammps_limits.py``).
+        each batch's F as needed (``coupler/lammps/limits.py``).
     """
 
     name = "lammps"
@@ -291,7 +291,7 @@ class LammpsEngine:
         """Box h, affine positions from the reference ones, then ``run 0 post no``.
 
         With ``plain_binsize > 0`` this F is evaluated with plain bins of that size
-        (``rve_plain_bins.lmp``), with ``plain_binsize < 0`` (``lammps_limits.NSQ``)
+        (``rve_plain_bins.lmp``), with ``plain_binsize < 0`` (``lammps.limits.NSQ``)
         by an all-pairs search (``rve_nsq.lmp``); the caller restores the RVE's own
         binning afterwards (:meth:`_restore_bins`).
         """
@@ -350,7 +350,7 @@ class LammpsEngine:
 
         ``P`` and ``A`` (unscaled) are filled in place; returns ``(W', contacts)``
         with W' unscaled too (multiply all by kn/V).  Whether an entry is a
-        contact is decided as in the native engine (``lammps_kernels.touches``)
+        contact is decided as in the native engine (``affine.lammps_kernels.touches``)
         from F (frame of the RVE) for entries with ``eps >= -band``.
         """
         return neighbour_contact_sums(
@@ -470,7 +470,7 @@ class LammpsEngine:
         """Per-contact data for one F, in the frame of F, by the contact rule of ``evaluate``.
 
         The contacts are the neighbour-list entries that the rule shared with the
-        native engine selects (``lammps_kernels.touches``, docs/theory.md (4)), so
+        native engine selects (``affine.lammps_kernels.touches``, docs/theory.md (4)), so
         ``contacts()`` names the same pairs and images as ``evaluate`` counts and as
         the native engine; branch vectors and overlaps are computed as the native
         engine does.  The forces are LAMMPS's own (``compute pair/local``, rotated

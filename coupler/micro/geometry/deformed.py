@@ -1,6 +1,6 @@
 """Contact candidates of strongly distorted F, searched in the deformed, lattice-reduced cell.
 
-The reference candidate list (``candidates.py``) bounds every F by its
+The reference candidate list (``geometry/candidates.py``) bounds every F by its
 smallest stretch: a pair/image can touch only if ``|L| <= (r_i + r_j) /
 sigma_min(F)``.  Under simple shear by gamma, ``sigma_min ~ 1/gamma``, and
 that ball holds ~gamma^2 times more pair/images than can touch: at gamma = 50
@@ -9,7 +9,7 @@ expected), and just inside the limit one evaluation took 3 GB and 11 s.
 
 Below a *search floor* of sigma_min (:func:`search_floor`: the smallest
 stretch level whose reference list stays within ``REFERENCE_BUDGET``) the
-native engine searches each F where LAMMPS does (``lammps_box.py``): in the
+native engine searches each F where LAMMPS does (``lammps/box.py``): in the
 deformed cell ``F H``, reduced to ``F H M`` (M integer, det M = 1, the same
 lattice), with a k-d tree over the current positions and the few images a
 reduced cell needs.  Every pair/image within ``2 r_max (1 + SEARCH_SLACK)``
@@ -17,11 +17,11 @@ of the current configuration is found; those with ``|F L| <= (r_i + r_j)(1 +
 SEARCH_SLACK)`` are kept, a superset of the contacts (eps >= 0,
 docs/theory.md (4)).  Memory and time then follow the pair/images within the
 contact distance, ``N rho ball(2 r_max) / 2`` with the current density
-``rho = N / (J V)``: F with more than ``candidates.MAX_CANDIDATES`` of them
+``rho = N / (J V)``: F with more than ``geometry.candidates.MAX_CANDIDATES`` of them
 (e.g. F = 1e-3 I) are refused (:class:`~coupler.errors.InadmissibleState`).
 
 Bitwise purity (``native.py``): the union over the batch's distorted F is
-sorted in the total order of ``candidates.sorted_candidates`` and each F
+sorted in the total order of ``geometry.candidates.sorted_candidates`` and each F
 visits the prefix up to the largest reach among its own candidates; entries
 that do not touch it add exact zeros.  So an F gives the same bits whatever
 other F share its batch.
@@ -33,17 +33,17 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from coupler.errors import InadmissibleState
-from coupler.micro import candidates as _candidates
-from coupler.micro.candidates import (
+from coupler.lammps.box import pairwise_reduction
+from coupler.micro.contact import keys
+from coupler.micro.engine import current_branch_vectors
+from coupler.micro.geometry import candidates as _candidates
+from coupler.micro.geometry.candidates import (
     REACH_SLACK,
     Candidates,
     _half_space_images,
     search_size,
     sorted_candidates,
 )
-from coupler.micro.contact import keys
-from coupler.micro.engine import current_branch_vectors
-from coupler.micro.lammps_box import pairwise_reduction
 from coupler.rve import RVE
 from coupler.tensors import smallest_singular_value
 
@@ -53,7 +53,7 @@ REFERENCE_BUDGET = 1_000_000
 REFERENCE_STRETCH = 0.25
 #: relative margin of the deformed search over the contact distance (round-off)
 SEARCH_SLACK = 1e-6
-#: ratio of the stretch levels (``candidates.stretch_level``)
+#: ratio of the stretch levels (``geometry.candidates.stretch_level``)
 _LEVEL = 0.9
 
 
@@ -71,7 +71,7 @@ def search_floor(rve: RVE) -> float:
     """The smallest stretch level (a power of 0.9) the reference list serves.
 
     The largest of: the level whose list holds at most ``REFERENCE_BUDGET``
-    pair/images (or ``candidates.MAX_CANDIDATES`` if that is smaller), and no
+    pair/images (or ``geometry.candidates.MAX_CANDIDATES`` if that is smaller), and no
     level above ``REFERENCE_STRETCH``'s, so that ordinary F never leave it.
     """
     budget = min(REFERENCE_BUDGET, _candidates.MAX_CANDIDATES)
@@ -153,7 +153,7 @@ def deformed_candidates(
     Raises
     ------
     InadmissibleState
-        An F whose search would exceed ``candidates.MAX_CANDIDATES``.
+        An F whose search would exceed ``geometry.candidates.MAX_CANDIDATES``.
     """
     d = rve.dimension
     indices = np.arange(len(F)) if indices is None else indices

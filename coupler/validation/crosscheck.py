@@ -42,8 +42,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coupler.lammps.box import lammps_boxes
 from coupler.micro.engine import MicroEngine
-from coupler.micro.lammps_box import lammps_boxes
 from coupler.rve import right_handed
 
 #: seed of the three random deformation gradients of the battery
@@ -52,7 +52,7 @@ BATTERY_SEED = 20261213
 TENSION_STRETCH = 1.5
 #: volume ratio of the random deformation gradients (compressive: contacts stay closed)
 RANDOM_J = 0.85
-#: tolerances of the relaxed cross-check (coupler/micro/crosscheck_relaxed.py): W and P, A
+#: tolerances of the relaxed cross-check (coupler/validation/crosscheck_relaxed.py): W and P, A
 RELAXED_TOLERANCE_P, RELAXED_TOLERANCE_A = 1e-8, 1e-6
 #: worst-case error of one LAMMPS overlap in units of eps_mach * x_max (module docstring):
 #: rounding of the two positions h s, their difference, |l| and r_i + r_j - |l|

@@ -1,7 +1,7 @@
 """Neighbour (Verlet) lists for relaxed kinematics (docs/theory.md (12)-(13)).
 
 With fluctuations ``w`` a pair/image (i, j, n) has ``l = F L + w_j - w_i``, so
-the affine reach bound of ``candidates.py`` no longer applies.  A list built at
+the affine reach bound of ``geometry/candidates.py`` no longer applies.  A list built at
 ``(F_b, w_b)`` holds every pair/image whose current distance was within
 ``r_i + r_j + gap``; it stays complete while ``(F, w)`` is close enough to the
 build state (:meth:`NeighbourList.covers`).  The search reuses the affine
@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from coupler.micro.candidates import build_candidates, check_search
 from coupler.micro.contact import keys
+from coupler.micro.geometry.candidates import build_candidates, check_search
 from coupler.rve import RVE
 from coupler.tensors import smallest_singular_value
 
@@ -117,7 +117,7 @@ def relaxed_reach(rve: RVE, F: np.ndarray, gap: float) -> float:
 
 def check_relaxed_reach(rve: RVE, F: np.ndarray, gap: float) -> None:
     """Refuse, in one line (:class:`~coupler.errors.InadmissibleState`), an F whose list
-    :func:`build_neighbours` could not build (``candidates.check_search``): a limit of F
+    :func:`build_neighbours` could not build (``geometry.candidates.check_search``): a limit of F
     alone, which the LAMMPS relaxed engine applies too, so both relaxed engines answer the
     same F."""
     check_search(rve, relaxed_reach(rve, F, gap))

@@ -9,7 +9,7 @@ shear 12, uniaxial compression 11, biaxial compression and one random unit
 direction (fixed seed), and one rotated case ``Q F`` from the rotated start
 ``w_n Q^T`` (the frame of LAMMPS's box turns with it).
 
-Deviations are :func:`coupler.micro.crosscheck.relative_deviation` of W, P and
+Deviations are :func:`coupler.validation.crosscheck.relative_deviation` of W, P and
 A_rel (0 where both are below 1e-12 of the start's: an unjammed packing).  Pass:
 every row within ``TOLERANCE_P`` in P and W and ``TOLERANCE_A`` in A, with the
 same load-bearing network (contacts between non-rattlers; a rattler's contacts
@@ -29,16 +29,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from coupler.errors import InadmissibleState
-from coupler.micro import lammps_relaxed as LR
-from coupler.micro import relaxed as R
-from coupler.micro.crosscheck import (
+from coupler.micro.relaxed import lammps_minimiser as LR
+from coupler.micro.relaxed import native as R
+from coupler.rve import RVE
+from coupler.validation.crosscheck import (
     BATTERY_SEED,
     _rotation,
     relative_deviation,
 )
-from coupler.micro.crosscheck import RELAXED_TOLERANCE_A as TOLERANCE_A
-from coupler.micro.crosscheck import RELAXED_TOLERANCE_P as TOLERANCE_P
-from coupler.rve import RVE
+from coupler.validation.crosscheck import RELAXED_TOLERANCE_A as TOLERANCE_A
+from coupler.validation.crosscheck import RELAXED_TOLERANCE_P as TOLERANCE_P
 
 INCREMENTS = (1e-5, 1e-4, 1e-3, 1e-2)
 #: W, P, A below this fraction of the start's count as zero in both engines (unjammed)

@@ -4,7 +4,7 @@ Where an increment makes the packing rearrange (many saddles between the start
 and a minimum), Newton with a shifted K_ww crawls.  FIRE (Bitzek et al., Phys.
 Rev. Lett. 97, 170201, 2006) follows the forces ``-g`` with inertia and is the
 usual DEM minimiser; it is run until the force residual is small, and Newton
-(relaxed_newton.py) finishes quadratically.  Deterministic and rotation
+(relaxed/newton.py) finishes quadratically.  Deterministic and rotation
 equivariant (vector operations only), so the relaxation stays a pure,
 objective function of (F, w_n).
 
@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from coupler.micro.contact import harmonic
-from coupler.micro.relaxed_kernels import APART, branch2
+from coupler.micro.relaxed.model import APART, branch2
 
 DT_START, DT_MAX = 0.1, 0.5
 N_MIN, F_INC, F_DEC, ALPHA_START, F_ALPHA = 5, 1.1, 0.5, 0.1, 0.99

@@ -2,8 +2,8 @@
 
 A path-dependent engine (relaxed kinematics, docs/theory.md §7) has ``commit()``
 and ``discard()`` and keeps its committed states in a
-:class:`~coupler.micro.state.StateStore` (``engine.store``, batch index m =
-Gauss point m).  Under MPI a :class:`~coupler.micro.distributed.DistributedEngine`
+:class:`~coupler.micro.state.store.StateStore` (``engine.store``, batch index m =
+Gauss point m).  Under MPI a :class:`~coupler.micro.state.distributed.DistributedEngine`
 holds each rank's states on that rank and provides the same three operations
 itself; these functions take either.
 """
@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from coupler.micro import rearrangements
 from coupler.micro.engine import ContactSet, MicroResponse, deformation_batch
-from coupler.micro.state import MicroState, StateStore
+from coupler.micro.state import rearrangements
+from coupler.micro.state.store import MicroState, StateStore
 
 
 def is_stateful(engine) -> bool:
@@ -24,7 +24,7 @@ def is_stateful(engine) -> bool:
 
 def annotate_step(engine, F) -> dict:
     """After a converged load step: per Gauss point, whether its committed state jumped
-    (:func:`coupler.micro.rearrangements.annotate`) and the RVE relaxation's Newton
+    (:func:`coupler.micro.state.rearrangements.annotate`) and the RVE relaxation's Newton
     iterations in the last evaluation (``iterations``, -1 where unknown)."""
     if hasattr(engine, "annotate_step"):  # distributed: each rank its block, gathered
         return engine.annotate_step(F)
@@ -59,7 +59,7 @@ class RelaxedStateEngine:
     trials committed (after a converged macro step), :meth:`discard` forgets them.
     The initial committed state is the RVE relaxed at F = I from its file positions
     (on first use).  A subclass sets ``rve`` and defines ``_relax_start()`` (that
-    relaxation at I, a :class:`~coupler.micro.relaxed.RelaxedResult`),
+    relaxation at I, a :class:`~coupler.micro.relaxed.native.RelaxedResult`),
     ``_relax_batch(F, committed, tangent)`` (an iterable of one RelaxedResult per
     Gauss point, each a pure function of (F[m], committed[m])) and
     ``_relax_contacts(F, state)`` (one relaxation whose trial is not recorded).
@@ -138,8 +138,8 @@ def relaxed_contact_set(rve, F, fluctuation):
     radii, cell and kn; ``contacts`` is a :class:`~coupler.micro.engine.ContactSet`
     with ``l = F L + w_j - w_i`` (13) as current branch and the forces (7).
     """
-    from coupler.micro import relaxed_kernels as rk
-    from coupler.micro.relaxed_neighbours import build_neighbours
+    from coupler.micro.geometry.neighbours import build_neighbours
+    from coupler.micro.relaxed import model as rk
     from coupler.rve import RVE
 
     F = np.asarray(F, dtype=float)
@@ -154,7 +154,7 @@ def contact_set(kn: float, c) -> ContactSet:
     """A :class:`~coupler.micro.engine.ContactSet` of relaxed contacts ``c``
     (``relaxed_kernels`` contacts, current branches in the frame of F) with the forces (7)
     at normal stiffness ``kn`` [N/m^2], as the relaxed kernels form them."""
-    from coupler.micro import relaxed_kernels as rk
+    from coupler.micro.relaxed import model as rk
 
     return ContactSet(
         c.i, c.j, c.image, c.branch, c.current_branch, c.overlap, c.distance,

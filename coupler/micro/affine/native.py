@@ -2,7 +2,7 @@
 
 Layout of the computation
 -------------------------
-* One candidate list (``candidates.py``), sorted by reach, serves the batch;
+* One candidate list (``geometry/candidates.py``), sorted by reach, serves the batch;
   it is rebuilt only when a batch needs a smaller ``sigma_min(F)`` than the
   list was built for.
 * The batch is sorted by ``sigma_min(F)`` and cut into chunks of
@@ -31,15 +31,15 @@ import numpy as np
 from numba import njit, prange
 
 from coupler.errors import InputError
-from coupler.micro.candidates import Candidates, build_candidates, stretch_level
 from coupler.micro.contact import harmonic
-from coupler.micro.deformed_candidates import deformed_candidates, search_floor
 from coupler.micro.engine import (
     ContactSet,
     MicroResponse,
     contact_set_from_candidates,
     deformation_batch,
 )
+from coupler.micro.geometry.candidates import Candidates, build_candidates, stretch_level
+from coupler.micro.geometry.deformed import deformed_candidates, search_floor
 from coupler.rve import RVE
 from coupler.tensors import smallest_singular_value
 
@@ -226,7 +226,7 @@ class NativeEngine:
 
         F with ``sigma_min(F)`` below :attr:`search_floor` (strong shear,
         elongation) take their candidates from a search in the deformed cell
-        (``deformed_candidates.py``); the others from the reference list.
+        (``geometry/deformed.py``); the others from the reference list.
         """
         rve = self.rve
         d = rve.dimension

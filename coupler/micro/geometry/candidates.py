@@ -252,7 +252,7 @@ def branch_vectors(X, H, i, j, image) -> np.ndarray:
     Element-wise, in a fixed order (``(X_j - X_i) + n_0 H[:, 0] + n_1 H[:, 1] ...``,
     no BLAS, whose kernels may fuse or reorder): the LAMMPS engine repeats these
     operations bit for bit to decide exactly touching pairs as this engine does
-    (``lammps_kernels.touches``).
+    (``affine.lammps_kernels.touches``).
     """
     L = X[j] - X[i]
     n = image.astype(float)

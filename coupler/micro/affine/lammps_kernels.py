@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from coupler.lammps.neighbours import _read_list, ids_view, positions_view
 from coupler.micro.contact import harmonic
-from coupler.micro.lammps_neighbours import _read_list, ids_view, positions_view
 
 
 @njit(cache=True)
@@ -63,7 +63,7 @@ def touches(p, q, L, rule, rs):
     ``n = rint(H^-1 L - (S_q - S_p))`` it implies gives the exact reference branch
     ``L_c = (X_q - X_p) + sum_c n_c H[:, c]``, and ``eps = rs - |F L_c|`` is
     computed with the IEEE operations, in the order, of the native engine
-    (``candidates.branch_vectors``, ``native._contact_2d``), so both engines
+    (``geometry.candidates.branch_vectors``, ``native._contact_2d``), so both engines
     decide an exactly touching pair (eps = 0, docs/theory.md (4)) alike.
 
     ``rule`` is ``(F, H, H^-1, X, S)``: F in the frame of the RVE (not the

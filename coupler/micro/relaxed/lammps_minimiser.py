@@ -2,16 +2,16 @@
 
 For one F and a start w_n (the committed fluctuations, docs/theory.md (12)-(16)):
 
-1. The box of F as in the affine engine (``F H M = Q h``, :mod:`coupler.micro.lammps`);
+1. The box of F as in the affine engine (``F H M = Q h``, :mod:`coupler.micro.affine.lammps`);
    LAMMPS works in the frame ``F' = Q^T F``, where the fluctuations are ``w' = Q^T w``.
    Positions ``x = h wrap(M^-1 S) + w'`` are scattered by atom id after the box
-   (``lammps_relaxed_kernels.place_relaxed_at``) and every evaluation is
+   (``relaxed.lammps_kernels.place_relaxed_at``) and every evaluation is
    ``run 0 post no`` (``rve_run.lmp``): ``pre no`` would return stale forces.
 2. **Warm start** where the state holds its committed contact set (``state["contacts"]``,
    as natively): Newton on the smooth model of that set (its contacts keep
    ``kn eps^2 / 2`` on both sides of eps = 0; branch vectors of those neighbour-list
    entries from LAMMPS's positions), then the true set there, as
-   ``relaxed_newton._Minimiser.warm`` (each held set solved to ``min(WARM_LOOSE scale,
+   ``relaxed.newton._Minimiser.warm`` (each held set solved to ``min(WARM_LOOSE scale,
    WARM_REDUCTION res at its start)``; the tight held solve is taken to the round-off
    floor of LAMMPS's forces).  LAMMPS runs only for the line-search trials: the true
    model at a held minimum is read from the run of that iterate
@@ -23,7 +23,7 @@ For one F and a start w_n (the committed fluctuations, docs/theory.md (12)-(16))
    forces), the contacts (eps >= 0 from LAMMPS's positions, ghosts included) give
    K_ww (relaxed_kernels, one-sided Hessian of the set; rattlers with ``kn n n`` only)
    and the descent-safe direction of the native minimiser
-   (``relaxed_newton.newton_direction``); a backtracking line search on E (summed from
+   (``relaxed.newton.newton_direction``); a backtracking line search on E (summed from
    LAMMPS's overlaps) scatters every trial back and runs LAMMPS again.
 4. **FIRE** (``min_style fire``, ``rve_relax_fire.lmp``, the native FIRE's parameters and
    unit masses: granular styles tally no energy, so CG stops at once) at the fixed box
@@ -48,7 +48,7 @@ For one F and a start w_n (the committed fluctuations, docs/theory.md (12)-(16))
    frame over the network (``relaxed.network_contacts``), one factorisation (that of the
    strict-minimum check; ``relaxed.condensed_tangent``), rotated back with Q.
 
-The LAMMPS side (the box, one evaluation, FIRE) is :mod:`coupler.micro.lammps_relaxer`;
+The LAMMPS side (the box, one evaluation, FIRE) is :mod:`coupler.micro.relaxed.lammps_instance`;
 this module is the minimiser that drives it and the pure evaluation.
 
 Contacts are put in the canonical order (``contact_order``: image lexicographically
@@ -65,18 +65,17 @@ from dataclasses import replace
 import numpy as np
 
 from coupler.errors import InadmissibleState, InputError
-from coupler.micro import relaxed_kernels as rk
-from coupler.micro.crosscheck import LAMMPS_OVERLAP_ULPS
 from coupler.micro.engine import deformation_batch
-from coupler.micro.lammps_relaxer import LammpsRelaxer, _Frame, _Model, _NotCovered
-from coupler.micro.relaxed import (
+from coupler.micro.geometry.neighbours import check_relaxed_reach
+from coupler.micro.relaxed import model as rk
+from coupler.micro.relaxed.lammps_instance import LammpsRelaxer, _Frame, _Model, _NotCovered
+from coupler.micro.relaxed.native import (
     GAP_RADII,
     RelaxedResult,
     condensed_tangent,
     find_rattlers,
 )
-from coupler.micro.relaxed_neighbours import check_relaxed_reach
-from coupler.micro.relaxed_newton import (
+from coupler.micro.relaxed.newton import (
     ARMIJO,
     FLAT_CURVATURE,
     MAX_ITERATIONS,
@@ -92,11 +91,12 @@ from coupler.micro.relaxed_newton import (
     negative_curvature,
     newton_direction,
 )
-from coupler.micro.state import MicroState
+from coupler.micro.state.store import MicroState
 from coupler.tensors import as_deformation_batch, rotate_tangent
+from coupler.validation.crosscheck import LAMMPS_OVERLAP_ULPS
 
 #: after NEWTON_BEFORE_FIRE Newton iterations without convergence, FIRE runs while the
-#: force residual is above this fraction of kn * mean(eps) ... (as relaxed_newton.py)
+#: force residual is above this fraction of kn * mean(eps) ... (as relaxed/newton.py)
 FIRE_HANDOVER = 1e-6
 #: ... down to this fraction, then Newton finishes
 FIRE_TARGET = 1e-7
@@ -205,7 +205,7 @@ class _Minimiser:
         return rel, self.model.pressure
 
     def warm(self, keys: np.ndarray) -> None:
-        """Warm start (as ``relaxed_newton._Minimiser.warm``): from w_n, Newton on the smooth
+        """Warm start (as ``relaxed.newton._Minimiser.warm``): from w_n, Newton on the smooth
         model E_S of the committed contact set (:class:`_HeldModel`) to ``WARM_LOOSE`` of the
         force scale, then the true set there becomes S; when they agree, the held solve is
         taken to the tolerance.  Done when the true residual (LAMMPS's forces) meets the
@@ -238,7 +238,7 @@ class _Minimiser:
                 if true.res <= max(self.target, self.floor):
                     self.model = true
                     # converged as far as LAMMPS's forces resolve (as natively,
-                    # ``relaxed_newton._Minimiser._onset_roundoff``): no Newton step after
+                    # ``relaxed.newton._Minimiser._onset_roundoff``): no Newton step after
                     self.target = max(self.target, self.floor)
                     break
                 new = contact_keys(true.c)
@@ -279,7 +279,7 @@ class _Minimiser:
         """K_ww of the non-rattlers positive definite (keeps the factorisation for the
         tangent); at a saddle, a step along the negative curvature and False."""
         c = self.model.c
-        # as natively (``relaxed_newton._Minimiser._finished``), only force-free particles
+        # as natively (``relaxed.newton._Minimiser._finished``), only force-free particles
         # are held out: a rattler that carries force (a link of a compressed chain) is a
         # saddle to leave, not a particle to hold (holding the rattlers, the touching
         # lattice under shear 1.3, every disc such a link, was taken for a minimum at w = 0
@@ -311,7 +311,7 @@ class _Minimiser:
             # unjamming below what E resolves: FIRE on LAMMPS's forces, once, down to the
             # round-off of one contact force (there: E = 2.5e-24 J, every particle a rattler,
             # as natively); where it is still flat, it is round-off of a singular K_ww, as
-            # natively (``relaxed_newton._Minimiser._finished``)
+            # natively (``relaxed.newton._Minimiser._finished``)
             if not self.flat_fire:
                 self.flat_fire = True
                 self._fire(self.floor / ROUNDOFF_FLOOR)

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import write_text
+from coupler.atomic_files import write_text
 from coupler.errors import InputError, LammpsError
 from coupler.rve_model import RVE, check_kn, placed_positions, right_handed, validate_arrays
 from coupler.tensors import qr_positive
@@ -68,7 +68,7 @@ def write_lammps_data(rve: RVE, path: str | os.PathLike) -> Path:
     by LAMMPS's own title.  LAMMPS writes 16 significant digits, so positions and
     radii round-trip to about one ulp, not bit for bit (HDF5 is the exact format).
     """
-    from coupler.lammps_runtime import lammps_folder, open_lammps, render_template, run_commands
+    from coupler.lammps.runtime import lammps_folder, open_lammps, render_template, run_commands
 
     path = Path(path)
     rve = right_handed(rve)  # LAMMPS boxes are right-handed
@@ -308,7 +308,7 @@ def _dimension(src: str, title: str, dimension, x: np.ndarray, h: np.ndarray):
 
 def _lammps_read(src: str):
     """``((box origin (3,), h (3, 3)), ids, radii, x)`` of the file, from LAMMPS."""
-    from coupler.lammps_runtime import lammps_readable, open_lammps, render_template, run_commands
+    from coupler.lammps.runtime import lammps_readable, open_lammps, render_template, run_commands
 
     try:
         lmp = open_lammps()

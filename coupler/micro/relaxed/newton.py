@@ -11,7 +11,7 @@ Newton on the fluctuations with the sparse K_ww of the current contact set:
   part ``kn n n`` only: their compressed contacts push them out of contact
   without the negative curvature of the -eps/|l| term.
 * **Descent-safe direction**: ``(K + mu I) p = -g``, factorised as a symmetric
-  LDL^T without pivoting (relaxed_ldl.py, so the pivots give the inertia).
+  LDL^T without pivoting (relaxed/ldl.py, so the pivots give the inertia).
   ``mu = 1e-10 kn`` (it only lifts the null directions of floppy particles;
   Newton stays quadratic in practice) while that is positive definite;
   otherwise the smallest of a short list of shifts up to a Gershgorin bound of
@@ -31,7 +31,7 @@ Newton on the fluctuations with the sparse K_ww of the current contact set:
   eigenvalue, a step along its eigenvector (sign fixed by the geometry, so
   objectivity holds) leaves the saddle and Newton goes on.
 * **Rearrangements**: after ``NEWTON_BEFORE_FIRE`` iterations without
-  convergence FIRE (relaxed_fire.py) takes the state to ``FIRE_TARGET`` of the
+  convergence FIRE (relaxed/fire.py) takes the state to ``FIRE_TARGET`` of the
   force scale and Newton finishes.
 * **Stop** when ``max_p |g_p| <= tol * kn * mean(eps)`` (the force scale of the
   start), or, where no step can lower E or the residual any more, when the
@@ -49,12 +49,12 @@ import scipy.sparse.linalg as spla
 from numba import njit
 
 from coupler.errors import InadmissibleState
-from coupler.micro import relaxed_kernels as rk
-from coupler.micro import relaxed_ldl as ldl
 from coupler.micro.contact import harmonic
 from coupler.micro.contact.keys import member
-from coupler.micro.relaxed_fire import fire
-from coupler.micro.relaxed_neighbours import max_distance
+from coupler.micro.geometry.neighbours import max_distance
+from coupler.micro.relaxed import ldl
+from coupler.micro.relaxed import model as rk
+from coupler.micro.relaxed.fire import fire
 
 #: force residual relative to the force scale kn * mean(eps) at which Newton stops
 RESIDUAL_TOLERANCE = 1e-12
@@ -134,7 +134,7 @@ class Relaxation:
     force_scale : float
         kn * mean(eps) of the start [N per unit thickness].
     fire_steps : int
-        FIRE steps taken (relaxed_fire.py), 0 where Newton converged alone.
+        FIRE steps taken (relaxed/fire.py), 0 where Newton converged alone.
     onset_iterations : int
         Of ``iterations``, those taken with the contact set held (contact onset).
     factor : relaxed_ldl.Factor or None
@@ -219,7 +219,7 @@ def newton_direction(
     ``mu_bound``, a Gershgorin bound of the negative part: ``K + mu I`` is
     positive definite for ``mu > max_p sum_{c at p} 2 kn eps_c / |l_c|``
     (K = Gauss-Newton part (positive semidefinite) + geometric part).
-    ``order``: particle positions of the fill-reducing order (relaxed_ldl.py;
+    ``order``: particle positions of the fill-reducing order (relaxed/ldl.py;
     from the contacts if None).  Returns (p, mu).
     """
     c = model.c
@@ -344,7 +344,7 @@ def negative_curvature(kn, c, n_particles, d, hold, order=None):
     the same).
 
     Returns ``(None, factor)`` at a strict local minimum, ``factor`` the
-    :class:`~coupler.micro.relaxed_ldl.Factor` of that K_ww (one particle pinned,
+    :class:`~coupler.micro.relaxed.ldl.Factor` of that K_ww (one particle pinned,
     the held ones out; reused by the tangent (16)), or ``((v, lam), None)`` with
     ``v`` (N, d) unit-norm and ``lam = v.K v < 0``, or ``(None, None)`` where
     K_ww is singular but has no negative eigenvalue.
@@ -420,7 +420,7 @@ def relax(
         direction.
     order : ndarray (N,) int, optional
         Position of each particle in the fill-reducing order of K_ww
-        (relaxed_ldl.py; a function of the RVE, e.g. ``NeighbourCache.order``);
+        (relaxed/ldl.py; a function of the RVE, e.g. ``NeighbourCache.order``);
         from the contacts of the start if None.
     held : ndarray (C, 2 + d) int, optional
         The committed contact set as rows (i, j, image) (``contact_keys``): the

@@ -11,7 +11,7 @@ or :class:`~coupler.errors.InputError`) or the answer's checks:
 * the engines' agreement: the cross-check deviation beyond the LAMMPS
   round-off bound (``crosscheck.CrosscheckRow.worst``), and the contact counts.
 
-``dev`` is :func:`coupler.micro.crosscheck.relative_deviation`.  The table of
+``dev`` is :func:`coupler.validation.crosscheck.relative_deviation`.  The table of
 docs/extremes.md is made by ``python benchmarks/extremes_table.py``.
 """
 
@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from coupler.errors import InadmissibleState, InputError
-from coupler.micro.crosscheck import crosscheck, relative_deviation
 from coupler.rve import RVE
 from coupler.tensors import rotate_first_piola, rotate_tangent
+from coupler.validation.crosscheck import crosscheck, relative_deviation
 
 #: relative step of the central differences of the tangent check
 FD_STEP = 1e-7

@@ -248,7 +248,7 @@ class DistributedStatefulEngine(DistributedEngine):
 
     def committed_states(self, M: int):
         """Every Gauss point's committed state, in batch order, on every rank."""
-        from coupler.micro.state import MicroState
+        from coupler.micro.state.store import MicroState
 
         lo, hi = self._block(M)
         mine = [dict(s.arrays) for s in self.local.store.committed_states(hi - lo)]
@@ -262,7 +262,7 @@ class DistributedStatefulEngine(DistributedEngine):
 
     def annotate_step(self, F) -> dict:
         """Rearrangement flags of this rank's block, gathered in batch order."""
-        from coupler.micro.stateful import annotate_step
+        from coupler.micro.state.engine import annotate_step
 
         F = as_deformation_batch(F, self.rve.dimension)
         lo, hi = self._block(F.shape[0])
@@ -281,7 +281,7 @@ class DistributedStatefulEngine(DistributedEngine):
         if not np.array_equal(old, new):
             r = self.comm.Get_rank()
             mine = [dict(s.arrays) for s in self.local.store.committed_states(old[r + 1] - old[r])]
-            from coupler.micro.state import MicroState
+            from coupler.micro.state.store import MicroState
 
             everything = [a for block in self.comm.allgather(mine) for a in block]
             self.local.store.restore([MicroState(**a) for a in everything[new[r] : new[r + 1]]])

@@ -108,7 +108,7 @@ class StateStore:
         self._trial = {}
 
     def update_committed(self, m: int, state: MicroState) -> None:
-        """Replace Gauss point m's committed state (bookkeeping fields, e.g. rearrangements.py)."""
+        """Replace Gauss point m's committed state (bookkeeping fields, e.g. rearrangements)."""
         self._committed[m] = state
 
     def committed_states(self, M: int) -> list[MicroState]:
@@ -119,7 +119,7 @@ class StateStore:
         """Make ``states[m]`` the committed state of Gauss point m; trials are forgotten.
 
         For a restart (the checkpoint's states) and for states that move between
-        MPI ranks (coupler/micro/distributed.py).
+        MPI ranks (coupler/micro/state/distributed.py).
         """
         self._committed = dict(enumerate(states))
         self._trial = {}

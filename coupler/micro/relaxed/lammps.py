@@ -1,9 +1,9 @@
 """The LAMMPS engine with relaxed kinematics: one committed state per Gauss point (§7).
 
 The same interface and state objects as the native relaxed engine
-(:class:`coupler.micro.relaxed.RelaxedNativeEngine`): batch index m is Gauss
+(:class:`coupler.micro.relaxed.native.RelaxedNativeEngine`): batch index m is Gauss
 point m; ``evaluate(F)`` relaxes each F[m] in LAMMPS from the committed state of
-Gauss point m (:func:`coupler.micro.lammps_relaxed.evaluate`, a pure function of
+Gauss point m (:func:`coupler.micro.relaxed.lammps_minimiser.evaluate`, a pure function of
 (F, w_n)) and records the trial; :meth:`commit` makes the trials committed,
 :meth:`discard` forgets them.  The initial committed state is the RVE relaxed
 in LAMMPS at F = I from its file positions.  A state committed by one engine can
@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from coupler.micro import lammps_relaxed as lr
-from coupler.micro.relaxed import RelaxedResult, initial_state
-from coupler.micro.stateful import RelaxedStateEngine
+from coupler.micro.relaxed import lammps_minimiser as lr
+from coupler.micro.relaxed.native import RelaxedResult, initial_state
+from coupler.micro.state.engine import RelaxedStateEngine
 from coupler.rve import RVE
 
 
@@ -30,7 +30,7 @@ class RelaxedLammpsEngine(RelaxedStateEngine):
     ----------
     rve : RVE
     **options
-        Passed to :class:`~coupler.micro.lammps.LammpsEngine` (``comm``, ``log``, ...).
+        Passed to :class:`~coupler.micro.affine.lammps.LammpsEngine` (``comm``, ``log``, ...).
 
     Attributes
     ----------

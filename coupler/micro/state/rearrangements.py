@@ -26,10 +26,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from coupler.micro import relaxed_kernels as rk
 from coupler.micro.contact import keys
-from coupler.micro.relaxed_neighbours import build_neighbours
-from coupler.micro.state import MicroState, StateStore
+from coupler.micro.geometry.neighbours import build_neighbours
+from coupler.micro.relaxed import model as rk
+from coupler.micro.state.store import MicroState, StateStore
 from coupler.rve import RVE
 
 #: neighbour-list margin for the contact set of a committed state, in smallest radii

@@ -1,7 +1,7 @@
 """The LAMMPS relaxed engine in the relaxed extremes battery (issue 12, docs/extremes.md).
 
-Each row of :mod:`coupler.micro.extremes_relaxed` is also relaxed by the LAMMPS relaxed
-engine (:mod:`coupler.micro.lammps_relaxed`), from the native row's start: the state
+Each row of :mod:`coupler.validation.extremes_relaxed` is also relaxed by the LAMMPS relaxed
+engine (:mod:`coupler.micro.relaxed.lammps_minimiser`), from the native row's start: the state
 ``w_s`` from which the native relaxation at F started (the RVE relaxed natively at
 F = I, or the state before the last increment of the path that reached F); where the
 native relaxation at F failed or was refused, from the F = I state (the direct jump).
@@ -12,7 +12,7 @@ Per row:
   engine's limits of F alone refuse it (the box, neighbour pairs and ghost atoms,
   ``LammpsRelaxer.frame``), else the minimiser's :class:`~coupler.errors.InadmissibleState`;
 * its agreement with the native relaxation at F from the same start
-  (:func:`coupler.micro.crosscheck_relaxed.compare`): the relative deviations of P and
+  (:func:`coupler.validation.crosscheck_relaxed.compare`): the relative deviations of P and
   A_rel, with the same load-bearing network and rattlers, against ``TOLERANCE_P`` = 1e-8
   and ``TOLERANCE_A`` = 1e-6.  Where both converged to minima with different networks
   after a rearrangement (FIRE in either engine) the row says "another minimum" with the
@@ -27,7 +27,7 @@ Per row:
 * LAMMPS objectivity: relaxed in LAMMPS at ``QF`` from ``w_s Q^T`` against ``Q P(F)``
   and the rotated A (Q by 0.7 rad), while the row has run less than ``ROW_BUDGET_S``.
 
-Bounded time (with a :class:`BudgetedRelaxer`, as ``extremes_relaxed.RelaxedBattery``
+Bounded time (with a :class:`BudgetedRelaxer`, as ``validation.extremes_relaxed.RelaxedBattery``
 uses): the LAMMPS relaxation at F stops, with that reason, at its first evaluation after
 ``ROW_BUDGET_S``; the objectivity check gets what is left of it.  A row whose native
 relaxation at F has more than ``MAX_CONTACTS`` contacts is skipped with that reason
@@ -45,12 +45,12 @@ from multiprocessing import TimeoutError
 import numpy as np
 
 from coupler.errors import InadmissibleState, InputError
-from coupler.micro import lammps_relaxed as LR
-from coupler.micro.crosscheck import relative_deviation
-from coupler.micro.crosscheck_relaxed import TOLERANCE_A, TOLERANCE_P, compare
-from coupler.micro.lammps_relaxer import LammpsRelaxer
-from coupler.micro.state import MicroState
+from coupler.micro.relaxed import lammps_minimiser as LR
+from coupler.micro.relaxed.lammps_instance import LammpsRelaxer
+from coupler.micro.state.store import MicroState
 from coupler.tensors import rotate_first_piola, rotate_tangent
+from coupler.validation.crosscheck import relative_deviation
+from coupler.validation.crosscheck_relaxed import TOLERANCE_A, TOLERANCE_P, compare
 
 #: the LAMMPS relaxation of a row stops at its first evaluation after this many seconds, and
 #: the objectivity check is not run once the LAMMPS part of the row has run this long [s]
@@ -60,7 +60,8 @@ MAX_CONTACTS = 20_000
 
 
 class BudgetedRelaxer(LammpsRelaxer):
-    """A :class:`~coupler.micro.lammps_relaxer.LammpsRelaxer` whose evaluations (``at``) and
+    """A :class:`~coupler.micro.relaxed.lammps_instance.LammpsRelaxer` whose evaluations (``at``)
+    and
     FIRE runs (``fire``) raise :class:`~coupler.errors.InadmissibleState` once
     ``time.perf_counter()`` is past :attr:`deadline`: the battery's bound on one row (the
     minimiser's own bounds are its iteration and FIRE-step limits).  One FIRE run, once
@@ -149,7 +150,7 @@ def check_lammps(lmp, F: np.ndarray, start, native=None) -> LammpsRow:
     result at F from the same start, None where it failed).  Never raises for a failure of
     the relaxation: the row holds its one-line reason.
 
-    ``lmp``: a :class:`~coupler.micro.lammps_relaxer.LammpsRelaxer` of the RVE (in this
+    ``lmp``: a :class:`~coupler.micro.relaxed.lammps_instance.LammpsRelaxer` of the RVE (in this
     process), or a :class:`Worker` handle of it (:meth:`LammpsWorker.bound`).
     """
     t0 = time.perf_counter()
@@ -217,7 +218,7 @@ class Worker:
     """``(failure, result, fields)`` of :func:`lammps_side` for one RVE, in the process of a
     :class:`LammpsWorker`, ended where it has not answered ``ROW_BUDGET_S`` +
     ``KILL_MARGIN_S`` after the call (one LAMMPS call, a FIRE run of up to
-    ``lammps_relaxed.MAX_FIRE_STEPS`` steps, cannot be stopped from Python)."""
+    ``relaxed.lammps_minimiser.MAX_FIRE_STEPS`` steps, cannot be stopped from Python)."""
 
     def __init__(self, owner: LammpsWorker, rve):
         self.owner, self.rve = owner, rve
@@ -278,7 +279,7 @@ def _in_worker(rve, F, arrays):
 def _confirm(rve, F, b) -> dict:
     """Another minimum: relax natively at F from LAMMPS's minimum (its w and contact set);
     where the native engine stays in it, both engines agree on that minimum."""
-    from coupler.micro import relaxed
+    from coupler.micro.relaxed import native as relaxed
 
     try:
         a = relaxed.evaluate(rve, F, b.state, tangent=True)
@@ -297,8 +298,8 @@ def _native_from(rve, F, b) -> dict:
     """No native answer: relax natively at F from LAMMPS's final state (no tangent); where
     the native engine leaves it (another network, or E lower by more than 1e-8), LAMMPS's
     state is not a minimum the native engine accepts."""
-    from coupler.micro import relaxed
-    from coupler.micro.crosscheck_relaxed import _network
+    from coupler.micro.relaxed import native as relaxed
+    from coupler.validation.crosscheck_relaxed import _network
 
     try:
         a = relaxed.evaluate(rve, F, b.state, tangent=False)
@@ -316,7 +317,7 @@ def _native_from(rve, F, b) -> dict:
 
 
 def _objectivity(lmp, F, start, b, t0) -> dict:
-    from coupler.micro.extremes import OBJECTIVITY_ANGLE, rotation
+    from coupler.validation.extremes import OBJECTIVITY_ANGLE, rotation
 
     elapsed = time.perf_counter() - t0
     if elapsed > ROW_BUDGET_S:

@@ -1,4 +1,4 @@
-"""One LAMMPS instance set up for relaxed evaluations (coupler/micro/lammps_relaxed.py).
+"""One LAMMPS instance set up for relaxed evaluations (coupler/micro/relaxed/lammps_minimiser.py).
 
 :class:`LammpsRelaxer` is the LAMMPS side of the relaxed RVE (docs/theory.md §7,
 docs/relaxed.md "LAMMPS relaxed"): the box of one F (:meth:`~LammpsRelaxer.frame`,
@@ -8,7 +8,7 @@ neighbour list in the canonical order (:meth:`~LammpsRelaxer.at`; with a held co
 set, the smooth model of that set) — and FIRE at the fixed box
 (:meth:`~LammpsRelaxer.fire`, ``min_style fire`` with the native FIRE's parameters and
 unit masses, ``lammps_inputs/rve_relaxed_setup.lmp``).  The minimiser that drives it is
-:mod:`coupler.micro.lammps_relaxed`.
+:mod:`coupler.micro.relaxed.lammps_minimiser`.
 """
 
 from __future__ import annotations
@@ -18,13 +18,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from coupler.errors import InadmissibleState, LammpsError
-from coupler.lammps_runtime import load_template, run_command_list
-from coupler.micro import relaxed_fire as fire_params
-from coupler.micro import relaxed_kernels as rk
+from coupler.lammps.runtime import load_template, run_command_list
+from coupler.micro.affine.lammps import LammpsEngine
 from coupler.micro.contact import keys
 from coupler.micro.contact.record import Contacts
-from coupler.micro.lammps import LammpsEngine
-from coupler.micro.lammps_relaxed_kernels import (
+from coupler.micro.relaxed import fire as fire_params
+from coupler.micro.relaxed import model as rk
+from coupler.micro.relaxed.lammps_kernels import (
     canonical_entries,
     fluctuations_at,
     forces_at,
@@ -33,7 +33,7 @@ from coupler.micro.lammps_relaxed_kernels import (
     neighbour_overlaps,
     place_relaxed_at,
 )
-from coupler.micro.relaxed import NeighbourCache
+from coupler.micro.relaxed.native import NeighbourCache
 
 #: largest FIRE move per step, in units of the smallest radius
 FIRE_DMAX_RADII = 0.1
@@ -80,7 +80,7 @@ class _NotCovered(Exception):
 class _HeldModel:
     """The smooth model E_S of a held contact set S at w' (LAMMPS frame): every contact of S
     keeps ``kn eps^2 / 2`` on both sides of eps = 0, summed over LAMMPS's branch vectors of
-    those neighbour-list entries; g_S from the same sums (``relaxed_kernels.gradient``)."""
+    those neighbour-list entries; g_S from the same sums (``relaxed.model.gradient``)."""
 
     def __init__(self, kn, wp, c, n_particles):
         self.kn = kn
@@ -126,7 +126,7 @@ class LammpsRelaxer(LammpsEngine):
         run_command_list(lmp, commands)
         S = np.linalg.solve(rve.cell, rve.positions.T).T
         self._image_rule = (np.linalg.inv(rve.cell), np.ascontiguousarray(S))
-        #: the fill-reducing particle order of K_ww, fixed per RVE as natively (relaxed_ldl.py)
+        #: the fill-reducing particle order of K_ww, fixed per RVE as natively (relaxed/ldl.py)
         self.order = NeighbourCache(rve).order
 
     # -- one F ----------------------------------------------------------------
@@ -256,7 +256,7 @@ class LammpsRelaxer(LammpsEngine):
 
     def _listed(self, fr, wp, held):
         """``(touching, held rows, found)`` as canonical contacts in one compiled pass over
-        the list (``lammps_relaxed_kernels.list_contacts``; the same numbers as
+        the list (``relaxed.lammps_kernels.list_contacts``; the same numbers as
         :meth:`_contacts`, bitwise); None where its packed codes do not fit (the general
         path)."""
         rve = self.rve
@@ -276,7 +276,7 @@ class LammpsRelaxer(LammpsEngine):
 
     def _contacts(self, fr, wp, p, q, l, dist, eps) -> Contacts:
         """Canonical contacts (LAMMPS frame) with the exact reference branch ``X_j - X_i + H n``
-        (``lammps_relaxed_kernels.canonical_entries``), sorted by (i, j, n)."""
+        (``relaxed.lammps_kernels.canonical_entries``), sorted by (i, j, n)."""
         rve = self.rve
         Hinv, S = self._image_rule
         i, j, image, L, l = canonical_entries(
