@@ -8,6 +8,7 @@ still a dependency: it only moves the loop from load time to call time).
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -140,3 +141,70 @@ def test_the_macro_solver_never_imports_lammps():
             )
             for n in names:
                 assert not n.startswith(("lammps", "coupler.micro.affine.lammps")), f"{f.name}: {n}"
+
+
+def test_the_library_never_imports_its_validation():
+    """coupler/validation checks the library; the library (the rest of coupler) does not
+    depend on it (issue 22)."""
+    bad = [
+        f"{m} imports {w}"
+        for m, targets in import_graph().items()
+        if m.startswith("coupler") and not m.startswith("coupler.validation")
+        for w in sorted(targets)
+        if w.startswith("coupler.validation")
+    ]
+    assert bad == []
+    assert any(
+        w.startswith("coupler.micro") for w in import_graph()["coupler.validation.crosscheck"]
+    )
+
+
+def test_the_macro_solver_imports_no_lammps_module_of_the_project():
+    g = import_graph()
+    lammps_modules = (
+        "coupler.lammps",
+        "coupler.micro.affine.lammps",
+        "coupler.micro.relaxed.lammps",
+    )
+    for m, targets in g.items():
+        if m.startswith("coupler.macro"):
+            assert not [w for w in targets if w.startswith(lammps_modules)], m
+
+
+#: the harmonic law's arithmetic (docs/theory.md (4), (6), (7), (10)) as the kernels once
+#: spelled it: the overlap, the energy, the force and the stiffness's coefficients
+_LAW = [
+    re.compile(r"\b(rsum\[\w+\]|rsum|radius_sum|rs)\s*-\s*(dist|distance|dd|np\.sqrt)\b"),
+    re.compile(r"0\.5\s*\*\s*(kn\s*\*\s*)?(eps|he)\b[^\n]*\*\s*(eps|he)\b"),
+    re.compile(r"-\s*kn\s*\*\s*\(?\s*eps"),
+    re.compile(r"\(\s*eps(\[\w+\])?\s*\+\s*(dist|distance)(\[\w+\])?\s*\)\s*\*\s*q"),
+    re.compile(r"\b(rsum|rs)\s*/\s*dist\b|\brs\s*\*\s*inv\b"),
+]
+#: lines of the kernels before the law had its home (main at 371182c): each is found
+_OLD_LAW_LINES = [
+    "        eps = rsum[k] - dist",  # native.py, generic kernel
+    "                aW[q] += 0.5 * he * he",  # native.py, 2D kernel
+    "            q = -kn * eps[c] / dist[c]",  # relaxed_kernels._forces2
+    "            a_ = (eps[c] + dist[c]) * q * q * q",  # relaxed_kernels._contact_stiffness
+    "            c = rsum / dist",  # lammps_kernels.contact_sums
+    "        E += 0.5 * eps * eps",  # relaxed_fire
+]
+
+
+def test_the_contact_law_is_written_once():
+    """A search for the law's arithmetic finds one place: coupler/micro/contact/harmonic.py
+    (every kernel calls its helpers); the search does find it there."""
+    home = ROOT / "coupler" / "micro" / "contact" / "harmonic.py"
+    hits = []
+    for pkg in ("coupler", "rve_gen"):
+        for f in sorted((ROOT / pkg).rglob("*.py")):
+            if f == home:
+                continue
+            for n, line in enumerate(f.read_text().splitlines(), start=1):
+                code = line.split("#")[0]
+                if any(p.search(code) for p in _LAW) and '"""' not in line and "``" not in line:
+                    hits.append(f"{f.relative_to(ROOT)}:{n}: {line.strip()}")
+    assert hits == []
+    text = home.read_text()
+    assert sum(bool(p.search(text)) for p in _LAW) >= 4
+    assert all(any(p.search(line) for p in _LAW) for line in _OLD_LAW_LINES)

@@ -42,6 +42,12 @@ import numpy as np
 
 from coupler.errors import InadmissibleState
 
+#: worst-case error of one LAMMPS overlap in units of eps_mach * x_max: rounding of the two
+#: positions h s, their difference, |l| and r_i + r_j - |l| (LAMMPS computes overlaps from
+#: absolute, wrapped coordinates; coupler/validation/crosscheck.py, the relaxed engine's
+#: round-off floor)
+LAMMPS_OVERLAP_ULPS = 4.0
+
 #: most entries of the half neighbour list of one evaluation (memory: ~8 bytes each,
 #: plus the contact sums); the same budget as the native candidate search
 MAX_NEIGHBOUR_PAIRS = 30_000_000

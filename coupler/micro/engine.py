@@ -15,7 +15,6 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from coupler.errors import InadmissibleState
-from coupler.micro.contact import harmonic
 from coupler.micro.contact.record import ContactSet
 from coupler.rve import RVE
 from coupler.tensors import as_deformation_batch
@@ -139,40 +138,3 @@ def _size_and_condition(F: np.ndarray, H: np.ndarray):
     J = a * d - b * c
     condition = (ad + bc + 2.0 * np.maximum(np.abs(a * b), np.abs(c * d))) / np.abs(J)
     return extent, J, condition
-
-
-def current_branch_vectors(F: np.ndarray, L: np.ndarray) -> np.ndarray:
-    """``l = F L`` row by row (docs/theory.md (3)), element-wise in the native kernel's order.
-
-    ``l_a = F_a0 L_0 + F_a1 L_1 (+ F_a2 L_2)``, no BLAS: the overlaps, hence the
-    contacts at eps = 0, come out bitwise as in the kernels.
-    """
-    d = F.shape[0]
-    out = np.empty_like(L)
-    for a in range(d):
-        v = F[a, 0] * L[:, 0]
-        for b in range(1, d):
-            v = v + F[a, b] * L[:, b]
-        out[:, a] = v
-    return out
-
-
-def contact_set_from_candidates(rve: RVE, F: np.ndarray, cand) -> ContactSet:
-    """Select the touching pairs of a candidate list under one F (docs/theory.md (2)-(7)).
-
-    ``cand`` is a :class:`coupler.micro.geometry.candidates.Candidates`.  Used by the
-    native engine and as the independent reference in cross-checks.
-    """
-    l = current_branch_vectors(F, cand.branch)
-    dist = np.sqrt(np.sum(l * l, axis=1))
-    eps = harmonic.overlap(cand.radius_sum, dist)
-    keep = eps >= 0.0
-    return ContactSet(
-        cand.i[keep],
-        cand.j[keep],
-        cand.image[keep],
-        cand.branch[keep],
-        l[keep],
-        eps[keep],
-        dist[keep],
-    ).with_forces(rve.kn)

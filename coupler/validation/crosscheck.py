@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coupler.lammps.box import lammps_boxes
+from coupler.lammps.limits import LAMMPS_OVERLAP_ULPS
 from coupler.micro.engine import MicroEngine
 from coupler.rve import right_handed
 
@@ -54,9 +55,6 @@ TENSION_STRETCH = 1.5
 RANDOM_J = 0.85
 #: tolerances of the relaxed cross-check (coupler/validation/crosscheck_relaxed.py): W and P, A
 RELAXED_TOLERANCE_P, RELAXED_TOLERANCE_A = 1e-8, 1e-6
-#: worst-case error of one LAMMPS overlap in units of eps_mach * x_max (module docstring):
-#: rounding of the two positions h s, their difference, |l| and r_i + r_j - |l|
-LAMMPS_OVERLAP_ULPS = 4.0
 
 
 def _rotation(degrees: float, d: int) -> np.ndarray:

@@ -54,13 +54,8 @@ from coupler.micro.affine.lammps_kernels import (
     place_affine_at,
 )
 from coupler.micro.contact import ContactLaw, harmonic
-from coupler.micro.engine import (
-    ContactSet,
-    MicroResponse,
-    current_branch_vectors,
-    deformation_batch,
-)
-from coupler.micro.geometry.candidates import branch_vectors
+from coupler.micro.engine import ContactSet, MicroResponse, deformation_batch
+from coupler.micro.geometry.candidates import branch_vectors, current_branch_vectors
 from coupler.rve import RVE, right_handed
 from coupler.tensors import (
     cauchy_from_pressure,

@@ -32,13 +32,13 @@ from numba import njit, prange
 
 from coupler.errors import InputError
 from coupler.micro.contact import harmonic
-from coupler.micro.engine import (
-    ContactSet,
-    MicroResponse,
-    contact_set_from_candidates,
-    deformation_batch,
+from coupler.micro.engine import ContactSet, MicroResponse, deformation_batch
+from coupler.micro.geometry.candidates import (
+    Candidates,
+    build_candidates,
+    current_branch_vectors,
+    stretch_level,
 )
-from coupler.micro.geometry.candidates import Candidates, build_candidates, stretch_level
 from coupler.micro.geometry.deformed import deformed_candidates, search_floor
 from coupler.rve import RVE
 from coupler.tensors import smallest_singular_value
@@ -331,3 +331,24 @@ class NativeEngine:
         Mt = np.zeros((M, d, d, d, d) if tangent else (1, 1, 1, 1, 1))
         _kernel_generic(Fs, starts, counts, cand.branch, cand.radius_sum, tangent, W, NC, P, G, Mt)
         return W, NC, P, (G if tangent else None), (Mt if tangent else None)
+
+
+def contact_set_from_candidates(rve: RVE, F: np.ndarray, cand) -> ContactSet:
+    """Select the touching pairs of a candidate list under one F (docs/theory.md (2)-(7)).
+
+    ``cand`` is a :class:`coupler.micro.geometry.candidates.Candidates`.  Used by the
+    native engine and as the independent reference in cross-checks.
+    """
+    l = current_branch_vectors(F, cand.branch)
+    dist = np.sqrt(np.sum(l * l, axis=1))
+    eps = harmonic.overlap(cand.radius_sum, dist)
+    keep = eps >= 0.0
+    return ContactSet(
+        cand.i[keep],
+        cand.j[keep],
+        cand.image[keep],
+        cand.branch[keep],
+        l[keep],
+        eps[keep],
+        dist[keep],
+    ).with_forces(rve.kn)

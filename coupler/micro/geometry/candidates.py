@@ -274,3 +274,19 @@ def stretch_level(sigma_min: float, ratio: float = 0.9) -> float:
         k += 1
         s = ratio**k
     return s
+
+
+def current_branch_vectors(F: np.ndarray, L: np.ndarray) -> np.ndarray:
+    """``l = F L`` row by row (docs/theory.md (3)), element-wise in the native kernel's order.
+
+    ``l_a = F_a0 L_0 + F_a1 L_1 (+ F_a2 L_2)``, no BLAS: the overlaps, hence the
+    contacts at eps = 0, come out bitwise as in the kernels.
+    """
+    d = F.shape[0]
+    out = np.empty_like(L)
+    for a in range(d):
+        v = F[a, 0] * L[:, 0]
+        for b in range(1, d):
+            v = v + F[a, b] * L[:, b]
+        out[:, a] = v
+    return out

@@ -35,12 +35,12 @@ from scipy.spatial import cKDTree
 from coupler.errors import InadmissibleState
 from coupler.lammps.box import pairwise_reduction
 from coupler.micro.contact import keys
-from coupler.micro.engine import current_branch_vectors
 from coupler.micro.geometry import candidates as _candidates
 from coupler.micro.geometry.candidates import (
     REACH_SLACK,
     Candidates,
     _half_space_images,
+    current_branch_vectors,
     search_size,
     sorted_candidates,
 )

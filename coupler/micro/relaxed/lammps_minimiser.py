@@ -65,6 +65,7 @@ from dataclasses import replace
 import numpy as np
 
 from coupler.errors import InadmissibleState, InputError
+from coupler.lammps.limits import LAMMPS_OVERLAP_ULPS
 from coupler.micro.engine import deformation_batch
 from coupler.micro.geometry.neighbours import check_relaxed_reach
 from coupler.micro.relaxed import model as rk
@@ -93,7 +94,6 @@ from coupler.micro.relaxed.newton import (
 )
 from coupler.micro.state.store import MicroState
 from coupler.tensors import as_deformation_batch, rotate_tangent
-from coupler.validation.crosscheck import LAMMPS_OVERLAP_ULPS
 
 #: after NEWTON_BEFORE_FIRE Newton iterations without convergence, FIRE runs while the
 #: force residual is above this fraction of kn * mean(eps) ... (as relaxed/newton.py)
