@@ -7,11 +7,12 @@ import pytest
 from brute_force import brute_force_response
 
 from coupler.errors import InadmissibleState, InputError, LammpsError
+from coupler.lammps import instance as lammps_instance
 from coupler.lammps import limits as lammps_limits
+from coupler.lammps.instance import neighbour_binning
 from coupler.lammps.neighbours import neighbour_pairs
 from coupler.micro import make_engine
-from coupler.micro.affine import lammps as lammps_module
-from coupler.micro.affine.lammps import LammpsEngine, neighbour_binning
+from coupler.micro.affine.lammps import LammpsEngine
 from coupler.micro.affine.native import NativeEngine
 from coupler.rve import RVE, example_rve_path, load_rve
 from coupler.validation.crosscheck import battery, crosscheck, relative_deviation
@@ -198,7 +199,7 @@ def test_engine_survives_a_lammps_error_and_closes(rve, monkeypatch):
     # the list is sized from F; undersize it and forbid the retry to provoke an error
     monkeypatch.setattr(lammps_limits, "ONE_FACTOR", 0.0)
     monkeypatch.setattr(lammps_limits, "ONE_MARGIN", 1)
-    monkeypatch.setattr(lammps_module, "OVERFLOW_RETRIES", 0)
+    monkeypatch.setattr(lammps_instance, "OVERFLOW_RETRIES", 0)
     engine = LammpsEngine(rve, neigh_one=20)
     before = engine.evaluate(F_SHEARED)
     with pytest.raises(LammpsError, match="'run +0 post no'.*Neighbor list overflow"):
@@ -214,7 +215,7 @@ def test_context_manager_closes_on_error(rve):
     with pytest.raises(InputError):
         with LammpsEngine(rve) as engine:
             engine.evaluate(np.array([[1.0, 0.0], [0.0, -1.0]]))  # det F < 0
-    assert engine._lmp is None
+    assert engine.box.lmp is None
 
 
 def test_make_engine_gives_the_lammps_engine(rve):
@@ -324,7 +325,7 @@ def test_3d_battery_agrees_with_native():
 def test_compiled_neighbour_list_reader_matches_the_lammps_python_api(engines):
     lammps = engines[1]
     lammps.evaluate(np.array([[1.0, 0.0], [2.2, 1.0]]))
-    lmp, idx = lammps._lmp, lammps._list_index
+    lmp, idx = lammps.box.lmp, lammps.box.list_index
     i, j = neighbour_pairs(lmp, idx)
     nl = lmp.numpy.get_neighlist(idx)
     ref = [nl.get(k) for k in range(lmp.get_neighlist_size(idx))]
@@ -384,7 +385,7 @@ def test_thin_compressed_cell_sizes_the_neighbour_list_and_matches_brute_force(r
     F = np.diag([1.0, 1e-3])  # det F = 1e-3: about 4700 neighbours per atom
     with LammpsEngine(rve) as engine:  # neigh_modify one 2000 at the start
         res = engine.evaluate(F)
-        assert engine._neigh_one > 2000
+        assert engine.box.neigh_one > 2000
     ry = int(np.ceil(2 * rve.radii.max() / (1e-3 * rve.cell[1, 1]))) + 1
     W, P, A, n = brute_force_response(rve.positions, rve.radii, rve.cell, rve.kn, F, (1, ry))
     assert res.contacts[0] == n > 100_000
@@ -399,7 +400,7 @@ def test_overflowing_neighbour_list_is_retried_with_a_larger_one(rve, monkeypatc
     F = np.stack([np.eye(2), 0.5 * np.eye(2)])
     with LammpsEngine(rve, neigh_one=5) as engine, NativeEngine(rve) as native:
         assert_same_response(engine.evaluate(F), native.evaluate(F))
-        assert engine._neigh_one >= 20
+        assert engine.box.neigh_one >= 20
 
 
 @pytest.mark.parametrize("polydisperse", [False, True])

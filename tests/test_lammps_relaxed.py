@@ -320,7 +320,7 @@ def test_an_instance_too_small_for_the_neighbour_list_restarts_before_it_relaxes
     want = LR.evaluate(lmp, F, start.state)
     with LR.LammpsRelaxer(rve, neigh_one=10) as small:
         got = LR.evaluate(small, F, start.state)
-        assert small._neigh_one > 10
+        assert small.box.neigh_one > 10
     assert got.first_piola.tobytes() == want.first_piola.tobytes()
     assert got.tangent.tobytes() == want.tangent.tobytes()
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from macro_small import SMALL_MESH_TOML
 
+from coupler.lammps.instance import RveInBox
 from coupler.micro import make_engine
 from coupler.micro.affine import lammps as lammps_engine
 from coupler.rve import example_rve_path, load_rve
@@ -38,7 +39,7 @@ def _counted_run(tmp_path, monkeypatch):
         log["commands"] += 1
         return command(self, cmd)
 
-    start = lammps_engine.LammpsEngine._start
+    start = RveInBox.start
 
     def counted_start(self):
         log["starts"] += 1
@@ -55,7 +56,7 @@ def _counted_run(tmp_path, monkeypatch):
         return res
 
     monkeypatch.setattr(lammps.lammps, "command", counted_command)
-    monkeypatch.setattr(lammps_engine.LammpsEngine, "_start", counted_start)
+    monkeypatch.setattr(RveInBox, "start", counted_start)
     monkeypatch.setattr(lammps_engine.LammpsEngine, "evaluate", counted_evaluate)
     scene = tmp_path / "s.toml"
     scene.write_text(SCENE)

@@ -41,7 +41,7 @@ F = np.array([[0.99, 0.01], [0.0, 0.99]])
 out = {}
 with make_engine("lammps", rve) as lam, make_engine("native", rve) as nat:
     lam.evaluate(F, tangent=True)
-    lmp = lam._lmp
+    lmp = lam.box.lmp
     out["lammps_nthreads"] = int(lmp.extract_setting("nthreads"))
     nat.evaluate(np.stack([F] * 8), tangent=False)  # launches numba's pool
     out["team_after_native"] = len(set(team(64).tolist()))

@@ -20,10 +20,10 @@ from workflows.benchsuite.timing import interleaved_times
 def bare_loop(engine, F: np.ndarray):
     """The LAMMPS work of ``engine.evaluate(F)`` alone, as a closure (module docstring)."""
     boxes = lammps_boxes(F, engine.rve.cell)
-    lmp = engine._lmp
-    ptr = engine._pointers
-    run = engine._run_commands[0]
-    cmds = [engine._box_commands(h)[0] for h in boxes.h]
+    lmp = engine.box.lmp
+    ptr = engine.box.pointers
+    run = engine.box.run_commands[0]
+    cmds = [engine.box.box_commands(h)[0] for h in boxes.h]
     minv = boxes.cell_map_inverse.astype(float)
     n = engine.rve.n_particles
 
@@ -31,7 +31,7 @@ def bare_loop(engine, F: np.ndarray):
         for m in range(len(F)):
             lmp.command(cmds[m])
             place_affine_at(
-                engine._fractional, minv[m], boxes.h[m], n, ptr.atom(b"x"), ptr.atom(b"id")
+                engine.box.fractional, minv[m], boxes.h[m], n, ptr.atom(b"x"), ptr.atom(b"id")
             )
             lmp.command(run)
             ptr.compute_vector(b"p", 6)

@@ -35,19 +35,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from coupler.errors import InputError, LammpsError
-from coupler.lammps.box import LammpsBoxes, lammps_boxes
-from coupler.lammps.data import write_lammps_data
-from coupler.lammps.limits import neighbour_plan
-from coupler.lammps.neighbours import LammpsPointers
-from coupler.lammps.runtime import (
-    lammps_folder,
-    load_template,
-    open_lammps,
-    render_template,
-    run_command_list,
-    run_commands,
-)
+from coupler.lammps.box import LammpsBoxes
+from coupler.lammps.instance import RveInBox
+from coupler.lammps.runtime import run_command_list
 from coupler.micro.affine.lammps_kernels import (
     neighbour_contact_sums,
     neighbour_touching_entries,
@@ -56,13 +46,8 @@ from coupler.micro.affine.lammps_kernels import (
 from coupler.micro.contact import ContactLaw, harmonic
 from coupler.micro.engine import ContactSet, MicroResponse, deformation_batch
 from coupler.micro.geometry.candidates import branch_vectors, current_branch_vectors
-from coupler.rve import RVE, right_handed
-from coupler.tensors import (
-    cauchy_from_pressure,
-    first_piola_from_cauchy,
-    rotate_first_piola,
-    rotate_tangent,
-)
+from coupler.rve import RVE
+from coupler.tensors import rotate_first_piola, rotate_tangent
 
 #: neighbour-list skin as a fraction of the largest radius sum; the list is
 #: rebuilt at every evaluation, so the skin only has to cover round-off
@@ -86,32 +71,6 @@ def rule_band(h: np.ndarray, radii: np.ndarray) -> np.ndarray:
     return RULE_BAND * 2.0 * float(np.max(radii)) + 1e-12 * extent
 
 
-#: retries with 4x ``neigh_modify one`` after a "Neighbor list overflow"
-OVERFLOW_RETRIES = 2
-
-#: size ratio above which the neighbour lists bin by particle size ("neighbor multi")
-MULTI_SIZE_RATIO = 2.0
-#: number of size collections of "neighbor multi"
-SIZE_COLLECTIONS = 3
-
-
-def neighbour_binning(radii: np.ndarray) -> dict:
-    """Template parameters of the neighbour binning (``rve_setup.lmp``).
-
-    Plain binning uses bins for the largest pair; with a wide size
-    distribution most bins then hold many small particles.  Above
-    ``MULTI_SIZE_RATIO`` the particles are binned in ``SIZE_COLLECTIONS``
-    collections by diameter (quantiles; the last bound covers the largest).
-    """
-    diameters = 2.0 * np.asarray(radii)
-    if diameters.max() < MULTI_SIZE_RATIO * diameters.min():
-        return {"neigh_style": "bin", "neigh_collections": ""}
-    q = np.quantile(diameters, np.arange(1, SIZE_COLLECTIONS) / SIZE_COLLECTIONS)
-    bounds = np.unique(np.append(q, diameters.max() * (1.0 + 1e-9)))
-    text = " ".join([f"collection/interval {len(bounds)}"] + [repr(float(b)) for b in bounds])
-    return {"neigh_style": "multi", "neigh_collections": text}
-
-
 class LammpsEngine:
     """The LAMMPS engine (module docstring); implements ``MicroEngine``.
 
@@ -133,7 +92,7 @@ class LammpsEngine:
     """
 
     name = "lammps"
-    #: neighbour-list skin as a fraction of the largest radius sum (subclasses may widen it)
+    #: neighbour-list skin as a fraction of the largest radius sum
     skin_fraction = SKIN_FRACTION
     #: the pair style (rve_setup.lmp) whose neighbour list the engine reads
     pair_list = "granular"
@@ -147,83 +106,28 @@ class LammpsEngine:
         log: str | None = None,
         neigh_one: int = 2000,
     ):
-        if comm is not None and comm.Get_size() != 1:
-            raise InputError(
-                f"the LAMMPS engine runs one RVE on one rank; got a communicator of size "
-                f"{comm.Get_size()} (use one engine per rank on MPI.COMM_SELF)"
-            )
         self.rve = rve
         #: the contact law (docs/theory.md (6)-(7)), rendered into rve_setup.lmp
         self.law = ContactLaw.from_rve(rve)
         self.debug = bool(debug)
         self.debug_records: list[dict] = []
-        self._comm = comm
-        self._log = log
-        self._neigh_one = int(neigh_one)
-        # LAMMPS sees the equivalent right-handed cell (the same lattice); the
-        # images of contacts() are recovered in the RVE's own cell
-        self._box_rve = right_handed(rve)
-        self._fractional = np.linalg.solve(self._box_rve.cell, self._box_rve.positions.T).T
-        self._reference_fractional = np.linalg.solve(rve.cell, rve.positions.T).T
+        #: the LAMMPS instance with the RVE (coupler/lammps/instance.py)
+        self.box = RveInBox(
+            rve, self.law, skin_fraction=self.skin_fraction, pair_list=self.pair_list,
+            comm=comm, log=log, neigh_one=neigh_one,
+        )  # fmt: skip
         # (H, H^-1, X, S) of the contact rule shared with the native engine
         self._rule = (
             rve.cell,
             np.linalg.inv(rve.cell),
             rve.positions,
-            np.ascontiguousarray(self._reference_fractional),
+            np.ascontiguousarray(self.box.reference_fractional),
         )
-        self._box = load_template(f"rve_box_{rve.dimension}d")
-        self._run_commands = load_template("rve_run").render_commands()
-        self._skin = float(self.skin_fraction * 2.0 * rve.radii.max())
-        self._binning = neighbour_binning(rve.radii)
-        self._own_bins = load_template("rve_own_bins").render_commands(
-            skin=self._skin, **self._binning
-        )
-        self._lmp = None
-        self._start()
 
     # -- lifecycle --------------------------------------------------------
-    def _start(self) -> None:
-        """A fresh LAMMPS instance with the RVE loaded (``rve_setup.lmp``)."""
-        rve = self.rve
-        lmp = open_lammps(self._comm, log=self._log)
-        try:
-            with lammps_folder(prefix="twoscale-rve-") as tmp:
-                data = write_lammps_data(rve, tmp / "rve.data")
-                setup = render_template(
-                    "rve_setup",
-                    dimension=rve.dimension,
-                    data_file=str(data),
-                    **self.law.lammps_pair("granular"),
-                    skin=self._skin,
-                    neigh_one=self._neigh_one,
-                    neigh_page=max(100000, 20 * self._neigh_one),
-                    **self._binning,
-                )
-                run_commands(lmp, setup)
-            _set_exact_radii(lmp, rve)
-            self._after_setup(lmp)
-            if lmp.extract_atom_datatype("id") != 0:  # LAMMPS_INT: 32-bit tagint
-                raise LammpsError("this LAMMPS build has 64-bit atom ids; the engine needs 32-bit")
-            self._pointers = LammpsPointers(lmp)
-        except BaseException:
-            lmp.close()
-            raise
-        self._lmp = lmp
-        self._list_index = None
-
-    def _after_setup(self, lmp) -> None:
-        """Further setup of a fresh instance (none here; the relaxed engine adds FIRE's)."""
-
-    def _discard(self) -> None:
-        """Drop the instance after a failure; the next call starts a fresh one."""
-        lmp, self._lmp = self._lmp, None
-        if lmp is not None:
-            lmp.close()
-
     def close(self) -> None:
         """Close the LAMMPS instance (idempotent); a later evaluation starts a fresh one."""
-        self._discard()
+        self.box.close()
 
     def __enter__(self):
         return self
@@ -231,51 +135,7 @@ class LammpsEngine:
     def __exit__(self, *exc):
         self.close()
 
-    def _guarded(self, fn, *args):
-        """Run ``fn``; after any failure drop the instance, so the engine stays usable."""
-        if self._lmp is None:
-            self._start()
-        try:
-            return fn(*args)
-        except BaseException:
-            self._discard()
-            raise
-
     # -- LAMMPS side of one F ----------------------------------------------
-    def _box_commands(self, h: np.ndarray) -> list[str]:
-        """The rendered box template for the upper-triangular box h."""
-        box = {"lx": float(h[0, 0]), "ly": float(h[1, 1]), "xy": float(h[0, 1])}
-        if self.rve.dimension == 3:
-            box.update(lz=float(h[2, 2]), xz=float(h[0, 2]), yz=float(h[1, 2]))
-        return self._box.render_commands(**box)
-
-    def _plan(self, boxes: LammpsBoxes) -> np.ndarray:
-        """Check the batch against the limits of ``lammps_limits``; size ``neigh_modify one``.
-
-        Returns the plain bin size per F (0: the RVE's own binning).  A larger
-        ``one`` than the instance has restarts it (on the next ``_guarded``).
-        """
-        rve = self.rve
-        collections = SIZE_COLLECTIONS if self._binning["neigh_style"] == "multi" else 1
-        smallest = 2.0 * float(rve.radii.min() if collections > 1 else rve.radii.max())
-        plan = neighbour_plan(
-            boxes.h, rve.radii, rve.volume, self._skin, smallest + self._skin, collections
-        )
-        if plan.neigh_one > self._neigh_one:
-            self._neigh_one = plan.neigh_one
-            self._discard()
-        return plan.plain_binsize
-
-    def _evaluate_guarded(self, fn):
-        """``_guarded(fn)``; on "Neighbor list overflow" retry with 4x ``neigh_modify one``."""
-        for attempt in range(OVERFLOW_RETRIES + 1):
-            try:
-                return self._guarded(fn)
-            except LammpsError as exc:
-                if "Neighbor list overflow" not in str(exc) or attempt == OVERFLOW_RETRIES:
-                    raise
-                self._neigh_one *= 4  # the instance was discarded; restarts with it
-
     def _run(
         self,
         box_commands: list[str],
@@ -283,62 +143,34 @@ class LammpsEngine:
         cell_map_inverse: np.ndarray,
         plain_binsize: float = 0.0,
     ) -> None:
-        """Box h, affine positions from the reference ones, then ``run 0 post no``.
-
-        With ``plain_binsize > 0`` this F is evaluated with plain bins of that size
-        (``rve_plain_bins.lmp``), with ``plain_binsize < 0`` (``lammps.limits.NSQ``)
-        by an all-pairs search (``rve_nsq.lmp``); the caller restores the RVE's own
-        binning afterwards (:meth:`_restore_bins`).
-        """
-        lmp = self._lmp
-        if plain_binsize > 0.0:
-            run_command_list(
-                lmp,
-                load_template("rve_plain_bins").render_commands(
-                    skin=self._skin, binsize=float(plain_binsize)
-                ),
-            )
-            self._list_index = None
-        elif plain_binsize < 0.0:  # NSQ: a box much thinner than the cutoff
-            run_command_list(lmp, load_template("rve_nsq").render_commands(skin=self._skin))
-            self._list_index = None
-        run_command_list(lmp, box_commands)
-        ptr = self._pointers
+        """Box h (with the binning of ``plain_binsize``, ``RveInBox.set_bins``), affine
+        positions from the reference ones, then ``run 0 post no``; the caller restores the
+        RVE's own binning afterwards (``RveInBox.restore_bins``)."""
+        box = self.box
+        box.set_bins(plain_binsize)
+        run_command_list(box.lmp, box_commands)
+        ptr = box.pointers
         place_affine_at(
-            self._fractional,
+            box.fractional,
             cell_map_inverse,
             h,
             self.rve.n_particles,
             ptr.atom(b"x"),
             ptr.atom(b"id"),
         )
-        run_command_list(lmp, self._run_commands)
-        if self._list_index is None:
-            self._list_index = lmp.find_pair_neighlist(self.pair_list)
-
-    def _restore_bins(self) -> None:
-        """The RVE's own binning again, after an F with plain bins or nsq (``rve_own_bins.lmp``)."""
-        run_command_list(self._lmp, self._own_bins)
-        self._list_index = None
+        box.run()
 
     def _single(self, boxes: LammpsBoxes, plain_binsize: np.ndarray, extract):
         """``_run`` for a batch of one F, then ``extract()``; the bins restored after it."""
         h = boxes.h[0]
         self._run(
-            self._box_commands(h), h, boxes.cell_map_inverse[0].astype(float), plain_binsize[0]
-        )
+            self.box.box_commands(h), h, boxes.cell_map_inverse[0].astype(float),
+            plain_binsize[0],
+        )  # fmt: skip
         out = extract()
         if plain_binsize[0] != 0.0:
-            self._restore_bins()
+            self.box.restore_bins()
         return out
-
-    def _pressure(self) -> np.ndarray:
-        """(a): the virial pressure ``[xx, yy, zz, xy, xz, yz]`` [Pa].
-
-        In 2D LAMMPS divides by the cell area and calls the unit N/m; with our forces
-        per unit thickness (N/m) that is Pa (docs/theory.md, Units).
-        """
-        return self._pointers.compute_vector(b"p", 6)
 
     def _contact_sums(self, Fp_inverse: np.ndarray, F: np.ndarray, band: float, tangent, P, A):
         """(c): W', P', A' in the LAMMPS frame from the neighbour list (docs/theory.md (8)-(10)).
@@ -349,7 +181,7 @@ class LammpsEngine:
         from F (frame of the RVE) for entries with ``eps >= -band``.
         """
         return neighbour_contact_sums(
-            *self._neighbour_list(),
+            *self.box.neighbour_list(),
             self.rve.radii,
             Fp_inverse,
             tangent,
@@ -364,7 +196,7 @@ class LammpsEngine:
 
         ``L = X_j - X_i + H n`` with the image n implied by LAMMPS's branch vector.
         """
-        lmp = self._lmp
+        lmp = self.box.lmp
         rve = self.rve
         d = rve.dimension
         rows = lmp.numpy.extract_compute("pl", _STYLE_LOCAL, _TYPE_ARRAY)
@@ -374,7 +206,7 @@ class LammpsEngine:
         i = pairs[:, 0].astype(np.int64) - 1
         j = pairs[:, 1].astype(np.int64) - 1
         l = -rows[:, 4 : 4 + d]  # p10.. = x_I - x_J; the branch runs from I to J
-        S = self._reference_fractional
+        S = self.box.reference_fractional
         fractional_branch = np.linalg.solve(rve.cell, np.linalg.solve(Fp, l.T)).T
         image = np.rint(fractional_branch - (S[j] - S[i])).astype(np.int64)
         branch = branch_vectors(rve.positions, rve.cell, i, j, image)
@@ -383,16 +215,9 @@ class LammpsEngine:
 
     # -- interface --------------------------------------------------------
     def _prepare(self, F) -> tuple[np.ndarray, LammpsBoxes, np.ndarray, np.ndarray]:
-        """F batch, its boxes, ``F' = Q^T F`` and the plain bin sizes (:meth:`_plan`)."""
-        F = deformation_batch(F, self.rve)
-        boxes = lammps_boxes(F, self._box_rve.cell)
-        Fp = np.einsum("mai,maJ->miJ", boxes.rotation, F)  # F' = Q^T F
-        return F, boxes, Fp, self._plan(boxes)
-
-    def _virial_first_piola(self, Fp, p6, boxes) -> np.ndarray:
-        """P = Q J sigma' F'^-T with sigma' = -p (docs/theory.md (11), §4), batched."""
-        sigma = cauchy_from_pressure(p6, self.rve.dimension)
-        return rotate_first_piola(boxes.rotation, first_piola_from_cauchy(Fp, sigma))
+        """F batch (checked, ``engine.deformation_batch``), its boxes, ``F' = Q^T F`` and the
+        plain bin sizes (``RveInBox.plan``)."""
+        return self.box.prepare(deformation_batch(F, self.rve))
 
     def evaluate(self, F, *, tangent: bool = True) -> MicroResponse:
         """W, P, optional A and contact count for a batch of F (docs/theory.md (8)-(11))."""
@@ -407,25 +232,26 @@ class LammpsEngine:
         count = np.empty(M, dtype=np.int64)
         Ppair = np.empty((M, d, d)) if self.debug else None
 
-        commands = [self._box_commands(h) for h in boxes.h]
+        box = self.box
+        commands = [box.box_commands(h) for h in boxes.h]
         cell_maps = boxes.cell_map_inverse.astype(float)
         band = rule_band(boxes.h, self.rve.radii)
 
         def all_F():
             for m in range(M):
                 self._run(commands[m], boxes.h[m], cell_maps[m], plain[m])
-                p6[m] = self._pressure()
+                p6[m] = box.pressure()
                 W[m], count[m] = self._contact_sums(
                     Fp_inverse[m], F[m], band[m], tangent, Pn[m], A[m]
                 )
                 if self.debug:
                     Ppair[m] = self._pair_first_piola(Fp[m])
                 if plain[m] != 0.0:
-                    self._restore_bins()
+                    box.restore_bins()
 
-        self._evaluate_guarded(all_F)
+        box.evaluate_guarded(all_F)
         scale = self.rve.kn / self.rve.volume
-        P = self._virial_first_piola(Fp, p6, boxes)
+        P = box.virial_first_piola(Fp, p6, boxes)
         if self.debug:
             Q = boxes.rotation
             self._record(F, P, rotate_first_piola(Q, Ppair), rotate_first_piola(Q, scale * Pn))
@@ -454,11 +280,11 @@ class LammpsEngine:
 
         def sources():
             return self._single(
-                boxes, plain, lambda: (self._pressure(), self._pair_first_piola(Fp[0]))
+                boxes, plain, lambda: (self.box.pressure(), self._pair_first_piola(Fp[0]))
             )
 
-        p6, Pp = self._evaluate_guarded(sources)
-        P = self._virial_first_piola(Fp, p6[None], boxes)[0]
+        p6, Pp = self.box.evaluate_guarded(sources)
+        P = self.box.virial_first_piola(Fp, p6[None], boxes)[0]
         return {"F": F[0], "virial": P, "pair": boxes.rotation[0] @ Pp}
 
     def contacts(self, F) -> ContactSet:
@@ -485,10 +311,10 @@ class LammpsEngine:
                 lambda: (self._pair_contacts(Fp[0]), self._touching(Fp_inverse, F[0], band)),
             )
 
-        lammps_pairs, (i, j, L) = self._evaluate_guarded(pair_data)
+        lammps_pairs, (i, j, L) = self.box.evaluate_guarded(pair_data)
         rve = self.rve
         Q = boxes.rotation[0]
-        S = self._reference_fractional
+        S = self.box.reference_fractional
         image = np.rint(np.linalg.solve(rve.cell, L.T).T - (S[j] - S[i])).astype(np.int64)
         branch = branch_vectors(rve.positions, rve.cell, i, j, image)
         l = current_branch_vectors(F[0], branch)
@@ -514,35 +340,12 @@ class LammpsEngine:
             ours.distance, force=force,
         )  # fmt: skip
 
-    def _neighbour_list(self) -> tuple:
-        """The pair style's neighbour list and the atom arrays, as the compiled readers take
-        them: ``(fn, handle, list index, entries, x address, id address, local + ghosts)``."""
-        ptr = self._pointers
-        idx = self._list_index
-        return (
-            ptr.neighbours_fn,
-            ptr.handle,
-            idx,
-            ptr.num_elements(idx),
-            ptr.atom(b"x"),
-            ptr.atom(b"id"),
-            self.rve.n_particles + ptr.global_int(b"nghost"),
-        )
-
     def _touching(self, Fp_inverse: np.ndarray, F: np.ndarray, band: float):
         """``(i, j, L)`` of the neighbour-list contacts by the shared rule (``contacts()``)."""
         return neighbour_touching_entries(
-            *self._neighbour_list(),
+            *self.box.neighbour_list(),
             self.rve.radii,
             Fp_inverse,
             (F, *self._rule),
             band,
         )
-
-
-def _set_exact_radii(lmp, rve: RVE) -> None:
-    """Radii from the RVE itself, by atom id: LAMMPS writes data files with 16 digits,
-    so the file's diameters can differ from ``2 r`` in the last bit."""
-    n = rve.n_particles
-    ids = np.asarray(lmp.numpy.extract_atom("id")[:n], dtype=np.int64)
-    lmp.numpy.extract_atom("radius")[:n] = rve.radii[ids - 1]

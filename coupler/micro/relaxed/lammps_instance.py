@@ -18,10 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from coupler.errors import InadmissibleState, LammpsError
+from coupler.lammps.instance import RveInBox
 from coupler.lammps.runtime import load_template, run_command_list
-from coupler.micro.affine.lammps import LammpsEngine
-from coupler.micro.contact import keys
+from coupler.micro.contact import ContactLaw, keys
 from coupler.micro.contact.record import Contacts
+from coupler.micro.engine import deformation_batch
 from coupler.micro.relaxed import fire as fire_params
 from coupler.micro.relaxed import model as rk
 from coupler.micro.relaxed.lammps_kernels import (
@@ -93,10 +94,18 @@ class _HeldModel:
         self.run = -1
 
 
-class LammpsRelaxer(LammpsEngine):
+class LammpsRelaxer:
     """A LAMMPS instance set up for relaxed evaluations (module docstring, steps 1-3).
 
-    Not an engine by itself: :class:`RelaxedLammpsEngine` wraps it.
+    Not an engine by itself: :class:`~coupler.micro.relaxed.lammps.RelaxedLammpsEngine`
+    wraps it.  The RVE in its box is a :class:`~coupler.lammps.instance.RveInBox`, whose
+    setup this adds the relaxed pair style, unit masses and FIRE to.
+
+    Parameters
+    ----------
+    rve : RVE
+    comm, log, neigh_one
+        Of :class:`~coupler.lammps.instance.RveInBox`.
     """
 
     skin_fraction = RELAXED_SKIN_FRACTION
@@ -105,6 +114,24 @@ class LammpsRelaxer(LammpsEngine):
     #: LAMMPS runs (and box changes, FIRE) so far: a model read after run k has
     #: ``run == k``, and while ``runs`` is still k LAMMPS's arrays are those of that run
     runs = 0
+
+    def __init__(self, rve, *, comm=None, log: str | None = None, neigh_one: int = 2000):
+        self.rve = rve
+        self.law = ContactLaw.from_rve(rve)
+        self.box = RveInBox(
+            rve, self.law, skin_fraction=self.skin_fraction, pair_list=self.pair_list,
+            after_setup=self._after_setup, comm=comm, log=log, neigh_one=neigh_one,
+        )  # fmt: skip
+
+    def close(self) -> None:
+        """Close the LAMMPS instance (idempotent); a later evaluation starts a fresh one."""
+        self.box.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
     def _after_setup(self, lmp) -> None:
         self.runs += 1
@@ -129,10 +156,18 @@ class LammpsRelaxer(LammpsEngine):
         #: the fill-reducing particle order of K_ww, fixed per RVE as natively (relaxed/ldl.py)
         self.order = NeighbourCache(rve).order
 
+    def evaluate_guarded(self, fn):
+        """Run ``fn`` on the instance (``RveInBox.evaluate_guarded``)."""
+        return self.box.evaluate_guarded(fn)
+
+    def virial_first_piola(self, Fp, p6, boxes):
+        """P from LAMMPS's virial (docs/theory.md (11), ``RveInBox.virial_first_piola``)."""
+        return self.box.virial_first_piola(Fp, p6, boxes)
+
     # -- one F ----------------------------------------------------------------
     def frame(self, F: np.ndarray) -> _Frame:
         """The box of one F (checked against the engine's limits, :meth:`_plan`)."""
-        F1, boxes, Fp, plain = self._prepare(F)
+        F1, boxes, Fp, plain = self.box.prepare(deformation_batch(F, self.rve))
         h = boxes.h[0]
         x_max = float(np.abs(h).sum(axis=1).max()) + 2.0 * 2.0 * float(self.rve.radii.max())
         return _Frame(
@@ -150,25 +185,14 @@ class LammpsRelaxer(LammpsEngine):
 
     def enter(self, fr: _Frame) -> None:
         """Set the box of ``fr`` (and plain bins or nsq where the F needs them)."""
-        lmp = self._lmp
         self.runs += 1
-        if fr.plain_binsize > 0.0:
-            run_command_list(
-                lmp,
-                load_template("rve_plain_bins").render_commands(
-                    skin=self._skin, binsize=fr.plain_binsize
-                ),
-            )
-            self._list_index = None
-        elif fr.plain_binsize < 0.0:
-            run_command_list(lmp, load_template("rve_nsq").render_commands(skin=self._skin))
-            self._list_index = None
-        run_command_list(lmp, self._box_commands(fr.h))
+        self.box.set_bins(fr.plain_binsize)
+        run_command_list(self.box.lmp, self.box.box_commands(fr.h))
 
     def leave(self, fr: _Frame) -> None:
         self.runs += 1
         if fr.plain_binsize != 0.0:
-            self._restore_bins()
+            self.box.restore_bins()
 
     def at(self, fr: _Frame, wp: np.ndarray, held: np.ndarray | None = None):
         """Scatter ``x = h wrap(M^-1 S) + w'``, ``run 0 post no``, read forces and contacts.
@@ -177,16 +201,17 @@ class LammpsRelaxer(LammpsEngine):
         :class:`_HeldModel` of that set instead (raises :class:`_NotCovered` where one of
         them is not in the neighbour list).
         """
-        ptr = self._pointers
+        box = self.box
+        ptr = box.pointers
         n = self.rve.n_particles
         wp = np.ascontiguousarray(wp)
         place_relaxed_at(
-            self._fractional, fr.cell_map_inverse, fr.h, wp, n, ptr.atom(b"x"), ptr.atom(b"id")
+            box.fractional, fr.cell_map_inverse, fr.h, wp, n, ptr.atom(b"x"), ptr.atom(b"id")
         )
-        self._moving(fr, self._run_commands)
+        self._moving(fr, box.run_commands)
         self.runs += 1
-        if self._list_index is None:
-            self._list_index = self._lmp.find_pair_neighlist(self.pair_list)
+        if box.list_index is None:
+            box.list_index = box.lmp.find_pair_neighlist(self.pair_list)
         return self._read(fr, wp, held)
 
     def current(self, fr: _Frame, wp: np.ndarray) -> _Model:
@@ -229,7 +254,7 @@ class LammpsRelaxer(LammpsEngine):
         listed = self._listed(fr, wp, held) if len(held) else None
         if listed is None:  # the general path: every entry, canonical, then the held rows
             d = self.rve.dimension
-            entries = neighbour_overlaps(*self._neighbour_list(), self.rve.radii, d, -np.inf)
+            entries = neighbour_overlaps(*self.box.neighbour_list(), self.rve.radii, d, -np.inf)
             c = self._contacts(fr, wp, *entries)
             rows = keys.match_sorted(c.key(), held)
             if np.any(rows < 0):
@@ -243,16 +268,16 @@ class LammpsRelaxer(LammpsEngine):
         return m
 
     def _model(self, fr: _Frame, wp: np.ndarray, c: Contacts | None = None) -> _Model:
-        ptr = self._pointers
+        ptr = self.box.pointers
         n, d = self.rve.n_particles, self.rve.dimension
         forces = forces_at(n, d, ptr.atom(b"f"), ptr.atom(b"id"))
         if c is None:
             listed = self._listed(fr, wp, np.zeros((0, 2 + d), dtype=np.int64))
             c = None if listed is None else listed[0]
         if c is None:
-            p, q, l, dist, eps = neighbour_overlaps(*self._neighbour_list(), self.rve.radii, d)
+            p, q, l, dist, eps = neighbour_overlaps(*self.box.neighbour_list(), self.rve.radii, d)
             c = self._contacts(fr, wp, p, q, l, dist, eps)
-        return _Model(self.rve.kn, wp, c, forces, self._pressure())
+        return _Model(self.rve.kn, wp, c, forces, self.box.pressure())
 
     def _listed(self, fr, wp, held):
         """``(touching, held rows, found)`` as canonical contacts in one compiled pass over
@@ -262,7 +287,7 @@ class LammpsRelaxer(LammpsEngine):
         rve = self.rve
         Hinv, S = self._image_rule
         touching, rows, found = list_contacts(
-            *self._neighbour_list(), rve.radii, wp, fr.Fp_inverse, rve.cell, Hinv,
+            *self.box.neighbour_list(), rve.radii, wp, fr.Fp_inverse, rve.cell, Hinv,
             rve.positions, S, held,
         )  # fmt: skip
         if found < 0:
@@ -300,7 +325,7 @@ class LammpsRelaxer(LammpsEngine):
         for one) a step can carry a particle across the box.  The native relaxed engine has
         no box to leave and evaluates such RVEs."""
         try:
-            run_command_list(self._lmp, commands)
+            run_command_list(self.box.lmp, commands)
         except LammpsError as exc:
             if "Lost atoms" not in str(exc):
                 raise
@@ -318,24 +343,25 @@ class LammpsRelaxer(LammpsEngine):
     ) -> tuple[np.ndarray, int]:
         """LAMMPS FIRE from w' to a largest force norm of ``ftol`` or ``max_steps`` steps;
         returns (w', steps)."""
-        ptr = self._pointers
+        box = self.box
+        ptr = box.pointers
         n = self.rve.n_particles
         place_relaxed_at(
-            self._fractional, fr.cell_map_inverse, fr.h, np.ascontiguousarray(wp), n,
+            box.fractional, fr.cell_map_inverse, fr.h, np.ascontiguousarray(wp), n,
             ptr.atom(b"x"), ptr.atom(b"id"),
         )  # fmt: skip
         self.runs += 1
-        before = int(self._lmp.extract_global("ntimestep"))
+        before = int(box.lmp.extract_global("ntimestep"))
         self._moving(
             fr,
             load_template("rve_relax_fire").render_commands(
                 ftol=float(ftol), max_steps=int(max_steps)
             ),
         )
-        steps = int(self._lmp.extract_global("ntimestep")) - before
-        self._list_index = None
+        steps = int(box.lmp.extract_global("ntimestep")) - before
+        box.list_index = None
         w = fluctuations_at(
-            self._fractional, fr.cell_map_inverse, fr.h, fr.h_inverse, n,
+            box.fractional, fr.cell_map_inverse, fr.h, fr.h_inverse, n,
             ptr.atom(b"x"), ptr.atom(b"id"),
         )  # fmt: skip
         return w, steps

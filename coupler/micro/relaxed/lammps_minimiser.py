@@ -443,7 +443,7 @@ def evaluate(
         lmp.leave(fr)
         return rel, p6
 
-    rel, p6 = lmp._evaluate_guarded(run)
+    rel, p6 = lmp.evaluate_guarded(run)
     return _result(lmp, fr, rel, p6, state, tangent)
 
 
@@ -464,7 +464,7 @@ def _result(lmp, fr, rel, p6, state, tangent) -> RelaxedResult:
         A_rel, A_w = condensed_tangent(rve.kn, cb, rattler, V, rel.factor, lmp.order)
         Q = fr.Q[None]
         A_rel, A_w = rotate_tangent(Q, A_rel[None])[0], rotate_tangent(Q, A_w[None])[0]
-    P = lmp._virial_first_piola(fr.Fp[None], p6[None], fr.boxes)[0]
+    P = lmp.virial_first_piola(fr.Fp[None], p6[None], fr.boxes)[0]
     # the record's contacts in the frame of the RVE
     c_rve = replace(c, current_branch=c.current_branch @ fr.Q.T)
     rel = replace(rel, contacts=c_rve, factor=None)
