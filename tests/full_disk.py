@@ -29,7 +29,7 @@ def file_size_limit(nbytes: int):
 
 
 _CHECK = (
-    "import sys; from workflows.checkpoint import read_checkpoint as r; "
+    "import sys; from workflows.run.checkpoint import read_checkpoint as r; "
     "print('checkpoint step', r(sys.argv[1]).step)"
 )
 

@@ -14,7 +14,7 @@ import skfem
 from coupler.micro import make_engine
 from coupler.provenance import provenance
 from coupler.rve import example_rve_path, load_rve
-from workflows.fields import _shape_gradients, shape_functions
+from workflows.output.fields import _shape_gradients, shape_functions
 from workflows.scenes.slope.data import SlopeRun, StepData
 
 AREA = 15.0 * 12.0 + 9.0 * (12.0 + 6.0) / 2 + 6.0 * 6.0  # of slope_mesh() [m^2]

@@ -34,7 +34,7 @@ def test_recorded_batches_follow_numeric_step_order(tmp_path):
 def test_recorded_batches_of_a_written_results_h5_follow_its_index(tmp_path):
     from slope_output_fixture import small_run
 
-    from workflows.results import write_results
+    from workflows.output.results import write_results
 
     run = small_run(n_steps=3)
     b = batches_from_results(write_results(tmp_path / "results.h5", run))

@@ -1,4 +1,4 @@
-"""The biaxial element test over an RVE set (workflows/biaxial_set.py)."""
+"""The biaxial element test over an RVE set (workflows/studies/biaxial_set.py)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from coupler.micro import make_engine
 from coupler.micro.relaxed import native as relaxed
 from coupler.rve import example_rve_path, load_rve, save_rve
 from coupler.tensors import cauchy_from_first_piola
-from workflows import biaxial_set as et
-from workflows import tasks
+from workflows.studies import biaxial_set as et
+from workflows.studies import tasks
 
 
 @pytest.fixture(scope="module")

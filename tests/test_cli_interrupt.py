@@ -61,7 +61,7 @@ def test_ctrl_c_in_slope_is_one_line_exit_130_and_writes_nothing(tmp_path):
     assert code == 130, rest
     assert "Traceback" not in rest and rest.strip().splitlines()[-1] == "twoscale: interrupted"
     # nothing that looks like a finished run: at most the restart point of the converged
-    # steps, beside --out (workflows/checkpoint.py, for `twoscale slope --restart`)
+    # steps, beside --out (workflows/run/checkpoint.py, for `twoscale slope --restart`)
     left = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
     assert left in (["small.toml"], [".out.checkpoint.h5", "small.toml"]), left
 

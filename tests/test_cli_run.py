@@ -67,14 +67,14 @@ def test_engine_table_options_reach_the_engine(tmp_path, capsys):
         (["run", "biaxial", "--set", "solver.kinematics='plastic'"], "solver.kinematics"),
         (["run", "slope", "--set", "loading.footing_steps='a'"], "loading.footing_steps"),
         (["run", "biaxial", "--restart", "--out", "x"], "keeps no checkpoint"),
-        # an override is checked as the file's key is (one merge, workflows/scene_file.py)
+        # an override is checked as the file's key is (one merge, workflows/run/scene_file.py)
         (["run", "slope", "--set", "loading.footing_step=5"], "unknown key loading.footing_step"),
         (["run", "footing", "--set", "loading.step=5"], "unknown key loading.step"),
         (["run", "biaxial", "--set", "mesh.n=5"], "unknown key mesh.n"),
         (["run", "slope", "--set", "nosection.key=1"], "unknown section [nosection]"),
         (["run", "footing", "--set", "nosection.key=1"], "unknown section [nosection]"),
         (["run", "biaxial", "--set", "nosection.key=1"], "unknown section [nosection]"),
-        # one size guard for every scene type, before any work (workflows/scene_file.py)
+        # one size guard for every scene type, before any work (workflows/run/scene_file.py)
         (
             [
                 "run",
@@ -139,9 +139,9 @@ def test_an_out_folder_with_other_files_is_refused_before_any_work(name, tmp_pat
 def test_kinematics_option_sets_each_scene_types_own_key(name):
     """``twoscale run NAME --kinematics relaxed`` reaches the scene's solver.kinematics (the
     key of every scene type); without the option the scene's affine default stands."""
-    from workflows import scenes
     from workflows.cli import build_parser
     from workflows.cli.cmd_run import scene_overrides
+    from workflows.scenes import registry as scenes
 
     kind, path = scenes.resolve(name)
     for argv, want in (
@@ -170,7 +170,7 @@ def test_footing_steps_that_add_no_load_converge(value, tmp_path, capsys):
 def test_an_override_is_refused_as_the_same_key_in_a_file(name, tmp_path):
     """The same typo, in a scene file and as an override: the same one-line refusal."""
     from coupler.errors import InputError
-    from workflows import scenes
+    from workflows.scenes import registry as scenes
 
     kind = scenes.SCENES[name]
     key = "loading.footing_step" if name == "slope" else "loading.step"

@@ -1,11 +1,12 @@
-"""The isotropy test of the paper's claim (workflows.isotropy): measures and correlations."""
+"""The isotropy test of the paper's claim (workflows.studies.isotropy): measures and
+correlations."""
 
 import numpy as np
 import pytest
 
 from coupler.micro import make_engine
 from coupler.rve import RVE, save_rve
-from workflows import isotropy
+from workflows.studies import isotropy
 
 
 def _lattice(kind: str) -> RVE:

@@ -208,3 +208,21 @@ def test_the_contact_law_is_written_once():
     text = home.read_text()
     assert sum(bool(p.search(text)) for p in _LAW) >= 4
     assert all(any(p.search(line) for p in _LAW) for line in _OLD_LAW_LINES)
+
+
+def test_the_generic_writers_never_import_a_scene():
+    """The writers (workflows/output) find a run's scene writer and Run class through the
+    registry, whose targets are strings imported when used (issue 22): no writer imports
+    a scene package or the scenes' base."""
+    g = import_graph()
+    bad = [
+        f"{m} imports {w}"
+        for m, targets in g.items()
+        if m.startswith(("workflows.output", "workflows.run"))
+        for w in sorted(targets)
+        if w.startswith("workflows.scenes") and w != "workflows.scenes.registry"
+    ]
+    assert bad == []
+    assert "workflows.scenes.registry" in g["workflows.output.writer"]
+    registry = g["workflows.scenes.registry"]
+    assert not [w for w in registry if w.startswith(("workflows.scenes", "workflows.output"))]

@@ -25,7 +25,7 @@ from coupler.macro.limit_load import LimitLoadBracketed, bisect_limit, trials_ne
 from coupler.macro.newton import IncrementResult, LoadNotReached, NewtonSettings
 from coupler.macro.schedule import LoadState
 from workflows.cli import main
-from workflows.results import read_results
+from workflows.output.results import read_results
 from workflows.scenes.slope.run import run_slope
 from workflows.scenes.slope.scene import load_scene
 
@@ -279,9 +279,9 @@ def test_the_key_is_off_unless_given_and_zero_is_off(tmp_path):
 
 def test_twoscale_run_sets_the_scene_key_and_refuses_scene_types_without_it():
     from coupler.errors import InputError
-    from workflows import scenes
     from workflows.cli import build_parser
     from workflows.cli.cmd_run import scene_overrides
+    from workflows.scenes import registry as scenes
 
     for name in ("slope", "footing", "biaxial"):
         args = build_parser().parse_args(["run", name, "--limit-load", "1e-3"])

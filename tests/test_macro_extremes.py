@@ -105,7 +105,7 @@ def test_footing_past_its_capacity_in_one_step_keeps_the_limit_state_and_bracket
 )
 def test_elements_times_steps_beyond_the_bound_is_refused_in_every_scene(kind, overrides):
     from coupler.errors import InputError
-    from workflows import scenes
+    from workflows.scenes import registry as scenes
 
     with pytest.raises(InputError, match="element-steps in memory"):
         scenes.load(scenes.SCENES[kind], None, overrides)

@@ -10,7 +10,7 @@ from macro_small import SMALL_MESH_TOML
 from coupler.micro.engine import MicroResponse
 from coupler.tensors import smallest_singular_value
 from workflows.cli import main
-from workflows.results import read_results
+from workflows.output.results import read_results
 
 OVERLOAD_SCENE = (
     SMALL_MESH_TOML
@@ -100,11 +100,13 @@ class _NaNBelow:
 
 
 def test_a_non_finite_micro_response_is_a_failed_load_step(tmp_path, capsys, monkeypatch):
-    import workflows.runner
+    import workflows.run.runner
     from coupler.micro import make_engine
 
     monkeypatch.setattr(
-        workflows.runner, "make_engine", lambda name, rve: _NaNBelow(make_engine(name, rve), 0.9)
+        workflows.run.runner,
+        "make_engine",
+        lambda name, rve: _NaNBelow(make_engine(name, rve), 0.9),
     )
     code, out, std = _run(tmp_path, capsys)
     assert code == 1 and std.err.count("\n") == 1
@@ -139,12 +141,12 @@ class _Refusing(_NaNBelow):
 
 
 def test_an_engine_input_error_on_a_trial_is_a_failed_load_step(tmp_path, capsys, monkeypatch):
-    import workflows.runner
+    import workflows.run.runner
     from coupler.errors import InputError
     from coupler.micro import make_engine
 
     monkeypatch.setattr(
-        workflows.runner,
+        workflows.run.runner,
         "make_engine",
         lambda name, rve: _Refusing(make_engine(name, rve), 0.9, InputError),
     )
@@ -155,12 +157,12 @@ def test_an_engine_input_error_on_a_trial_is_a_failed_load_step(tmp_path, capsys
 
 
 def test_a_lammps_failure_mid_run_keeps_the_converged_steps(tmp_path, capsys, monkeypatch):
-    import workflows.runner
+    import workflows.run.runner
     from coupler.errors import LammpsError
     from coupler.micro import make_engine
 
     monkeypatch.setattr(
-        workflows.runner,
+        workflows.run.runner,
         "make_engine",
         lambda name, rve: _Refusing(make_engine(name, rve), 0.9, LammpsError),
     )
@@ -174,7 +176,7 @@ def test_a_lammps_failure_mid_run_keeps_the_converged_steps(tmp_path, capsys, mo
 def test_a_cross_check_the_other_engine_refuses_is_skipped_not_fatal(tmp_path, monkeypatch):
     """The other engine of the per-step cross-check refusing an F (the LAMMPS engine
     reports its limits as InputError) skips that step's cross-check; the run goes on."""
-    import workflows.runner
+    import workflows.run.runner
     from coupler.errors import InputError
     from coupler.micro import make_engine
     from workflows.scenes.slope.run import run_slope
@@ -187,7 +189,7 @@ def test_a_cross_check_the_other_engine_refuses_is_skipped_not_fatal(tmp_path, m
         engine = make_engine("native", rve)
         return engine if len(calls) == 1 else _Refusing(engine, 2.0, InputError)
 
-    monkeypatch.setattr(workflows.runner, "make_engine", factory)
+    monkeypatch.setattr(workflows.run.runner, "make_engine", factory)
     scene = tmp_path / "s.toml"
     scene.write_text(OVERLOAD_SCENE.replace("-4.0e8", "-4.0e7").replace("sample = 0", "sample = 3"))
     lines = []

@@ -74,7 +74,7 @@ def test_cli_writes_the_outputs(tmp_path, capsys):
         == 0
     )
     assert "step  1/1" in capsys.readouterr().out
-    if importlib.util.find_spec("workflows.output") is not None:
+    if importlib.util.find_spec("workflows.output.writer") is not None:
         assert (out / "results.h5").is_file() and (out / "report.md").is_file()
         report = (out / "report.md").read_text().splitlines()
         assert report[2] == (
@@ -118,7 +118,7 @@ def test_crosscheck_deviation_measures_the_relative_difference_of_P():
     from macro_small import native_engine
 
     from coupler.micro.engine import MicroResponse
-    from workflows.runner import crosscheck_deviation
+    from workflows.run.runner import crosscheck_deviation
 
     engine = native_engine()
 

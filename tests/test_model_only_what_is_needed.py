@@ -5,7 +5,7 @@ outputs a scene lists."""
 import numpy as np
 from macro_small import SMALL_MESH_TOML
 
-import workflows.runner
+import workflows.run.runner
 from coupler.micro import make_engine
 from workflows.scenes.slope.run import run_slope
 from workflows.scenes.slope.scene import load_scene
@@ -43,7 +43,9 @@ class _Counting:
 def _run(tmp_path, monkeypatch, text, out=True):
     log = []
     monkeypatch.setattr(
-        workflows.runner, "make_engine", lambda name, rve: _Counting(make_engine(name, rve), log)
+        workflows.run.runner,
+        "make_engine",
+        lambda name, rve: _Counting(make_engine(name, rve), log),
     )
     scene = tmp_path / "s.toml"
     scene.write_text(text)
@@ -68,8 +70,8 @@ def test_contact_networks_only_for_the_four_points_the_slope_draws(tmp_path, mon
 
 
 def test_a_scene_that_lists_its_outputs_gets_those_alone(tmp_path, monkeypatch):
-    from workflows.output import write_all
-    from workflows.results import read_results
+    from workflows.output.results import read_results
+    from workflows.output.writer import write_all
 
     run, _ = _run(tmp_path, monkeypatch, SCENE)
     run = read_results(tmp_path / "out" / "results.h5")

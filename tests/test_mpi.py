@@ -34,7 +34,7 @@ from results_compare import differences, numeric_datasets
 from coupler.errors import InputError
 from coupler.micro.state.distributed import balanced_bounds
 from workflows.benchsuite.mpi import mpiexec, parse_timings
-from workflows.checkpoint import (
+from workflows.run.checkpoint import (
     CHECKPOINT_NAME,
     check_restart,
     read_checkpoint,
@@ -458,7 +458,7 @@ def test_the_rve_file_is_checked_by_content(tmp_path):
     """Same scene text, another RVE file at the same path: refused by its SHA-256."""
     from coupler.provenance import package_version, rve_record
     from coupler.rve import default_rve_path, example_rve_path
-    from workflows.checkpoint import Checkpoint, rng_state
+    from workflows.run.checkpoint import Checkpoint, rng_state
     from workflows.scenes.slope.scene import load_scene
 
     rve_file = tmp_path / "my_rve.h5"

@@ -688,7 +688,7 @@ def test_unjamming_shear_increment_of_a_700_disc_set_rve_converges(monkeypatch):
     from coupler.micro.relaxed import newton as RN
     from rve_gen.packing import generate_rve
     from rve_gen.sets import set_seed
-    from workflows.study_cases import LOAD_CASES
+    from workflows.studies.study_cases import LOAD_CASES
 
     rve = generate_rve(700, seed=set_seed(700, 3))
     _, F = LOAD_CASES["shear_12"].path(20)

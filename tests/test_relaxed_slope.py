@@ -28,7 +28,7 @@ from coupler.micro.state import rearrangements
 from coupler.micro.state.engine import relaxed_contact_set
 from coupler.micro.state.store import RAGGED, MicroState, StateStore, stack_states, unstack_states
 from coupler.rve import example_rve_path, load_rve
-from workflows.checkpoint import read_checkpoint, restart_checkpoint_path
+from workflows.run.checkpoint import read_checkpoint, restart_checkpoint_path
 from workflows.scenes.slope.problem import slope_system
 from workflows.scenes.slope.run import run_slope
 from workflows.scenes.slope.scene import load_scene

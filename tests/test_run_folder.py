@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from macro_small import SMALL_MESH_TOML
 
-from workflows.checkpoint import CHECKPOINT_NAME, read_checkpoint
-from workflows.results import read_results
+from workflows.output.results import read_results
+from workflows.run.checkpoint import CHECKPOINT_NAME, read_checkpoint
 
 SCENE = (
     SMALL_MESH_TOML
@@ -228,7 +228,7 @@ def test_an_out_on_a_read_only_mount_is_refused_before_any_work(tmp_path, scene,
 
 
 def test_a_mount_point_is_told_from_a_folder(tmp_path):
-    from workflows.output import is_mount_point
+    from workflows.output.writer import is_mount_point
 
     assert is_mount_point("/") and not is_mount_point(tmp_path)
     if Path("/proc/self/mountinfo").exists():

@@ -154,7 +154,7 @@ def test_a_failed_first_step_is_written_with_its_limit_state(tmp_path, mesh, cut
     """90 % axial strain in one step fails: the run is written with its limit state, a cut
     sub-increment's or (no cuts) the reference state, as every scene's (one writer path)."""
     from coupler.errors import ConvergenceError
-    from workflows.results import read_results
+    from workflows.output.results import read_results
     from workflows.scenes.biaxial import load_scene
 
     overrides = {"loading.strain": 0.9, "loading.steps": 1, "solver.max_cuts": cuts}

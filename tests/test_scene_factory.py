@@ -1,17 +1,18 @@
 """The biaxial and footing scenes share one scene class and one command-line run
-(workflows.scenes.SolverScene, plain_cli_run): settings, refusals, the run's factor."""
+(workflows.scenes.base.SolverScene, plain_cli_run): settings, refusals, the run's factor."""
 
 import pytest
 
 from coupler.errors import InputError
-from workflows import scenes
 from workflows.scenes import biaxial, footing
+from workflows.scenes import registry as scenes
+from workflows.scenes.base import SolverScene
 
 
 @pytest.mark.parametrize("kind, pkg", [("biaxial", biaxial), ("footing", footing)])
 def test_the_plain_command_line_run_refuses_a_restart_and_mpi_naming_its_scene(kind, pkg):
     scene = pkg.load_scene()
-    assert isinstance(scene, scenes.SolverScene) and scene.kind == kind
+    assert isinstance(scene, SolverScene) and scene.kind == kind
     assert scenes.cli_run(scenes.SCENES[kind]) is pkg.cli_run
     with pytest.raises(InputError, match=f"--restart: the {kind} scene keeps no checkpoint"):
         pkg.cli_run(scene, restart=object())

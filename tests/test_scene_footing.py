@@ -169,7 +169,7 @@ def test_a_failed_first_step_is_written_with_its_limit_state(tmp_path, capsys, e
 
     from coupler.macro.gmsh import write_gmsh
     from workflows.cli import main
-    from workflows.results import read_results
+    from workflows.output.results import read_results
     from workflows.scenes.footing import load_scene
 
     sets = [f"--set={k}={json.dumps(v)}" for k, v in FIRST_STEP_FAILS.items()]

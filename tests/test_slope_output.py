@@ -1,4 +1,4 @@
-"""Tests of the slope outputs (workflows/output.py and its pieces) on a
+"""Tests of the slope outputs (workflows/output/writer.py and its pieces) on a
 small slope-shaped mesh with real native-engine micro responses."""
 
 from __future__ import annotations
@@ -18,23 +18,23 @@ from coupler.errors import InputError
 from coupler.provenance import file_sha256
 from coupler.rve import example_rve_path
 from coupler.units import datasets_without_units
-from workflows.fields import (
+from workflows.output.fields import (
     gauss_displacement,
     local_coordinates,
     nodal_projection,
     shape_functions,
     von_mises_gauss,
 )
-from workflows.output import main as slope_output_main
-from workflows.output import write_all
-from workflows.results import read_results, step_key
-from workflows.run_data import StepData
-from workflows.rve_plot import cell_polygon, disc_copies, force_segments
+from workflows.output.results import read_results, step_key
+from workflows.output.rve_plot import cell_polygon, disc_copies, force_segments
+from workflows.output.writer import main as slope_output_main
+from workflows.output.writer import write_all
+from workflows.output.xdmf import tensor9
+from workflows.run.data import StepData
 from workflows.scenes.slope import tables as slope_tables
 from workflows.scenes.slope.figures import colour_norm, colour_ticks, label_offsets, magnification
 from workflows.scenes.slope.points import points_of_interest
 from workflows.scenes.slope.report import balance, flatten, mesh_area
-from workflows.xdmf import tensor9
 
 EXPECTED = [
     "mesh_bc.png", "von_mises.png", "newton.png", "newton.csv", "newton.md", "table2.md",
@@ -443,7 +443,7 @@ def test_nodal_projection_reproduces_a_linear_field(run):
 def test_no_point_label_covers_a_marked_point(run):
     import matplotlib.pyplot as plt
 
-    from workflows.fields import gauss_displacement
+    from workflows.output.fields import gauss_displacement
     from workflows.scenes.slope.figures import _mark_points
 
     st = run.steps[-1]

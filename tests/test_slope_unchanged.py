@@ -10,7 +10,7 @@ import pytest
 from macro_small import SMALL_MESH_TOML
 
 from coupler.errors import ConvergenceError
-from workflows.results import read_results
+from workflows.output.results import read_results
 from workflows.scenes.slope.run import run_slope
 from workflows.scenes.slope.scene import load_scene
 

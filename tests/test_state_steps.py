@@ -1,5 +1,5 @@
 """``[output] states``: the load steps whose committed micro states go into results.h5
-(issue 12 item 4; workflows/state_steps.py).  The relaxed runs that write them, also on
+(issue 12 item 4; workflows/run/state_steps.py).  The relaxed runs that write them, also on
 2 ranks and after a restart, are in tests/test_relaxed_slope.py."""
 
 from __future__ import annotations
@@ -10,15 +10,15 @@ import sys
 import pytest
 from macro_small import SMALL_MESH_TOML, small_mesh
 
-import workflows.runner
+import workflows.run.runner
 from coupler.errors import InputError
 from coupler.macro.schedule import Stage
 from coupler.rve import example_rve_path
-from workflows.runner import run_problem
+from workflows.run.runner import run_problem
+from workflows.run.settings import RunSettings
+from workflows.run.state_steps import state_steps, unwritten_note
 from workflows.scenes.slope.problem import slope_problem, slope_stages
 from workflows.scenes.slope.scene import load_scene
-from workflows.settings import RunSettings
-from workflows.state_steps import state_steps, unwritten_note
 
 STAGES = slope_stages(20)  # step 0: gravity; steps 1..20: footing
 
@@ -124,7 +124,7 @@ def test_the_run_loop_checks_the_names_before_any_engine(monkeypatch):
     def no_engine(*args, **kwargs):
         raise AssertionError("an engine was made before the names were checked")
 
-    monkeypatch.setattr(workflows.runner, "make_engine", no_engine)
+    monkeypatch.setattr(workflows.run.runner, "make_engine", no_engine)
     problem = slope_problem(small_mesh(), rho=2.5e3, gravity=9.81, force=-4e5, footing_steps=2)
     base = dict(kind="slope", rve_path=example_rve_path(), kn=2.8e7, source="python")
     with pytest.raises(InputError, match="python: output.states: 'footing:3'"):
@@ -174,9 +174,9 @@ def test_every_field_of_a_state_is_written_whatever_its_name(tmp_path):
     import numpy as np
 
     from coupler.micro.state.store import MicroState, StateStore
-    from workflows.results import _read_step, _write_step
-    from workflows.run_data import StepData
-    from workflows.runner import micro_states
+    from workflows.output.results import _read_step, _write_step
+    from workflows.run.data import StepData
+    from workflows.run.runner import micro_states
 
     class _Stateful:  # what the run loop sees of a path-dependent engine
         def commit(self): ...

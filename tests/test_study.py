@@ -18,9 +18,9 @@ from coupler.micro import make_engine
 from coupler.rve import load_rve, save_rve
 from coupler.units import datasets_without_units
 from rve_gen.jammed import jammed_packing
-from workflows import study, tasks
 from workflows.cli import main
-from workflows.tasks import Task, TaskResult
+from workflows.studies import study, tasks
+from workflows.studies.tasks import Task, TaskResult
 
 SIZES = (24, 32)
 PER_SET = 2
@@ -133,7 +133,7 @@ def test_killed_process_leaves_no_result_and_the_task_reruns(tmp_path):
     """SIGKILL in the middle of writing the result file: no result appears."""
     script = textwrap.dedent(f"""
         import os, signal, h5py, numpy as np
-        from workflows import tasks
+        from workflows.studies import tasks
         def dying_write(tmp, result):
             with h5py.File(tmp, "w") as f:
                 f.create_dataset("x", data=np.arange(3.0))
@@ -238,8 +238,8 @@ def test_cli_array_task_without_prepared_study_is_a_one_line_error(tmp_path, cap
 
 
 def test_tradeoff_spreads_timings_and_fd_tangent(tmp_path, sets_dir, monkeypatch):
-    from workflows import tradeoff
-    from workflows.tradeoff_report import spread
+    from workflows.studies import tradeoff
+    from workflows.studies.tradeoff_report import spread
 
     monkeypatch.setattr(tradeoff, "TIME_BUDGET_S", 0.0)  # minimum repeats: fast
     monkeypatch.setattr(  # the fixture's RVEs instead of generating afresh
@@ -282,7 +282,7 @@ def test_task_result_without_a_unit_is_refused(tmp_path):
 
 
 def test_fd_tangent_is_exact_for_a_linear_response():
-    from workflows.tradeoff import fd_tangent
+    from workflows.studies.tradeoff import fd_tangent
 
     class Linear:  # P = C : F with a fixed random C
         C = np.random.default_rng(1).standard_normal((2, 2, 2, 2))
@@ -447,7 +447,7 @@ def test_tradeoff_panel_c_labels_are_neither_hidden_nor_cut():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from workflows.tradeoff_plots import _trade_panel
+    from workflows.studies.tradeoff_plots import _trade_panel
 
     # about the values of docs/img/tradeoff.png, where "N=70" hid under the legend
     sizes = (70, 350, 700, 1400, 2800)
@@ -477,8 +477,13 @@ def test_tradeoff_panel_c_labels_are_neither_hidden_nor_cut():
 
 
 def test_bias_of_the_mean_carries_its_standard_error_and_says_when_it_is_noise():
-    from workflows.tradeoff_cases import QUANTITIES
-    from workflows.tradeoff_report import bias_rows, bias_table, relative_bias, standard_error
+    from workflows.studies.tradeoff_cases import QUANTITIES
+    from workflows.studies.tradeoff_report import (
+        bias_rows,
+        bias_table,
+        relative_bias,
+        standard_error,
+    )
 
     assert standard_error([1.0, 2.0, 3.0, 4.0]) == pytest.approx(np.std([1, 2, 3, 4], ddof=1) / 2)
     b, se = relative_bias(0.9, 0.01, 1.0, 0.02)

@@ -14,10 +14,10 @@ from coupler.micro import make_engine
 from coupler.micro.relaxed import native as relaxed
 from coupler.rve import example_rve_path, load_rve, save_rve
 from rve_gen.jammed import jammed_packing
-from workflows import study, tasks
 from workflows.cli import main
-from workflows.study_cases import LOAD_CASES
-from workflows.tasks import write_task_list
+from workflows.studies import study, tasks
+from workflows.studies.study_cases import LOAD_CASES
+from workflows.studies.tasks import write_task_list
 
 
 @pytest.fixture(scope="module")

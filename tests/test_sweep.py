@@ -20,10 +20,10 @@ from macro_small import SMALL_MESH_TOML
 from coupler.errors import InputError
 from coupler.rve import RVE, example_rve_path, load_rve, save_rve
 from workflows.cli import main
+from workflows.studies.tasks import result_path
 from workflows.sweep import runner, sbatch, scenes
 from workflows.sweep.spec import from_frozen, load_sweep, task_keys
 from workflows.sweep.stats import bias, one_run_error, summarise
-from workflows.tasks import result_path
 
 
 def write(path: Path, text: str) -> Path:
@@ -501,7 +501,7 @@ def test_a_tiny_real_sweep_of_the_slope(tmp_path, capsys):
         "n70_0__footing_steps1", "n70_0__footing_steps2", "n70_1__footing_steps1",
         "n70_1__footing_steps2",
     ]  # fmt: skip
-    from workflows.results import read_results
+    from workflows.output.results import read_results
 
     for r in runs:
         run = read_results(out / "runs" / r["key"] / "results.h5")

@@ -1,7 +1,7 @@
 """One run at a time per ``--out`` folder (issue 27 item 7).
 
 A run takes the lock ``.<out>-lock`` beside its ``--out`` folder (next to its running
-checkpoint, ``workflows/checkpoint.py``) before any work and holds it until it ends:
+checkpoint, ``workflows/run/checkpoint.py``) before any work and holds it until it ends:
 an exclusive ``flock`` on the file, which the operating system releases when the process
 ends, however it ends, so a killed run never leaves a lock that holds.  A second run
 into the same folder meanwhile is refused in one line naming the run that holds it (its

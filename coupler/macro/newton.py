@@ -182,7 +182,7 @@ class LoadNotReached(ConvergenceError):
         (``coupler.macro.limit_load`` narrows the bracket by bisection).
     start : State or None
         The converged state the step started from, where the run loop sets it
-        (``workflows/runner.py``: a failed first step keeps it as its limit state).
+        (``workflows/run/runner.py``: a failed first step keeps it as its limit state).
     """
 
     start = None
@@ -213,7 +213,7 @@ def solve_increment(
     tangent (nothing starts from it: the run's last step); cut sub-increments
     always keep theirs.
 
-    Raises :class:`LoadNotReached` once ``settings.max_cuts`` cuts are spent;
+    Raises :class:`LoadNotReached` once ``run.settings.max_cuts`` cuts are spent;
     a trial the engine cannot evaluate (:class:`InadmissibleState`) counts as
     a failed attempt, never as an error of its own.
     """

@@ -13,7 +13,7 @@ Constraints and loads name node or facet sets of the mesh (a ``str`` where an
 index array would go); :meth:`MacroProblem.system` resolves them, builds the
 nodal loads (the confining traction with the engine's P(I)) and returns the
 solver's :class:`~coupler.macro.system.MacroSystem`.  The run loop
-(``workflows/runner.py``) walks :meth:`MacroProblem.load_steps`.
+(``workflows/run/runner.py``) walks :meth:`MacroProblem.load_steps`.
 """
 
 from __future__ import annotations

@@ -9,8 +9,8 @@ from coupler.macro.problem import MacroProblem
 from coupler.macro.rigid import RigidBody
 from coupler.macro.schedule import Stage
 from coupler.rve import example_rve_path
-from workflows.runner import run_problem
-from workflows.settings import RunSettings
+from workflows.run.runner import run_problem
+from workflows.run.settings import RunSettings
 
 
 def punch(out_dir=None, nx=12, ny=6, steps=4, progress=print):

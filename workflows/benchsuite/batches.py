@@ -23,7 +23,7 @@ def pick_steps(n_steps: int) -> dict[str, int]:
 
 
 def batches_from_run(run) -> dict[str, np.ndarray]:
-    """{label: F (m, 2, 2)} from a :class:`~workflows.run_data.SlopeRun`."""
+    """{label: F (m, 2, 2)} from a :class:`~workflows.run.data.SlopeRun`."""
     return {
         label: np.ascontiguousarray(run.steps[k].F.reshape(-1, 2, 2))
         for label, k in pick_steps(len(run.steps)).items()

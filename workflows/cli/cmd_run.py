@@ -20,7 +20,7 @@ from workflows.cli.common import add_limit_load_argument, restart_point, run_fol
 
 
 def register(groups) -> None:
-    from workflows.scenes import SCENES
+    from workflows.scenes.registry import SCENES
 
     shipped = "; ".join(f"{k}: {v.help}" for k, v in SCENES.items())
     p = groups[None].add_parser(
@@ -87,7 +87,7 @@ def scene_overrides(args, kind) -> dict:
 
 def run(args) -> int:
     from coupler import parallel
-    from workflows import scenes
+    from workflows.scenes import registry as scenes
 
     comm = parallel.world()
     root = parallel.rank(comm) == 0
@@ -100,7 +100,7 @@ def run(args) -> int:
         if kind.name != "slope":
             raise InputError(f"--restart: the {kind.name} scene keeps no checkpoint")
     if args.out is not None:  # before any work: a folder the run must not replace
-        from workflows.output import check_out_folder
+        from workflows.output.writer import check_out_folder
 
         check_out_folder(args.out)
         run_folder(args.out)

@@ -56,7 +56,7 @@ def register(groups) -> None:
 
 
 def run(args) -> int:
-    from workflows.element_test import step_records, write_biaxial
+    from workflows.studies.element_test import step_records, write_biaxial
 
     if not (0.0 < args.strain < 1.0):
         raise InputError(f"--strain: must be in (0, 1), got {args.strain:g}")

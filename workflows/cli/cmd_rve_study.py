@@ -116,7 +116,7 @@ def _kinematics(text: str) -> tuple:
     """argparse type: ``affine``, ``relaxed`` or ``affine,relaxed``."""
     import argparse
 
-    from workflows.study import parse_kinematics
+    from workflows.studies.study import parse_kinematics
 
     try:
         return parse_kinematics(text)
@@ -130,7 +130,7 @@ def _sets_dir(args) -> Path:
 
 def _ensure_sets(sets_dir: Path) -> None:
     """Build the paper's sets in ``sets_dir`` if it holds no RVE file."""
-    from workflows.study import find_rve_sets
+    from workflows.studies.study import find_rve_sets
 
     if sets_dir.is_dir() and find_rve_sets(sets_dir):
         return
@@ -147,9 +147,9 @@ def _ensure_sets(sets_dir: Path) -> None:
 
 def _sbatch_script() -> str:
     """The text of the SLURM array script ``workflows/study.sbatch`` (package data)."""
-    import workflows.study
+    import workflows
 
-    return Path(workflows.study.__file__).with_name("study.sbatch").read_text()
+    return (Path(workflows.__file__).parent / "study.sbatch").read_text()
 
 
 def _check_sets_option(args) -> None:
@@ -162,7 +162,7 @@ def _check_sets_option(args) -> None:
 
 def _check_frozen(args, study: dict) -> None:
     """Refuse an --engine, --increments or --kinematics that differs from the prepared study's."""
-    from workflows.study import study_kinematics
+    from workflows.studies.study import study_kinematics
 
     frozen = {**study, "kinematics": ",".join(study_kinematics(study))}
     for name in ("engine", "increments", "kinematics"):
@@ -182,8 +182,8 @@ def _tasks(args, *, build: bool):
     ``build``: build the sets if needed and write (or check) ``tasks.json``;
     otherwise ``tasks.json`` must exist (array tasks never build).
     """
-    from workflows.study import DEFAULT_INCREMENTS, prepare
-    from workflows.tasks import TASK_LIST, read_task_list
+    from workflows.studies.study import DEFAULT_INCREMENTS, prepare
+    from workflows.studies.tasks import TASK_LIST, read_task_list
 
     _check_sets_option(args)
     out = Path(args.out)
@@ -202,7 +202,7 @@ def _tasks(args, *, build: bool):
         frozen.get("increments", DEFAULT_INCREMENTS) if args.increments is None else args.increments
     )
     engine = frozen.get("engine", "native") if args.engine is None else args.engine
-    from workflows.study import study_kinematics
+    from workflows.studies.study import study_kinematics
 
     kinematics = study_kinematics(frozen) if args.kinematics is None else args.kinematics
     if not listed and args.sets is None:
@@ -218,8 +218,8 @@ def _planned_tasks(args):
 
     Returns ``(tasks, note)``; ``note`` says where an unprepared list comes from.
     """
-    from workflows.study import find_rve_sets, tasks_of
-    from workflows.tasks import TASK_LIST, read_task_list
+    from workflows.studies.study import find_rve_sets, tasks_of
+    from workflows.studies.tasks import TASK_LIST, read_task_list
 
     _check_sets_option(args)
     out = Path(args.out)
@@ -252,8 +252,8 @@ def _print_tasks(tasks) -> None:
 
 def _merge(args) -> int:
     """Merge the finished tasks; exit 1 (naming them) while any task is missing."""
-    from workflows.study import merge
-    from workflows.tasks import read_task_list
+    from workflows.studies.study import merge
+    from workflows.studies.tasks import read_task_list
 
     _check_frozen(args, read_task_list(args.out)[1])
     report = merge(args.out)
@@ -290,8 +290,8 @@ def run(args) -> int:
     for name in TRADEOFF_ONLY:
         if getattr(args, name) is not None:
             raise InputError(f"--{name} applies to --tradeoff only")
-    from workflows.study import merge, run_tasks
-    from workflows.tasks import task_index
+    from workflows.studies.study import merge, run_tasks
+    from workflows.studies.tasks import task_index
 
     if args.merge:
         return _merge(args)
@@ -315,7 +315,7 @@ def run(args) -> int:
 
 
 def _run_tradeoff(args) -> int:
-    from workflows.tradeoff import DEFAULT_SEEDS, DEFAULT_SIZES, run_tradeoff
+    from workflows.studies.tradeoff import DEFAULT_SEEDS, DEFAULT_SIZES, run_tradeoff
 
     sizes = DEFAULT_SIZES
     if args.sizes:

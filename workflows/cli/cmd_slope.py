@@ -153,7 +153,7 @@ def run(args) -> int:
     if args.restart and args.out is None:
         raise InputError("--restart needs --out: the folder of the run to resume")
     if args.out is not None:
-        from workflows.output import check_out_folder
+        from workflows.output.writer import check_out_folder
 
         check_out_folder(args.out)
         run_folder(args.out)

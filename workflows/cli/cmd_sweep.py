@@ -69,9 +69,9 @@ def register(groups) -> None:
 
 def _sweep_of(args):
     """The sweep of SWEEP, checked against a prepared --out; or the frozen one."""
+    from workflows.studies.tasks import TASK_LIST
     from workflows.sweep.runner import check_same, frozen_sweep
     from workflows.sweep.spec import load_sweep
-    from workflows.tasks import TASK_LIST
 
     prepared = (Path(args.out) / TASK_LIST).is_file()
     if args.sweep is None:
@@ -147,7 +147,7 @@ def run(args) -> int:
         print(len(runner.prepare(sweep, args.out)))
         return 0
     if args.task is not None or in_array:  # array tasks never prepare
-        from workflows.tasks import TASK_LIST, task_index
+        from workflows.studies.tasks import TASK_LIST, task_index
 
         if not (Path(args.out) / TASK_LIST).is_file():
             raise InputError(

@@ -299,7 +299,7 @@ def run_folder(path: str) -> Path:
     writable_parent(path)
     p = Path(path)
     if p.is_dir():
-        from workflows.output import is_mount_point
+        from workflows.output.writer import is_mount_point
 
         if is_mount_point(p):
             raise InputError(
@@ -328,7 +328,7 @@ def restart_point(args, scene):
     ``--restart``); read under the lock of ``--out``, so no other run is writing it."""
     if not args.restart:
         return None
-    from workflows.checkpoint import check_restart, read_checkpoint, restart_checkpoint_path
+    from workflows.run.checkpoint import check_restart, read_checkpoint, restart_checkpoint_path
 
     checkpoint = read_checkpoint(restart_checkpoint_path(args.out))
     check_restart(checkpoint, scene)

@@ -7,7 +7,7 @@
 * :mod:`workflows.sweep.scenes` runs one scene from a dict of overrides (the adapter
   the sweep knows scenes through) and reads its outputs;
 * :mod:`workflows.sweep.runner` freezes the tasks (``tasks.json``) and runs them on
-  the job-array runner :mod:`workflows.tasks` (a task done is skipped);
+  the job-array runner :mod:`workflows.studies.tasks` (a task done is skipped);
 * :mod:`workflows.sweep.stats` and :mod:`workflows.sweep.merge` reduce the finished
   tasks to the table (mean +- standard error over the RVEs of a configuration, error
   against the reference, cost) and the recommendation; :mod:`workflows.sweep.plots`

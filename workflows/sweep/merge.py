@@ -31,10 +31,10 @@ import numpy as np
 
 from coupler.atomic_files import atomic_write, write_json, write_text
 from coupler.provenance import provenance
+from workflows.studies.tasks import read_result_h5, result_path, split_finished
 from workflows.sweep.runner import frozen_sweep
 from workflows.sweep.scenes import adapter
 from workflows.sweep.stats import Summary, bias, finite, one_run_error, summarise
-from workflows.tasks import read_result_h5, result_path, split_finished
 
 
 @dataclass(frozen=True)

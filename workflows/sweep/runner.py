@@ -22,9 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from coupler.errors import InputError
-from workflows.sweep.scenes import adapter
-from workflows.sweep.spec import RVE_KEYS, Sweep, from_frozen
-from workflows.tasks import (
+from workflows.studies.tasks import (
     TASK_LIST,
     Task,
     TaskResult,
@@ -32,6 +30,8 @@ from workflows.tasks import (
     run_task,
     write_task_list,
 )
+from workflows.sweep.scenes import adapter
+from workflows.sweep.spec import RVE_KEYS, Sweep, from_frozen
 
 RUNS = "runs"
 

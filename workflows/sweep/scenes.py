@@ -70,7 +70,7 @@ SLOPE_OUTPUTS = (
 OUTPUT_MODES = ("all", "results")
 """``all``: the scene's usual outputs (figures, XDMF, tables, report); ``results``: its
 full record (``results.h5``) and the Newton tables only, from which ``python -m
-workflows.output RESULTS_H5 DIR`` redraws the rest."""
+workflows.output.writer RESULTS_H5 DIR`` redraws the rest."""
 
 
 class SceneAdapter:
@@ -131,7 +131,7 @@ class SceneAdapter:
 
 
 class SlopeAdapter(SceneAdapter):
-    """The slope scene (``workflows/scenes/slope``, ``workflows/runner.py``) for sweeps.
+    """The slope scene (``workflows/scenes/slope``, ``workflows/run/runner.py``) for sweeps.
 
     ``mesh.refine`` multiplies ``mesh.crest``, ``embankment_rows``, ``foundation_rows``
     and ``toe_columns`` of the base scene: x2 has four times the elements.
@@ -186,7 +186,7 @@ def _quiet(line: str) -> None:
 def write_results_folder(run_dir: Path, run) -> None:
     """``results.h5`` and the Newton tables of a slope run, swapped in as one folder."""
     from coupler.atomic_files import atomic_folder, write_text
-    from workflows.results import write_results
+    from workflows.output.results import write_results
     from workflows.scenes.slope import tables as slope_tables
 
     with atomic_folder(run_dir) as stage:
@@ -200,7 +200,7 @@ def slope_outcome(run, message: str = "") -> SceneOutcome:
     """The sweep's outputs of a finished (or FAILED) slope run, from its last step."""
     import numpy as np
 
-    from workflows.fields import von_mises_gauss
+    from workflows.output.fields import von_mises_gauss
     from workflows.scenes.slope.points import footing_numbers
 
     st = run.steps[-1]

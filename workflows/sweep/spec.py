@@ -41,8 +41,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from coupler.errors import InputError
+from workflows.studies.tasks import Task
 from workflows.sweep.scenes import OUTPUT_MODES, adapter
-from workflows.tasks import Task
 
 RVE_KEYS = ("rve.size", "rve.seed")
 SECTIONS = ("sweep", "set", "grid", "reference", "recommend")

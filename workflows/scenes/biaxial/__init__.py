@@ -8,7 +8,7 @@ Modules: ``problem`` (the MacroProblem), ``scene`` (schema and ``biaxial.toml``)
 
 from __future__ import annotations
 
-from workflows.scenes import plain_cli_run
+from workflows.scenes.base import plain_cli_run
 
 
 def load_scene(path=None, overrides=None):

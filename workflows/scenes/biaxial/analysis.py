@@ -21,7 +21,7 @@ from coupler.macro.material_point import (
 )
 from coupler.macro.mesh import quad_mesh
 from coupler.micro import make_engine
-from workflows.runner import settings_rve
+from workflows.run.runner import settings_rve
 from workflows.scenes.biaxial.problem import specimen_average
 
 

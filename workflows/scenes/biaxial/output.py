@@ -1,4 +1,4 @@
-"""The biaxial scene's own outputs (a :class:`workflows.output.SceneWriter`), besides the
+"""The biaxial scene's own outputs (a :class:`workflows.output.writer.SceneWriter`), besides the
 generic results.h5, XDMF series, report.md and run.json of every scene:
 
 * ``curves.csv``: per step (0 = the reference state), the specimen's and the material
@@ -15,7 +15,7 @@ import csv
 import io
 
 from coupler.atomic_files import save_figure, write_text
-from workflows.output import SceneWriter
+from workflows.output.writer import SceneWriter
 from workflows.scenes.biaxial.analysis import analyse
 from workflows.scenes.biaxial.figures import plot_biaxial
 

@@ -1,4 +1,4 @@
-"""Run the biaxial scene on the generic loop (workflows/runner.py), analyse it
+"""Run the biaxial scene on the generic loop (workflows/run/runner.py), analyse it
 (workflows/scenes/biaxial/analysis.py: the specimen's averages and the material
 point) and write the outputs.
 """
@@ -8,8 +8,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from coupler.errors import ConvergenceError
-from workflows.output import check_out_folder
-from workflows.runner import SceneHooks, run_problem, settings_rve, write_outputs
+from workflows.output.writer import check_out_folder
+from workflows.run.runner import SceneHooks, run_problem, settings_rve, write_outputs
 from workflows.scenes.biaxial.analysis import analyse, engine_factory
 from workflows.scenes.biaxial.output import BiaxialWriter
 

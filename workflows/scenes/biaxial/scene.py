@@ -9,7 +9,7 @@ from pathlib import Path
 from coupler.errors import InputError
 from coupler.macro.mesh import MacroMesh, rectangle
 from coupler.macro.problem import MacroProblem
-from workflows.scene_file import (
+from workflows.run.scene_file import (
     INTEGER,
     NUMBER,
     STRING,
@@ -18,9 +18,9 @@ from workflows.scene_file import (
     positive,
     read_scene_file,
 )
-from workflows.scenes import SolverScene, solver_schema, solver_settings
+from workflows.run.state_steps import check_states
+from workflows.scenes.base import SolverScene, solver_schema, solver_settings
 from workflows.scenes.biaxial.problem import PLATEN, biaxial_problem
-from workflows.state_steps import check_states
 
 DEFAULT_SCENE = Path(__file__).with_name("biaxial.toml")
 DEFAULTS = tomllib.loads(DEFAULT_SCENE.read_text())
@@ -39,7 +39,7 @@ SCHEMA = {
 class BiaxialScene(SolverScene):
     """A validated biaxial scene; ``data`` is the full dict (defaults filled in).
 
-    Its settings and run are :class:`~workflows.scenes.SolverScene`'s; ``run`` returns
+    Its settings and run are :class:`~workflows.scenes.base.SolverScene`'s; ``run`` returns
     (run, analysis) (workflows/scenes/biaxial/run.py).
     """
 

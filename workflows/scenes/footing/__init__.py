@@ -9,7 +9,7 @@ check), ``output`` (load_settlement.csv/.png, deformed.png, the report's section
 
 from __future__ import annotations
 
-from workflows.scenes import plain_cli_run
+from workflows.scenes.base import plain_cli_run
 
 
 def load_scene(path=None, overrides=None):

@@ -1,4 +1,4 @@
-"""The footing scene's own outputs (a :class:`workflows.output.SceneWriter`), besides the
+"""The footing scene's own outputs (a :class:`workflows.output.writer.SceneWriter`), besides the
 generic results.h5, XDMF series, report.md and run.json of every scene:
 
 * ``load_settlement.csv``: per step (0 = the reference state), settlement [m], force
@@ -19,7 +19,7 @@ import io
 import numpy as np
 
 from coupler.atomic_files import save_figure, write_text
-from workflows.output import SceneWriter
+from workflows.output.writer import SceneWriter
 from workflows.scenes.footing.figures import plot_deformed, plot_load_settlement
 from workflows.scenes.footing.problem import BODY
 

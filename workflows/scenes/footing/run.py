@@ -1,4 +1,4 @@
-"""Run the footing scene on the generic loop (workflows/runner.py): the main run
+"""Run the footing scene on the generic loop (workflows/run/runner.py): the main run
 (footing.control), and under displacement control with ``footing.check`` the
 force-controlled run through its reactions; then the outputs of both.
 
@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from coupler.errors import ConvergenceError
-from workflows.output import check_out_folder
-from workflows.runner import SceneHooks, run_problem, settings_rve, write_outputs
+from workflows.output.writer import check_out_folder
+from workflows.run.runner import SceneHooks, run_problem, settings_rve, write_outputs
+from workflows.run.state_steps import DEFAULT
 from workflows.scenes.footing.problem import BODY, LOAD, footing_pole, through
-from workflows.state_steps import DEFAULT
 
 
 def describe_footing(step) -> str:

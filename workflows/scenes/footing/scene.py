@@ -9,7 +9,7 @@ from pathlib import Path
 from coupler.errors import InputError
 from coupler.macro.mesh import MacroMesh
 from coupler.macro.problem import MacroProblem
-from workflows.scene_file import (
+from workflows.run.scene_file import (
     BOOLEAN,
     INTEGER,
     NUMBER,
@@ -19,10 +19,10 @@ from workflows.scene_file import (
     positive,
     read_scene_file,
 )
-from workflows.scenes import SolverScene, solver_schema, solver_settings
+from workflows.run.state_steps import check_states
+from workflows.scenes.base import SolverScene, solver_schema, solver_settings
 from workflows.scenes.footing.mesh import ground_mesh
 from workflows.scenes.footing.problem import CONTROLS, LOAD, SETTLEMENT, footing_problem
-from workflows.state_steps import check_states
 
 DEFAULT_SCENE = Path(__file__).with_name("footing.toml")
 DEFAULTS = tomllib.loads(DEFAULT_SCENE.read_text())
@@ -55,7 +55,7 @@ NEEDED_SETS = ("bottom", "left", "right", "footing")
 class FootingScene(SolverScene):
     """A validated footing scene; ``data`` is the full dict (defaults filled in).
 
-    Its settings and run are :class:`~workflows.scenes.SolverScene`'s; ``run`` returns
+    Its settings and run are :class:`~workflows.scenes.base.SolverScene`'s; ``run`` returns
     (run, curve) (workflows/scenes/footing/run.py).
     """
 

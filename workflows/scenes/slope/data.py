@@ -1,4 +1,4 @@
-"""The slope's run record: the generic :class:`~workflows.run_data.Run` with the
+"""The slope's run record: the generic :class:`~workflows.run.data.Run` with the
 footing, density and gravity its figures and report need."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coupler.units import KG_PER_M3, M_PER_S2, METRE, NEWTON_PER_METRE
-from workflows.run_data import Run, StepData
+from workflows.run.data import Run, StepData
 
 __all__ = ["SlopeRun", "StepData"]
 
@@ -17,7 +17,7 @@ __all__ = ["SlopeRun", "StepData"]
 class SlopeRun(Run):
     """A slope run (docs/theory.md §6).
 
-    Attributes (beyond :class:`~workflows.run_data.Run`)
+    Attributes (beyond :class:`~workflows.run.data.Run`)
     ----------
     footing : dict
         "x0", "x1": footing extent [m]; "load_x": abscissa of the load [m];

@@ -205,7 +205,7 @@ def gauss_patches(run, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Returns sub-quad corners (ne, 4, 4, 2) in the configuration ``xy`` [m]
     and, for each, the Gauss-point index it shows (ne, 4).
     """
-    from workflows.fields import local_coordinates, shape_functions
+    from workflows.output.fields import local_coordinates, shape_functions
 
     quads = np.array(
         [
@@ -262,7 +262,7 @@ def label_offsets(xy: np.ndarray, radius: float, points: float = 9.0) -> np.ndar
 
 def _mark_points(ax, run, step, pois, mag) -> list:
     """Hollow markers (the colour under them stays visible), labels above on a leader line."""
-    from workflows.fields import gauss_displacement
+    from workflows.output.fields import gauss_displacement
 
     ug = gauss_displacement(run, step.displacement)
     xy = np.array([p.X + mag * ug[p.element, p.gauss] for p in pois])
@@ -365,7 +365,7 @@ def _field_axes(ax, run, step, pois, mag, draw):
     xy = run.nodes + mag * np.asarray(step.displacement)
     coll = draw(ax)
     _mesh_frame(ax, run, step, xy, pois, mag)
-    from workflows.fields import gauss_displacement
+    from workflows.output.fields import gauss_displacement
 
     a = pois[0]  # A: the most compressed point under the footing
     centre = a.X + mag * gauss_displacement(run, step.displacement)[a.element, a.gauss]
@@ -381,7 +381,7 @@ def _round_down(value: float) -> float:
 
 def _panel_limits(rve, Fs) -> float:
     """Half-width [m] that holds every deformed cell, centred on its centre."""
-    from workflows.rve_plot import cell_polygon
+    from workflows.output.rve_plot import cell_polygon
 
     half = 0.0
     for F in Fs:
@@ -405,7 +405,7 @@ def _rve_panels(fig, axes, rve, panels, force_ref) -> float:
     """
     from matplotlib.ticker import FuncFormatter
 
-    from workflows.rve_plot import cell_polygon, draw_rve
+    from workflows.output.rve_plot import cell_polygon, draw_rve
 
     half = _panel_limits(rve, [p["F"] for p in panels])
     max_width = line_width_scale(fig, axes[0], rve, half)
@@ -440,7 +440,7 @@ def plot_von_mises(run, step, vm, pois, rve, panels):
     """
     from matplotlib.lines import Line2D
 
-    from workflows.fields import nodal_projection
+    from workflows.output.fields import nodal_projection
 
     mag = magnification(run, step.displacement)
     nodal = nodal_projection(run, vm)

@@ -1,4 +1,4 @@
-"""The slope's own outputs on top of the generic writers (workflows/output.py):
+"""The slope's own outputs on top of the generic writers (workflows/output/writer.py):
 
 * ``mesh_bc.png`` (Fig. 6), ``von_mises.png`` (Fig. 7 with four RVE panels),
   ``newton.png`` (convergence plot);
@@ -6,7 +6,7 @@
 * ``report.md`` and ``run.json`` with the comparison with the paper (§5).
 
 Contact networks are computed for the four Gauss points of interest of Fig. 7
-only (:func:`workflows.output.contact_networks`).
+only (:func:`workflows.output.writer.contact_networks`).
 """
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ from __future__ import annotations
 import numpy as np
 
 from coupler.atomic_files import save_figure, write_text
-from workflows.fields import von_mises_gauss
-from workflows.output import ALWAYS, SceneWriter, contact_networks
+from workflows.output.fields import von_mises_gauss
+from workflows.output.writer import ALWAYS, SceneWriter, contact_networks
+from workflows.output.xdmf import xdmf_names
 from workflows.scenes.slope import figures as figures_slope
 from workflows.scenes.slope import tables as slope_tables
 from workflows.scenes.slope.points import points_of_interest
 from workflows.scenes.slope.report import report_markdown, run_json
-from workflows.xdmf import xdmf_names
 
 FIGURES = ("von_mises.png", "mesh_bc.png", "newton.png")
 TABLES = ("newton.csv", "newton.md", "table2.md")
@@ -36,7 +36,7 @@ def _panel_title(p, count: int, vm: float, F) -> str:
 
 def rve_panels(run, step, pois, engine_factory) -> tuple:
     """Contact sets of the four Gauss points of interest (one engine, one F each; a
-    relaxed run's: each point's committed state, ``workflows.output.contact_networks``).
+    relaxed run's: each point's committed state, ``workflows.output.writer.contact_networks``).
 
     Returns the RVE and, per point, a dict with "F", "contacts" (ContactSet),
     "count" (contacts of the set), "count_run" (StepData.contacts there),

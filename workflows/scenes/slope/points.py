@@ -1,7 +1,7 @@
 """The slope's own derived numbers: the footing's motion and settlement, the toe,
 and the four Gauss points of interest of Fig. 7.
 
-Pure numpy on the :mod:`workflows.run_data` contract; no plotting, no I/O.
+Pure numpy on the :mod:`workflows.run.data` contract; no plotting, no I/O.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from workflows.fields import cauchy, min_principal
+from workflows.output.fields import cauchy, min_principal
 
 FOOTING = "footing"
 """The slope's rigid body (workflows/scenes/slope/problem.py)."""

@@ -1,7 +1,7 @@
 """``report.md`` and ``run.json`` of a slope run: the figures and tables with
 a short reading generated from the numbers, parameters, versions, timings, and
 the comparison with the paper (§5, Figs. 6-7, Table 2), which only the slope has.
-The table pieces are the generic report's (workflows/report.py).
+The table pieces are the generic report's (workflows/output/report.py).
 """
 
 from __future__ import annotations
@@ -14,9 +14,15 @@ import numpy as np
 from coupler.citation import citation_line
 from coupler.micro.registry import partner
 from coupler.tensors import smallest_singular_value
-from workflows.fields import von_mises_gauss
-from workflows.report import flatten, kv_table, limit_search_lines, note_lines, provenance_rows
-from workflows.results import to_json
+from workflows.output.fields import von_mises_gauss
+from workflows.output.report import (
+    flatten,
+    kv_table,
+    limit_search_lines,
+    note_lines,
+    provenance_rows,
+)
+from workflows.output.results import to_json
 from workflows.scenes.slope import tables as slope_tables
 from workflows.scenes.slope.points import footing_numbers
 
@@ -316,7 +322,7 @@ def _run_sections(run, timings: dict) -> list[str]:
         *kv_table({f"{k} [s]": float(v) for k, v in timings.items()}, ("phase", "wall time")),
         "", "Timings are wall-clock on a shared machine and noisy; `output` covers the files "
         "before this report.", "",
-        "## Files", "", "- `results.h5`: full record (layout in `workflows/results.py`)",
+        "## Files", "", "- `results.h5`: full record (layout in `workflows/output/results.py`)",
         "- `slope.xdmf` (mesh) and `slope_gauss.xdmf` (Gauss points) + `slope.h5`: ParaView "
         "series over the steps",
         "- `run.json`: parameters, provenance, versions, timings and the numbers above", "",

@@ -3,7 +3,7 @@
 Meshes the slope, states it as a :class:`~coupler.macro.problem.MacroProblem`
 (workflows/scenes/slope/problem.py: gravity in load step 0, then the footing
 force in ``loading.footing_steps`` equal steps) and hands it to
-:func:`workflows.runner.run_problem` with the slope's own record
+:func:`workflows.run.runner.run_problem` with the slope's own record
 (:class:`~workflows.scenes.slope.data.SlopeRun`), progress text (the footing's
 motion) and writer (figures, Table 2, the paper comparison).
 """
@@ -17,7 +17,7 @@ import numpy as np
 
 from coupler import parallel
 from coupler.rve import RVE
-from workflows.runner import SceneHooks, new_run, run_problem, settings_rve
+from workflows.run.runner import SceneHooks, new_run, run_problem, settings_rve
 from workflows.scenes.slope.data import SlopeRun
 from workflows.scenes.slope.mesh import slope_mesh
 from workflows.scenes.slope.problem import FOOTING, slope_problem
@@ -72,7 +72,7 @@ def run_slope(
     """Run the slope scene; write the outputs into ``out_dir`` when given.
 
     ``engine`` replaces the scene's engine name; everything else (failure,
-    checkpoints, ``restart``, ``comm``) is :func:`workflows.runner.run_problem`'s.
+    checkpoints, ``restart``, ``comm``) is :func:`workflows.run.runner.run_problem`'s.
     """
     sm = slope_mesh(scene.geometry, scene.divisions)
     problem = slope_problem(

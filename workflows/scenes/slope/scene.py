@@ -28,17 +28,17 @@ from coupler.macro.newton import NewtonSettings
 from coupler.micro import ENGINES, registry
 from coupler.rve import load_rve, resolve_rve
 from coupler.rve_model import check_kn
-from workflows import state_steps
-from workflows.scene_file import (
+from workflows.run import state_steps
+from workflows.run.scene_file import (
     check_size,
     limit_load_tolerance,
     merge_tables,
     override_tables,
     read_toml,
 )
+from workflows.run.settings import RunSettings
 from workflows.scenes.slope.mesh import SlopeDivisions, SlopeGeometry, check_geometry
 from workflows.scenes.slope.problem import slope_stages
-from workflows.settings import RunSettings
 
 DEFAULT_SCENE = Path(__file__).with_name("slope.toml")
 
@@ -132,7 +132,7 @@ class Scene:
 
     @property
     def settings(self) -> RunSettings:
-        """What the generic run loop needs (workflows/settings.py)."""
+        """What the generic run loop needs (workflows/run/settings.py)."""
         return RunSettings(
             kind=self.kind,
             rve_path=self.rve_path,
@@ -166,7 +166,7 @@ def load_scene(path: str | Path | None = None, overrides: dict | None = None) ->
     src = f"scene {path}"
     data = _merge(read_toml(path, src), src)
     renamed = {OLD_NAMES.get(k, k): v for k, v in (overrides or {}).items()}
-    tables = override_tables(renamed, src)  # the file's checks (workflows/scene_file.py)
+    tables = override_tables(renamed, src)  # the file's checks (workflows/run/scene_file.py)
     merge_tables(data, tables, SCHEMA, f"{src}: override", OPEN_SECTIONS)
     _check_types(data, src)
     return _build(data, src)

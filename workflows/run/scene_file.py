@@ -4,7 +4,7 @@ A scene package declares ``SCHEMA`` (section -> key -> kind) and ships its
 defaults as a TOML file; :func:`read_scene_file` merges a user's file over the
 defaults, applies overrides (the CLI's options) and checks every value's
 kind.  Kinds: ``"number"`` (finite int or float), ``"integer"``, ``"string"``,
-``"boolean"``, ``"steps"`` (a list of load-step names, workflows/state_steps.py),
+``"boolean"``, ``"steps"`` (a list of load-step names, workflows/run/state_steps.py),
 a tuple of allowed strings, or ``("number", "rve")``-style tuples mixing "number"
 with allowed strings.  A schema key the defaults leave out is optional (checked
 only when given).  Unknown sections or keys and
@@ -116,7 +116,7 @@ def _is_number(v) -> bool:
 def check_kind(v, kind, where: str) -> None:
     """One-line InputError unless ``v`` is of ``kind`` (module docstring)."""
     if kind == STEPS:
-        from workflows.state_steps import check_names
+        from workflows.run.state_steps import check_names
 
         check_names(v, where)
         return

@@ -7,7 +7,7 @@ place, ``coupler/atomic_files.py``), so a kill at any moment leaves the last
 complete checkpoint, and ``--out`` itself always holds one consistent run
 (the earlier one, until the new run's folder is swapped in whole; issue 9
 item 10).  With the outputs, the checkpoint moves into the new folder as
-``checkpoint.h5`` (:func:`checkpoint_path`): a finished run keeps its last one.
+``run.checkpoint.h5`` (:func:`checkpoint_path`): a finished run keeps its last one.
 ``twoscale slope --restart`` reads the interrupted run's checkpoint beside
 ``--out`` when there is one, else the finished run's in it
 (:func:`restart_checkpoint_path`), refuses it (one line,
@@ -28,11 +28,11 @@ Layout::
     /state/z        (n_unknowns,)  reduced unknowns of the converged step [m; a body's theta: rad]
     /state/load     (m,)           load factors [-], attrs names (JSON: their names, in order)
     /crosscheck     attrs seed, next_step, next_rng_state (JSON): the sampler of step k
-                    is numpy's default_rng(seed + k) (workflows/runner.py), so it carries
+                    is numpy's default_rng(seed + k) (workflows/run/runner.py), so it carries
                     no state from step to step; the generator state step + 1 will start
                     from is kept to refuse a numpy whose generator differs
     /steps/<kkk>    every converged step so far, in results.h5's layout
-                    (workflows/results.py)
+                    (workflows/output/results.py)
     path-dependent micro laws (relaxed kinematics) only:
     /micro_state/<field>  (M, ...)  the committed state of every Gauss point (M = 4 x
                     elements, the engine's batch order): fluctuation (M, N, d) [m],
@@ -62,7 +62,7 @@ from coupler.micro.state.engine import restore_states
 from coupler.micro.state.store import stack_states, unstack_states
 from coupler.provenance import git_commit, package_version, rve_record, utc_now
 from coupler.units import ONE, PA
-from workflows.results import _write_step, read_steps, step_key, to_json
+from workflows.output.results import _write_step, read_steps, step_key, to_json
 
 CHECKPOINT_NAME = "checkpoint.h5"
 FORMAT = "granular-twoscale slope checkpoint 1"
@@ -70,7 +70,7 @@ FORMAT = "granular-twoscale slope checkpoint 1"
 
 @dataclass
 class Checkpoint:
-    """What ``checkpoint.h5`` holds (module docstring), read back."""
+    """What ``run.checkpoint.h5`` holds (module docstring), read back."""
 
     path: Path
     version: str
@@ -119,7 +119,7 @@ def _scene_json(scene_data: dict) -> dict:
 
 
 def _settings(scene):
-    """The :class:`~workflows.settings.RunSettings` of a scene (or the settings themselves)."""
+    """The :class:`~workflows.run.settings.RunSettings` of a scene (or the settings themselves)."""
     return getattr(scene, "settings", scene)
 
 
@@ -137,7 +137,7 @@ def write_checkpoint(
 ) -> Path:
     """Write the checkpoint after ``run.steps[-1]`` (converged ``state``) atomically.
 
-    ``scene`` is the run's :class:`~workflows.settings.RunSettings` (or a scene that
+    ``scene`` is the run's :class:`~workflows.run.settings.RunSettings` (or a scene that
     has them); ``last_step`` the index of the schedule's last load step.
     ``evaluations`` and ``timings`` are the macro system's so far;
     ``micro_states`` (one :class:`~coupler.micro.state.store.MicroState` per Gauss point)
@@ -190,7 +190,7 @@ def write_checkpoint(
 
 def _write_micro(f, g, state: State, micro_states) -> None:
     """The committed states and the converged response (module docstring)."""
-    from workflows.results import STATE_UNITS
+    from workflows.output.results import STATE_UNITS
 
     resp = state.response
     d = resp.F.shape[-1]
@@ -226,7 +226,7 @@ def _stored_response(system: MacroSystem, z: np.ndarray, load: LoadState, stored
 
 
 def read_checkpoint(path) -> Checkpoint:
-    """Read ``checkpoint.h5``; a missing or foreign file is an :class:`InputError`."""
+    """Read ``run.checkpoint.h5``; a missing or foreign file is an :class:`InputError`."""
     import h5py
 
     path = Path(path)
@@ -275,7 +275,7 @@ def read_checkpoint(path) -> Checkpoint:
 
 
 MAY_BE_NAN = ("crosscheck_deviation",)
-"""Datasets where NaN has a meaning (no cross-check in that step, workflows/results.py)."""
+"""Datasets where NaN has a meaning (no cross-check in that step, workflows/output/results.py)."""
 
 
 def _check_finite(f, path) -> None:

@@ -16,8 +16,8 @@ import json
 import numpy as np
 
 from coupler.tensors import smallest_singular_value
-from workflows.fields import von_mises_gauss
-from workflows.results import to_json
+from workflows.output.fields import von_mises_gauss
+from workflows.output.results import to_json
 
 
 def flatten(d: dict, prefix: str = "") -> dict:
@@ -261,7 +261,7 @@ def generic_files(run) -> list[str]:
     """The Files section's lines of results.h5, the XDMF series and run.json."""
     k = run.kind
     return [
-        "- `results.h5`: full record (layout in `workflows/results.py`)",
+        "- `results.h5`: full record (layout in `workflows/output/results.py`)",
         f"- `{k}.xdmf` (mesh) and `{k}_gauss.xdmf` (Gauss points) + `{k}.h5`: ParaView "
         "series over the steps",
         "- `run.json`: parameters, provenance, versions, timings and the numbers above",
@@ -270,8 +270,8 @@ def generic_files(run) -> list[str]:
 
 def note_lines(run) -> list[str]:
     """Lines under the status: what the scene asked for that the run could not write
-    (steps named in ``[output] states`` under affine kinematics, workflows/state_steps.py)."""
-    from workflows.state_steps import run_note
+    (steps named in ``[output] states`` under affine kinematics, workflows/run/state_steps.py)."""
+    from workflows.run.state_steps import run_note
 
     note = run_note(run)
     return [] if note is None else [f"Note: {note} (docs/scenes.md).", ""]

@@ -50,7 +50,7 @@ class RunSettings:
         failed] is at most this wide [-] (coupler/macro/limit_load.py); None: no search.
     states : tuple of int or str
         The load steps whose committed micro states go into results.h5 besides the
-        last converged one (a scene's ``[output] states``, workflows/state_steps.py).
+        last converged one (a scene's ``[output] states``, workflows/run/state_steps.py).
     """
 
     kind: str

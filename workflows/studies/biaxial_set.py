@@ -19,7 +19,7 @@ moves, the particles relax again), so a correction that crosses a
 rearrangement goes on from the rearranged state.  A converged step is an
 equilibrium (g = 0) at the target lateral stress; the path through the
 corrections is part of the loading history.  Every (RVE, kinematics) pair is
-one task of the job-array runner (:mod:`workflows.tasks`: atomic result
+one task of the job-array runner (:mod:`workflows.studies.tasks`: atomic result
 files, finished tasks skipped).
 
 Measures (:func:`coupler.macro.material_point.biaxial_measures`; 2D, compression
@@ -37,9 +37,9 @@ a plateau at all (the affine ratio keeps rising).
 
 Usage::
 
-    python -m workflows.biaxial_set --sets out/sets --out out/biaxial
-    python -m workflows.biaxial_set --out out/biaxial --task K     # one task
-    python -m workflows.biaxial_set --out out/biaxial --merge      # tables, figure
+    python -m workflows.studies.biaxial_set --sets out/sets --out out/biaxial
+    python -m workflows.studies.biaxial_set --out out/biaxial --task K     # one task
+    python -m workflows.studies.biaxial_set --out out/biaxial --merge      # tables, figure
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ from coupler.errors import InputError, TwoscaleError
 from coupler.provenance import file_sha256, provenance
 from coupler.rve import load_rve
 from coupler.units import ONE, PA
-from workflows.tasks import (
+from workflows.studies.tasks import (
     Task,
     TaskResult,
     read_result_h5,
@@ -348,7 +348,7 @@ def _servo_step(engine, F0, confining, tolerance, max_corrections, max_correctio
 
 def element_tasks(sets_dir, sizes=DEFAULT_SIZES, kinematics=KINEMATICS) -> list[Task]:
     """One task per (RVE file of the given sizes, kinematics)."""
-    from workflows.study import find_rve_sets, parse_kinematics
+    from workflows.studies.study import find_rve_sets, parse_kinematics
 
     kinematics = parse_kinematics(kinematics)
     rves = [r for r in find_rve_sets(sets_dir) if r[0] in set(sizes)]
@@ -376,7 +376,7 @@ def prepare(
     engine: str = "native",
 ) -> list[Task]:
     """Write (or check) ``out_dir/tasks.json``; a prepared folder keeps its parameters."""
-    from workflows.study import parse_kinematics
+    from workflows.studies.study import parse_kinematics
 
     kinematics = parse_kinematics(kinematics)
     if not (0.0 < strain < 0.5) or steps < 1 or not (0.0 < tolerance < 1e-2):
@@ -699,7 +699,7 @@ def _plot(path, curves, study, plateau_from, summary) -> Path:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
-        prog="python -m workflows.biaxial_set", description=__doc__.split("\n")[0]
+        prog="python -m workflows.studies.biaxial_set", description=__doc__.split("\n")[0]
     )
     ap.add_argument("--out", default="out/biaxial")
     ap.add_argument("--sets", default=None, help="folder of RVE files n<N>_<k>.h5 (to prepare)")

@@ -13,7 +13,7 @@ import numpy as np
 
 from coupler.atomic_files import atomic_write
 from coupler.units import stress_scale
-from workflows.study_cases import LOAD_CASES
+from workflows.studies.study_cases import LOAD_CASES
 
 STYLES = {
     "s11": ("-", r"$\sigma_{11}$"),

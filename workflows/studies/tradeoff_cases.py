@@ -1,7 +1,9 @@
 """What the speed/accuracy trade-off measures (docs/study.md): the quantities and FD steps.
 
-Shared by :mod:`workflows.tradeoff` (measures), :mod:`workflows.tradeoff_report` (tables)
-and :mod:`workflows.tradeoff_plots` (figures), so none of them imports another's constants.
+Shared by :mod:`workflows.studies.tradeoff` (measures),
+:mod:`workflows.studies.tradeoff_report` (tables) and
+:mod:`workflows.studies.tradeoff_plots` (figures), so none of them imports another's
+constants.
 """
 
 MODULI = {

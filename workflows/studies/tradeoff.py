@@ -2,7 +2,7 @@
 
 For each RVE size N (default 70, 350, 700, 1400, 2800) and index k (default
 5 per size, seed ``1000 N + k`` as in ``rve_gen.sets``) one task of the
-job-array runner (:mod:`workflows.tasks`):
+job-array runner (:mod:`workflows.studies.tasks`):
 
 1. generates the RVE (timed) with the LAMMPS generator
    (``rve_gen.packing.generate_rve``) or, where that is not installed, the
@@ -37,8 +37,8 @@ from coupler.errors import InputError
 from coupler.provenance import file_sha256
 from coupler.rve import load_rve, save_rve
 from coupler.units import ONE, PA
-from workflows.tasks import Task, TaskResult, run_task, write_task_list
-from workflows.tradeoff_cases import FD_HEADLINE, FD_STEPS, MODULI
+from workflows.studies.tasks import Task, TaskResult, run_task, write_task_list
+from workflows.studies.tradeoff_cases import FD_HEADLINE, FD_STEPS, MODULI
 
 DEFAULT_SIZES = (70, 350, 700, 1400, 2800)
 DEFAULT_SEEDS = 5
@@ -314,7 +314,7 @@ def run_tradeoff(
             label=f"tradeoff {k + 1}/{len(tasks)} ",
             log=log,
         )
-    from workflows.tradeoff_report import summarise
+    from workflows.studies.tradeoff_report import summarise
 
     return summarise(
         out_dir,

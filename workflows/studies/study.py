@@ -1,7 +1,7 @@
 """The RVE study of the paper's Figs. 4-5: compression and simple shear of the RVE sets.
 
 Every (RVE file, load case) pair is one independent task of the job-array
-runner (:mod:`workflows.tasks`).  A task drives its RVE along the load
+runner (:mod:`workflows.studies.tasks`).  A task drives its RVE along the load
 path ``F(t)`` of the case (Taylor assumption, docs/theory.md (1)) with one engine,
 and stores ``P`` (docs/theory.md (9)) and the Cauchy stress ``sigma = P F^T / J``
 (docs/theory.md (11)) at every increment.  :func:`merge` groups the finished tasks
@@ -67,8 +67,8 @@ from coupler.provenance import file_sha256, provenance
 from coupler.rve import load_rve
 from coupler.tensors import cauchy_from_first_piola, cauchy_tangent
 from coupler.units import ONE, PA, create_dataset
-from workflows.study_cases import FIGURES, LOAD_CASES, LoadCase
-from workflows.tasks import (
+from workflows.studies.study_cases import FIGURES, LOAD_CASES, LoadCase
+from workflows.studies.tasks import (
     Task,
     TaskResult,
     read_result_h5,
@@ -623,7 +623,7 @@ def merge(out_dir, *, log=None) -> MergeReport:
     ``out_dir/missing_tasks.txt`` (absent when none is missing); the sets
     they belong to are plotted from the RVEs that are finished.
     """
-    from workflows.study_plots import plot_figure
+    from workflows.studies.study_plots import plot_figure
 
     log = sys.stderr if log is None else log
     out_dir = Path(out_dir)
@@ -657,7 +657,7 @@ def merge(out_dir, *, log=None) -> MergeReport:
             plot_figure(out_dir / f"{name}.png", curves, cases, study=study, missing=missing)
         )
     if moduli:
-        from workflows.study_plots import plot_moduli
+        from workflows.studies.study_plots import plot_moduli
 
         files.append(write_moduli_csv(out_dir / "moduli.csv", moduli))
         files.append(plot_moduli(out_dir / "moduli.png", moduli, study=study))

@@ -15,7 +15,7 @@ mechanical anisotropies of the affine response (native engine):
 * ``initial``: (σ_max - σ_min) / p of the RVE's initial stress σ(I) (p = -tr σ / 2).
 
 and Spearman's rank correlation of δ (and of a) with each, within every set
-size and over all RVEs.  ``python -m workflows.isotropy SETS_DIR [--out FILE]``
+size and over all RVEs.  ``python -m workflows.studies.isotropy SETS_DIR [--out FILE]``
 prints (and writes) the Markdown tables.
 """
 
@@ -187,7 +187,7 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m workflows.isotropy", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m workflows.studies.isotropy", description=__doc__)
     p.add_argument("sets", help="folder of RVE files n<N>_<k>.h5 (e.g. out/rve_study/sets)")
     p.add_argument("--out", help="also write the tables to this Markdown file")
     args = p.parse_args(argv)

@@ -1,4 +1,4 @@
-"""Tables and the figure of the speed/accuracy trade (:mod:`workflows.tradeoff`)."""
+"""Tables and the figure of the speed/accuracy trade (:mod:`workflows.studies.tradeoff`)."""
 
 from __future__ import annotations
 
@@ -14,13 +14,13 @@ from coupler import atomic_files as atomic
 from coupler.atomic_files import atomic_write, write_json
 from coupler.provenance import provenance
 from coupler.units import create_dataset
-from workflows.tasks import (
+from workflows.studies.tasks import (
     Task,
     read_result_h5,
     result_path,
     split_finished,
 )
-from workflows.tradeoff_cases import FD_HEADLINE, FD_STEPS, QUANTITIES
+from workflows.studies.tradeoff_cases import FD_HEADLINE, FD_STEPS, QUANTITIES
 
 TIMINGS = (
     "generation_s",
@@ -265,7 +265,7 @@ def write_h5(path, out_dir, finished: list[Task]) -> Path:
 
 def summarise(out_dir, tasks: list[Task], *, study: dict, log=None) -> list[dict]:
     """Table (CSV, Markdown), raw data (HDF5), figure and run.json from the finished tasks."""
-    from workflows.tradeoff_plots import plot_tradeoff
+    from workflows.studies.tradeoff_plots import plot_tradeoff
 
     log = sys.stderr if log is None else log
     out_dir = Path(out_dir)

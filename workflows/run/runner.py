@@ -6,14 +6,14 @@ the per-step cross-check), builds the :class:`~coupler.macro.system.MacroSystem`
 of a :class:`~coupler.macro.problem.MacroProblem`, walks its load steps
 (``problem.load_steps()``), prints one progress line per step, writes a
 checkpoint beside ``out_dir`` after each, and returns a
-:class:`workflows.run_data.Run`; with ``out_dir`` it hands the run to the
-writers (``workflows/output.py``).  A scene adds its own record and progress
+:class:`workflows.run.data.Run`; with ``out_dir`` it hands the run to the
+writers (``workflows/output/writer.py``).  A scene adds its own record and progress
 text through :class:`SceneHooks` (the slope: workflows/scenes/slope/run.py).
 
 After each converged step the engine's ``commit()`` is called when it has one
 (a path-dependent micro law keeps the converged state as the start of the next
 step; docs/theory.md §7), then the engine is rebalanced over the ranks, the committed
-states of a step the scene names (``RunSettings.states``, workflows/state_steps.py;
+states of a step the scene names (``RunSettings.states``, workflows/run/state_steps.py;
 checked against the schedule before any work) gathered onto its record, and the
 checkpoint written.
 
@@ -53,9 +53,9 @@ from coupler.micro.state.store import RAGGED, stack_states
 from coupler.provenance import provenance
 from coupler.rve import RVE, load_rve
 from coupler.tensors import smallest_singular_value
-from workflows.run_data import Run, StepData
-from workflows.settings import RunSettings
-from workflows.state_steps import state_steps, unwritten_note
+from workflows.run.data import Run, StepData
+from workflows.run.settings import RunSettings
+from workflows.run.state_steps import state_steps, unwritten_note
 
 
 @dataclass
@@ -69,7 +69,7 @@ class SceneHooks:
     describe : callable(StepData) -> str
         Extra text of a step's progress line (the slope: the footing's motion).
     writer : object
-        The scene's own outputs (``workflows/output.py``, :class:`SceneWriter`).
+        The scene's own outputs (``workflows/output/writer.py``, :class:`SceneWriter`).
     """
 
     new_run: object = None
@@ -236,7 +236,7 @@ def solve_steps(
     """Every load step of ``problem``; appends to ``run.steps`` as they converge.
 
     ``start`` = (converged state, next step index) resumes a run
-    (``workflows.checkpoint.resume``); ``after_step(state, step)`` is called
+    (``workflows.run.checkpoint.resume``); ``after_step(state, step)`` is called
     after each converged step (commit, rebalance, checkpoint).
     """
     steps = problem.load_steps()
@@ -373,13 +373,13 @@ def run_problem(
     where and why (:func:`failure_record`), the steps done so far are still
     written (the reports say FAILED at the top), then the ConvergenceError
     (a :class:`~coupler.macro.newton.LoadNotReached`) propagates with the run
-    as its ``run`` attribute.  With ``settings.limit_load_tolerance`` the failed step's
+    as its ``run`` attribute.  With ``run.settings.limit_load_tolerance`` the failed step's
     limit load is first bracketed by bisection (:mod:`coupler.macro.limit_load`; the
     error is then a ``LimitLoadBracketed``, the limit state the bracket's converged end).
 
     With ``out_dir`` a checkpoint is written beside it after every converged step
-    (``workflows.checkpoint.running_checkpoint_path``; it moves into the folder
-    with the outputs); ``restart`` (a :class:`workflows.checkpoint.Checkpoint`,
+    (``workflows.run.checkpoint.running_checkpoint_path``; it moves into the folder
+    with the outputs); ``restart`` (a :class:`workflows.run.checkpoint.Checkpoint`,
     checked by ``check_restart``) resumes after its last step.  ``comm`` (an
     mpi4py communicator, ``coupler.parallel.world()``) shares the Gauss points of
     every engine call among its ranks (docs/mpi.md); rank 0 alone prints and writes.
@@ -415,7 +415,7 @@ def run_problem(
             progress(note)
         start = None
         if restart is not None:
-            from workflows.checkpoint import describe, resume
+            from workflows.run.checkpoint import describe, resume
 
             progress(describe(restart))
             start = resume(system, run, restart)
@@ -452,9 +452,9 @@ def _checkpointing(eng, system, settings, run, out_dir, comm, last: int, named=f
     """After each converged step: the engine's commit (a path-dependent law keeps the
     converged state), a rebalance of the ranks' blocks, the committed states of a step
     in ``named`` (the scene's ``[output] states``) kept on its record, and, with
-    ``out_dir``, the checkpoint (rank 0; ``workflows/checkpoint.py``), which holds
+    ``out_dir``, the checkpoint (rank 0; ``workflows/run/checkpoint.py``), which holds
     those steps with their states, so a restarted run writes them as they were."""
-    from workflows.checkpoint import running_checkpoint_path, write_checkpoint
+    from workflows.run.checkpoint import running_checkpoint_path, write_checkpoint
 
     commit = getattr(eng, "commit", None)
 
@@ -493,7 +493,7 @@ def _checkpointing(eng, system, settings, run, out_dir, comm, last: int, named=f
 
 def _drop_stale_checkpoint(out_dir, progress) -> None:
     """A new run (not ``--restart``) replaces a killed run's checkpoint beside ``out_dir``."""
-    from workflows.checkpoint import running_checkpoint_path
+    from workflows.run.checkpoint import running_checkpoint_path
 
     stale = running_checkpoint_path(out_dir)
     if stale.is_file():
@@ -506,10 +506,10 @@ def _silent(line: str) -> None:
 
 
 def write_outputs(run: Run, out_dir: Path, rve: RVE, progress, settings=None, writer=None) -> None:
-    """Hand the run to ``workflows.output.write_run_folder`` (results.h5, XDMF, the
+    """Hand the run to ``workflows.output.writer.write_run_folder`` (results.h5, XDMF, the
     scene's figures and tables, report.md, run.json), which replaces ``out_dir`` as
     a whole once all are written."""
-    from workflows.output import write_run_folder
+    from workflows.output.writer import write_run_folder
 
     if not run.steps:
         progress("outputs not written: no load step converged")

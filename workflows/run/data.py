@@ -1,8 +1,8 @@
 """The data contract between the generic run loop and the writers, for every scene.
 
-The run loop (``workflows/runner.py``) fills a :class:`Run` with one
+The run loop (``workflows/run/runner.py``) fills a :class:`Run` with one
 :class:`StepData` per converged load step; the writers
-(``workflows/output.py``: results.h5, XDMF, report.md, run.json, and a scene's
+(``workflows/output/writer.py``: results.h5, XDMF, report.md, run.json, and a scene's
 own figures and tables) turn it into files.  Nothing else passes between the
 two, so the outputs can be built and tested on a small mesh.  A scene may
 extend :class:`Run` with its own parameters (``workflows/scenes/slope/data.py``).
@@ -71,7 +71,7 @@ class StepData:
         The committed micro state of every Gauss point after this step, by field
         (``fluctuation`` (ne, 4, N, d) [m], ``rattler``, ...; ragged fields as rows
         with ``<field>@counts``), on the last converged step of a relaxed run and on
-        the steps its scene names (``[output] states``, workflows/state_steps.py).
+        the steps its scene names (``[output] states``, workflows/run/state_steps.py).
     load : dict of str -> float
         Every load factor of the step [-].
     body_loads : dict of str -> tuple of 3 floats
@@ -142,7 +142,7 @@ class Run:
         The converged load steps, in order.
     failure : dict or None
         None for a run that reached full load; else where and why it stopped
-        (:func:`workflows.runner.failure_record`: the failed step, its target
+        (:func:`workflows.run.runner.failure_record`: the failed step, its target
         and the last converged load factors, the reason).
     stages : list of dict
         The schedule: ``{"name", "steps", "factors"}`` per stage.
@@ -183,5 +183,5 @@ class Run:
     @classmethod
     def extra_fields(cls, attrs) -> dict:
         """The constructor arguments of a subclass read back from results.h5's root
-        attributes (:func:`workflows.results.read_results`)."""
+        attributes (:func:`workflows.output.results.read_results`)."""
         return {}

@@ -1,7 +1,7 @@
 """Derived fields of a run (any scene): Cauchy and von Mises stress, Gauss-point
 displacements, the L2 projection of Gauss-point values onto the nodes.
 
-Pure numpy on the :mod:`workflows.run_data` contract; no plotting, no I/O.
+Pure numpy on the :mod:`workflows.run.data` contract; no plotting, no I/O.
 """
 
 from __future__ import annotations

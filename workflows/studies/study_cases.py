@@ -1,6 +1,7 @@
 """The load cases of the RVE study (docs/study.md, Figs. 4-5): one-parameter F paths.
 
-Shared by :mod:`workflows.study` (runs them) and :mod:`workflows.study_plots` (draws them).
+Shared by :mod:`workflows.studies.study` (runs them) and
+:mod:`workflows.studies.study_plots` (draws them).
 """
 
 from __future__ import annotations

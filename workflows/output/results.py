@@ -33,12 +33,12 @@ Layout::
         host; coupler/provenance.py), timings (JSON),
         attribute_units (JSON: the unit of each numeric root attribute),
         status ("completed" or "FAILED") and failure (JSON: null, or where and why the run
-        stopped; workflows.runner.failure_record)
+        stopped; workflows.run.runner.failure_record)
 
 Relaxed RVEs add per step: rearranged (ne, 4) bool (jumped to another minimum in the
 step, coupler/micro/state/rearrangements.py) and attr micro (JSON: the step's counts); on the
 last converged step and the steps the scene names (``[output] states``,
-workflows/state_steps.py) micro_state/<field>: the committed state of every Gauss point
+workflows/run/state_steps.py) micro_state/<field>: the committed state of every Gauss point
 (fluctuation (ne, 4, N, d) [m], rattler (ne, 4, N), contact_digest (ne, 4, 16), energy
 (ne, 4) [Pa]; the contact set ``contacts`` as rows (sum C, 2 + d) with
 ``contacts@counts`` (ne, 4): coupler/micro/state.stack_states; every field the state
@@ -66,7 +66,7 @@ from coupler.units import (
     SECOND,
     create_dataset,
 )
-from workflows.fields import von_mises_gauss
+from workflows.output.fields import von_mises_gauss
 
 
 def _json_default(obj):
@@ -204,7 +204,7 @@ def _fill_results(f, run) -> None:
 
 def _read_step(g, bodies=("footing",)):
     """One step back from its group; ``bodies`` are the rigid-body names of the run."""
-    from workflows.run_data import StepData
+    from workflows.run.data import StepData
 
     dev = float(g["crosscheck_deviation"][()])
     return StepData(
@@ -241,12 +241,12 @@ def read_steps(f) -> list:
 
 
 def read_results(path):
-    """Read ``results.h5`` back into a :class:`~workflows.run_data.Run` of its scene's
+    """Read ``results.h5`` back into a :class:`~workflows.run.data.Run` of its scene's
     kind (a :class:`~workflows.scenes.slope.data.SlopeRun` for the slope), e.g. to
     redraw the outputs without rerunning the solver."""
     import h5py
 
-    from workflows.scenes import run_class
+    from workflows.scenes.registry import run_class
 
     with h5py.File(path, "r") as f:
         a = f.attrs

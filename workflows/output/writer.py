@@ -2,12 +2,12 @@
 
 ``write_all(out_dir, run)`` writes, each file atomically:
 
-* ``results.h5`` (the full record, ``workflows/results.py``);
+* ``results.h5`` (the full record, ``workflows/output/results.py``);
 * ``<kind>.xdmf``, ``<kind>_gauss.xdmf`` + ``<kind>.h5`` (ParaView; the slope: ``slope.*``);
 * the scene's own files (a :class:`SceneWriter`: the slope's figures, Newton and
   Table 2 tables, ``workflows/scenes/slope/output.py``);
 * ``report.md`` and ``run.json`` (the scene writer's: the generic ones of
-  ``workflows/report.py`` unless a scene has its own).
+  ``workflows/output/report.py`` unless a scene has its own).
 
 A run that lists its outputs (``Run.outputs``, a scene's ``outputs = [...]``)
 gets results.h5, report.md, run.json and those of the others it lists only.
@@ -18,9 +18,9 @@ when all are written (``coupler.atomic_files.atomic_folder``), so ``out_dir`` is
 always one whole run: the previous one (after an interrupt or a kill) or the
 new one, never a mix.  ``check_out_folder`` refuses, before any work, an
 ``out_dir`` that holds files other than a run's: those would be lost.
-A run's checkpoint (``workflows/checkpoint.py``), written beside ``out_dir``
+A run's checkpoint (``workflows/run/checkpoint.py``), written beside ``out_dir``
 after each of its steps, goes into the new folder with the outputs as
-``checkpoint.h5``.
+``run.checkpoint.h5``.
 """
 
 from __future__ import annotations
@@ -34,16 +34,16 @@ import numpy as np
 
 from coupler.atomic_files import atomic_folder, remove_leftovers, write_text
 from coupler.errors import InputError
-from workflows.checkpoint import CHECKPOINT_NAME, checkpoint_path, running_checkpoint_path
-from workflows.results import write_results
-from workflows.xdmf import write_xdmf, xdmf_names
+from workflows.output.results import write_results
+from workflows.output.xdmf import write_xdmf, xdmf_names
+from workflows.run.checkpoint import CHECKPOINT_NAME, checkpoint_path, running_checkpoint_path
 
 ALWAYS = ("results.h5", "report.md", "run.json")
 """What every run folder holds, whatever outputs a scene lists."""
 
 CARRIED_NAMES = (CHECKPOINT_NAME,)
 """Files of a run folder written during the run, not by ``write_all``: the last
-checkpoint (workflows/checkpoint.py) goes into the new folder with the outputs."""
+checkpoint (workflows/run/checkpoint.py) goes into the new folder with the outputs."""
 
 
 class SceneWriter:
@@ -72,7 +72,7 @@ class SceneWriter:
         return []
 
     def report(self, run, extras: dict, output_time: float) -> str:
-        from workflows.report import report_markdown
+        from workflows.output.report import report_markdown
 
         if self.summary_key is None:
             return report_markdown(run, output_time)
@@ -82,7 +82,7 @@ class SceneWriter:
         return head + "\n".join(lines) + "\n" + sep + rest
 
     def run_json(self, run, extras: dict, output_time: float) -> str:
-        from workflows.report import run_json
+        from workflows.output.report import run_json
 
         if self.summary_key is None:
             return run_json(run, output_time)
@@ -92,7 +92,7 @@ class SceneWriter:
 
 def writer_for(kind: str) -> SceneWriter:
     """The writer of scene type ``kind`` (``workflows.scenes``), else the generic one."""
-    from workflows.scenes import scene_writer
+    from workflows.scenes.registry import scene_writer
 
     return scene_writer(kind) or SceneWriter()
 
@@ -104,7 +104,7 @@ def output_names(kind: str, writer: SceneWriter | None = None) -> tuple:
 
 
 def _known_names() -> set:
-    from workflows.scenes import SCENES
+    from workflows.scenes.registry import SCENES
 
     names = set(output_names("scene", SceneWriter()))
     for kind in SCENES:
@@ -334,13 +334,13 @@ def write_all(out_dir, run, *, engine_factory=None, progress=None, writer=None) 
 
 
 def main(argv=None) -> int:
-    """``python -m workflows.output RESULTS_H5 OUT_DIR``: redraw every output of any
+    """``python -m workflows.output.writer RESULTS_H5 OUT_DIR``: redraw every output of any
     scene from a ``results.h5`` (contact networks from the native engine)."""
     import argparse
 
-    from workflows.results import read_results
+    from workflows.output.results import read_results
 
-    p = argparse.ArgumentParser(prog="python -m workflows.output", description=main.__doc__)
+    p = argparse.ArgumentParser(prog="python -m workflows.output.writer", description=main.__doc__)
     p.add_argument("results", help="results.h5 of a run")
     p.add_argument("out", help="output folder")
     args = p.parse_args(argv)

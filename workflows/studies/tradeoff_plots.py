@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from coupler.atomic_files import atomic_write
-from workflows.tasks import read_result_h5, result_path
-from workflows.tradeoff_cases import FD_STEPS, QUANTITIES
+from workflows.studies.tasks import read_result_h5, result_path
+from workflows.studies.tradeoff_cases import FD_STEPS, QUANTITIES
 
 TIME_SERIES = (
     ("generation_s", "generate one RVE", "k", "o"),

@@ -34,8 +34,8 @@ import numpy as np
 
 from coupler.atomic_files import write_h5, write_text
 from coupler.units import METRE, ONE, PA, create_dataset
-from workflows.fields import cauchy, gauss_displacement, von_mises_gauss
-from workflows.results import step_key
+from workflows.output.fields import cauchy, gauss_displacement, von_mises_gauss
+from workflows.output.results import step_key
 
 
 def xdmf_names(kind: str) -> tuple:

@@ -1,0 +1,164 @@
+"""What the scene types share: the ``[solver]`` table, its checks and its settings, and the
+command-line run of a scene on the generic loop (:class:`SolverScene`,
+:func:`solver_schema`, :func:`solver_settings`, :func:`plain_cli_run`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+from coupler.errors import InputError
+from workflows.scenes.registry import _attr
+
+
+@dataclass(frozen=True)
+class SolverScene:
+    """A validated scene of a type on the generic loop without checkpoints or MPI (the
+    biaxial and footing scenes); ``data`` is the full dict (defaults filled in).
+
+    A subclass names its ``kind``, its run (``RUN``, ``"module:name"`` of
+    ``run(scene, out_dir=, progress=)``) and the factor its progress lines report
+    (``progress_factor``), and adds its mesh and problem.
+    """
+
+    source: str
+    data: dict
+    rve_path: Path
+    newton: object  # coupler.macro.newton.NewtonSettings
+
+    kind: ClassVar[str] = ""
+    RUN: ClassVar[str] = ""
+
+    def __getitem__(self, key: str):
+        """``scene["solver.engine"]``: a value by its dotted key."""
+        section, name = key.split(".")
+        return self.data[section][name]
+
+    @property
+    def progress_factor(self) -> str | None:
+        """The load factor of the progress lines (None: the last stage's first)."""
+        return None
+
+    @property
+    def settings(self):
+        """What the generic run loop needs (:class:`workflows.run.settings.RunSettings`)."""
+        from workflows.run.scene_file import limit_load_tolerance
+        from workflows.run.settings import RunSettings
+
+        return RunSettings(
+            kind=self.kind,
+            rve_path=self.rve_path,
+            kn=float(self["material.kn"]),
+            engine=self["solver.engine"],
+            kinematics=self["solver.kinematics"],
+            newton=self.newton,
+            limit_load_tolerance=limit_load_tolerance(self.data, self.source),
+            data=self.data,
+            source=self.source,
+            states=tuple(self["output.states"]),
+            progress_factor=self.progress_factor,
+        )
+
+    def run(self, *, out_dir=None, progress=print, **_):
+        """Run the scene (its ``RUN``); returns what that returns: (run, the scene's result)."""
+        return _attr(self.RUN)(self, out_dir=out_dir, progress=progress)
+
+    def rve(self):
+        from coupler.rve import load_rve
+
+        return load_rve(self.rve_path, kn=float(self["material.kn"]))
+
+    def gmsh_mesh(self, needed):
+        """The mesh of the scene's ``mesh.file`` (coupler/macro/gmsh.py), with the physical
+        groups ``needed`` (node sets) checked: any problem is one line naming the key."""
+        from coupler.macro.gmsh import read_gmsh
+
+        try:
+            m = read_gmsh(self.file_path(self["mesh.file"])).macro_mesh()
+        except InputError as exc:
+            raise InputError(f"{self.source}: mesh.file: {exc}") from None
+        missing = [n for n in needed if n not in m.node_sets]
+        if missing:
+            raise InputError(f"{self.source}: mesh.file: no physical group {missing[0]!r}")
+        return m
+
+    def file_path(self, name: str) -> Path:
+        """A file the scene names (``mesh.file``): a relative one beside the scene file
+        where it is there, else as given (relative to the working folder)."""
+        p = Path(name)
+        if not p.is_absolute() and self.source.startswith("scene "):
+            here = Path(self.source[len("scene ") :]).parent
+            if (here / p).exists():
+                return here / p
+        return p
+
+
+def solver_schema() -> dict:
+    """The schema tables every :class:`SolverScene` file shares (``material``, ``solver``,
+    ``output``; workflows/run/scene_file.py), for its type's ``SCHEMA``."""
+    from coupler.micro import ENGINES, KINEMATICS
+    from workflows.run.scene_file import INTEGER, NUMBER, STEPS, STRING
+
+    return {
+        "material": {"rve": STRING, "kn": NUMBER},
+        "solver": {
+            "engine": ENGINES,
+            "kinematics": KINEMATICS,
+            "tolerance": NUMBER,
+            "max_iterations": INTEGER,
+            "max_cuts": INTEGER,
+            "limit_load_tolerance": NUMBER,  # optional (not in the defaults): no search
+        },
+        "output": {"states": STEPS},
+    }
+
+
+def solver_settings(data: dict, src: str):
+    """The checks every :class:`SolverScene` file shares (``solver.max_cuts``,
+    ``solver.limit_load_tolerance``, a 2D RVE read with the scene's kn) and its Newton
+    settings: returns ``(rve_path, NewtonSettings)``; one-line InputErrors."""
+    from coupler.macro.newton import NewtonSettings
+    from coupler.rve import load_rve, resolve_rve
+    from coupler.rve_model import check_kn
+    from workflows.run.scene_file import limit_load_tolerance
+
+    if data["solver"]["max_cuts"] < 0:
+        raise InputError(f"{src}: solver.max_cuts: must be >= 0")
+    limit_load_tolerance(data, src)
+    check_kn(data["material"]["kn"], source=f"{src}: material.kn")
+    try:
+        rve_path = resolve_rve(data["material"]["rve"])
+        rve = load_rve(rve_path, kn=data["material"]["kn"])
+    except InputError as exc:
+        raise InputError(f"{src}: material.rve: {exc}") from None
+    if rve.dimension != 2:
+        raise InputError(f"{src}: material.rve: a {rve.dimension}D RVE; the scene needs a 2D one")
+    s = data["solver"]
+    newton = NewtonSettings(
+        tolerance=float(s["tolerance"]), max_iterations=s["max_iterations"], max_cuts=s["max_cuts"]
+    )
+    return rve_path, newton
+
+
+def plain_cli_run(kind: str):
+    """The ``cli_run`` of a scene type without checkpoints or MPI (:class:`SceneType`):
+    ``cli_run(scene, *, out_dir, progress, restart, comm) -> (timings, failure)``, runs
+    ``scene.run`` and writes ``out_dir``; ``failure`` is None or one line (exit 1, the
+    converged steps are written); ``restart`` or ``comm`` is a one-line InputError."""
+
+    def cli_run(scene, *, out_dir=None, progress=print, restart=None, comm=None):
+        from coupler.errors import ConvergenceError
+
+        if restart is not None:
+            raise InputError(f"--restart: the {kind} scene keeps no checkpoint")
+        if comm is not None:
+            raise InputError(f"the {kind} scene does not run under MPI; run it without mpiexec")
+        try:
+            run, _ = scene.run(out_dir=out_dir, progress=progress)
+        except ConvergenceError as exc:
+            return dict(exc.run.timings), str(exc)
+        return dict(run.timings), None
+
+    cli_run.__doc__ = f"``twoscale run {kind}``: :func:`workflows.scenes.base.plain_cli_run`'s."
+    return cli_run
