@@ -12,6 +12,7 @@ from coupler.micro.contact import keys as contact_keys
 from coupler.micro.relaxed import ldl
 from coupler.micro.relaxed import model as rk
 from coupler.micro.relaxed import native as R
+from coupler.micro.relaxed import minimiser
 from coupler.micro.relaxed import newton as RN
 from coupler.rve import default_rve_path, load_rve
 
@@ -309,7 +310,7 @@ def test_one_indefinite_held_model_keeps_the_warm_start(monkeypatch):
     rve, cache, F, state, warm = _bench_increment()
     assert warm.relaxation.warm_start and warm.relaxation.fire_steps == 0
     assert warm.relaxation.iterations <= 12
-    monkeypatch.setattr(RN, "WARM_INDEFINITE", 0)
+    monkeypatch.setattr(minimiser, "WARM_INDEFINITE", 0)
     cold = R.evaluate(rve, F, state, neighbours=cache)
     assert not cold.relaxation.warm_start and cold.relaxation.fire_steps > 0
     scale = np.abs(warm.first_piola).max()

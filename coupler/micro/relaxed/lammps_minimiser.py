@@ -70,6 +70,7 @@ from coupler.micro.engine import deformation_batch
 from coupler.micro.geometry.neighbours import check_relaxed_reach
 from coupler.micro.relaxed import model as rk
 from coupler.micro.relaxed.lammps_instance import LammpsRelaxer, _Frame, _Model, _NotCovered
+from coupler.micro.relaxed.minimiser import Minimiser
 from coupler.micro.relaxed.native import (
     GAP_RADII,
     RelaxedResult,
@@ -80,12 +81,7 @@ from coupler.micro.relaxed.newton import (
     ARMIJO,
     FLAT_CURVATURE,
     MAX_ITERATIONS,
-    NEWTON_BEFORE_FIRE,
     RESIDUAL_TOLERANCE,
-    WARM_INDEFINITE,
-    WARM_ITERATIONS,
-    WARM_LOOSE,
-    WARM_REDUCTION,
     Relaxation,
     contact_keys,
     force_free,
@@ -131,8 +127,12 @@ def roundoff_floor(lmp: LammpsRelaxer, F) -> float:
     return _floor(lmp.rve.kn, lmp.frame(F).x_max)
 
 
-class _Minimiser:
-    """One relaxation in LAMMPS at a fixed box (module docstring, steps 2-4)."""
+class _Minimiser(Minimiser):
+    """One relaxation in LAMMPS at a fixed box (module docstring, steps 2-4): the LAMMPS
+    backend of the shared skeleton (``relaxed/minimiser.py``)."""
+
+    name = "LAMMPS relaxation"
+    warm_failures = (InadmissibleState, _RoundOff, _NotCovered)
 
     def __init__(self, lmp: LammpsRelaxer, fr: _Frame, w0p: np.ndarray, tol: float, keys=None):
         self.lmp, self.fr = lmp, fr
@@ -156,6 +156,7 @@ class _Minimiser:
         self.target = tol * self.scale
         self.floor = _floor(rve.kn, fr.x_max)
         self.step_max = STEP_RADII * float(rve.radii.min())
+        self.max_iterations = MAX_ITERATIONS
         self.it = self.last_fire = self.fire_steps = 0
         self.mu = 0.0
         self.factor = None
@@ -167,34 +168,8 @@ class _Minimiser:
     def _rattlers(self, c):
         return find_rattlers(c, self.N, self.d)
 
-    def solve(self) -> tuple[Relaxation, np.ndarray]:
+    def _result(self) -> tuple[Relaxation, np.ndarray]:
         """The relaxation and LAMMPS's virial pressure at its final state."""
-        centred = False
-        while True:
-            m = self.model
-            if m.res <= self.target:
-                if not centred:
-                    self._centre()
-                    centred = True
-                    continue
-                if self._strict_minimum():
-                    break
-                centred = False
-                continue
-            centred = False
-            if self.it >= MAX_ITERATIONS:
-                raise InadmissibleState(
-                    f"LAMMPS relaxation did not converge in {MAX_ITERATIONS} Newton iterations: "
-                    f"force residual {m.res / self.scale:.2e} of kn*mean(overlap) "
-                    f"(tolerance {self.tol:.0e})"
-                )
-            if (
-                self.it - self.last_fire >= NEWTON_BEFORE_FIRE
-                and m.res > FIRE_HANDOVER * self.scale
-            ):
-                self._fire()
-                continue
-            self._newton_step()
         Q = self.fr.Q
         w = self.model.w @ Q.T
         res = self.model.res / self.scale if self.scale > 0 else 0.0
@@ -204,64 +179,58 @@ class _Minimiser:
         )  # fmt: skip
         return rel, self.model.pressure
 
-    def warm(self, keys: np.ndarray) -> None:
-        """Warm start (as ``relaxed.newton._Minimiser.warm``): from w_n, Newton on the smooth
-        model E_S of the committed contact set (:class:`_HeldModel`) to ``WARM_LOOSE`` of the
-        force scale, then the true set there becomes S; when they agree, the held solve is
-        taken to the tolerance.  Done when the true residual (LAMMPS's forces) meets the
-        tolerance or the round-off floor.  A held contact outside the list, more than
-        ``WARM_INDEFINITE`` held models that are not positive definite, a failed line search,
-        a cycling set or
-        ``WARM_ITERATIONS`` iterations end it: the relaxation then starts from w_n on the
-        usual path (the iterations spent count)."""
-        w0 = self.model
-        its, tight, seen, indefinite = 0, False, set(), 0
-        try:
-            held = self.held0 if self.held0 is not None else self.lmp.again(self.fr, w0, keys)
-            while its < WARM_ITERATIONS:
-                # tight: as far as LAMMPS's forces resolve (the round-off floor); else to
-                # WARM_LOOSE of the force scale and WARM_REDUCTION of the residual the held
-                # set starts from (every held set gets a Newton step, as natively)
-                loose = min(WARM_LOOSE * self.scale, WARM_REDUCTION * held.res)
-                tol = max(self.target, self.floor if tight else loose)
-                while held.res > tol:
-                    if its >= WARM_ITERATIONS:
-                        raise InadmissibleState("warm start: iteration budget")
-                    its += 1
-                    hold = self._rattlers(held.c)
-                    p, mu = newton_direction(held, self.N, self.d, 0.0, hold, self.lmp.order)
-                    indefinite += mu > 2e-10 * self.kn
-                    if indefinite > WARM_INDEFINITE:  # not an elastic increment: the usual path
-                        raise InadmissibleState("warm start: held model not positive definite")
-                    held = self._backtrack(held, p, False, keys)
-                true = self.lmp.again(self.fr, held)
-                if true.res <= max(self.target, self.floor):
-                    self.model = true
-                    # converged as far as LAMMPS's forces resolve (as natively,
-                    # ``relaxed.newton._Minimiser._onset_roundoff``): no Newton step after
-                    self.target = max(self.target, self.floor)
-                    break
-                new = contact_keys(true.c)
-                if np.array_equal(new, keys):
-                    tight = True
-                    continue
-                if new.tobytes() in seen:
-                    raise InadmissibleState("warm start: the contact set cycles")
-                seen.add(new.tobytes())
-                keys, tight = new, False
-                held = self.lmp.held_of(true)  # the new set is true's contacts
-            else:
-                raise InadmissibleState("warm start: iteration budget")
-        except (InadmissibleState, _RoundOff, _NotCovered) as exc:
-            self.warm_failure = str(exc) or type(exc).__name__
-            self.model = w0
-        else:
-            self.warm_start = True
-        self.it += its
-        self.warm_its = its
-        self.last_fire = self.it
+    # -- the warm start's hooks (``Minimiser.warm``): the held model of LAMMPS's branch
+    # vectors of the held set's list entries (:class:`_HeldModel`), the true model read
+    # from the same run (``LammpsRelaxer.again``); accepted at the tolerance or the
+    # round-off floor of LAMMPS's forces
+    def _warm_begin(self, keys):
+        self._w0, self._wkeys = self.model, keys
+        return self.held0 if self.held0 is not None else self.lmp.again(self.fr, self._w0, keys)
+
+    def _warm_tolerance(self, tight: bool, loose: float) -> float:
+        # tight: as far as LAMMPS's forces resolve (the round-off floor); else to
+        # WARM_LOOSE of the force scale and WARM_REDUCTION of the residual the held set
+        # starts from (every held set gets a Newton step, as natively)
+        return max(self.target, self.floor if tight else loose)
+
+    def _held_direction(self, held):
+        return newton_direction(held, self.N, self.d, 0.0, self._rattlers(held.c), self.lmp.order)
+
+    def _held_step(self, held, p):
+        return self._backtrack(held, p, False, self._wkeys)
+
+    def _true_of(self, held):
+        return self.lmp.again(self.fr, held)
+
+    def _warm_converged(self, held, true) -> bool:
+        return true.res <= max(self.target, self.floor)
+
+    def _warm_accept(self, true) -> None:
+        self.model = true
+        # converged as far as LAMMPS's forces resolve (as natively,
+        # ``relaxed.newton._Minimiser._onset_roundoff``): no Newton step after
+        self.target = max(self.target, self.floor)
+
+    def _same_set(self, true) -> bool:
+        self._wnew = contact_keys(true.c)
+        return np.array_equal(self._wnew, self._wkeys)
+
+    def _set_key(self, true) -> bytes:
+        return self._wnew.tobytes()
+
+    def _next_held(self, true):
+        self._wkeys = self._wnew
+        return self.lmp.held_of(true)  # the new set is true's contacts
+
+    def _warm_budget(self) -> None:
+        raise InadmissibleState("warm start: iteration budget")
+
+    def _warm_fail(self, exc) -> None:
+        self.warm_failure = str(exc) or type(exc).__name__
+        self.model = self._w0
 
     def _fire(self, ftol: float | None = None):
+        self.centred = False
         ftol = FIRE_TARGET * self.scale if ftol is None else ftol
         wp, steps = self.lmp.fire(self.fr, self.model.w, ftol, MAX_FIRE_STEPS)
         self.fire_steps += steps
@@ -299,7 +268,7 @@ class _Minimiser:
         for _ in range(60):
             new = self.lmp.at(self.fr, self.model.w + t * v)
             if new.E < self.model.E + 0.25 * t * t * lam:
-                self.model, self.mu = new, 0.0
+                self.model, self.mu, self.centred = new, 0.0, False
                 return False
             t *= 0.5
         if lam >= -FLAT_CURVATURE * self.kn:
@@ -323,6 +292,7 @@ class _Minimiser:
         )
 
     def _newton_step(self):
+        self.centred = False
         self.it += 1
         m = self.model
         p, self.mu = newton_direction(

@@ -55,17 +55,21 @@ from coupler.micro.geometry.neighbours import max_distance
 from coupler.micro.relaxed import ldl
 from coupler.micro.relaxed import model as rk
 from coupler.micro.relaxed.fire import fire
+from coupler.micro.relaxed.minimiser import (  # noqa: F401 (names of this module's API)
+    FIRE_HANDOVER,
+    FIRE_TARGET,
+    MAX_FIRE_STEPS,
+    NEWTON_BEFORE_FIRE,
+    WARM_INDEFINITE,
+    WARM_ITERATIONS,
+    WARM_LOOSE,
+    WARM_REDUCTION,
+    Minimiser,
+)
 
 #: force residual relative to the force scale kn * mean(eps) at which Newton stops
 RESIDUAL_TOLERANCE = 1e-12
 MAX_ITERATIONS = 200
-#: Newton iterations without convergence after which FIRE takes over (rearranging increments)
-NEWTON_BEFORE_FIRE = 10
-#: FIRE runs only while the residual is above this fraction of the force scale ...
-FIRE_HANDOVER = 1e-6
-#: ... and hands back to Newton at this fraction
-FIRE_TARGET = 1e-7
-MAX_FIRE_STEPS = 100_000
 #: where E cannot resolve the Newton decrease and the residual no longer falls, the
 #: relaxation counts as converged if the residual is below this many ulps of
 #: kn * (r_i + r_j)_max: the round-off of one contact force eps = r_i + r_j - |l|
@@ -85,7 +89,7 @@ class _Onset(Exception):
 
 ARMIJO = 1e-4
 #: a negative curvature v.K v above -FLAT_CURVATURE kn along which no step lowers E is
-#: round-off of a singular K_ww, not a saddle (``_Minimiser._finished``)
+#: round-off of a singular K_ww, not a saddle (``_Minimiser._strict_minimum``)
 FLAT_CURVATURE = 1e-11
 #: Newton iterations without the residual halving, below the round-off floor, after which
 #: the relaxation counts as converged at that floor (``_Minimiser._stalled``)
@@ -97,18 +101,6 @@ STALL_FLOOR = 4.0
 #: round-off floor, after which FIRE takes it to that floor, once per relaxation (a packing
 #: unjamming: contacts switching by the hundred at eps ~ 0, as the LAMMPS engine's rule)
 STAGNATION_WINDOW = 10
-#: warm start (``_Minimiser.warm``): Newton iterations at most, and the residual (of the
-#: force scale) to which a held set is solved before the set is updated
-WARM_ITERATIONS = 20
-WARM_LOOSE = 0.1
-#: ... and at most this fraction of the held set's residual where it starts (so every held
-#: set gets at least one Newton step)
-WARM_REDUCTION = 0.3
-#: ... and the held models that may be indefinite (a shifted step, as on the usual path)
-#: before the warm start gives up: one lets a 1e-4 increment of the 700-disc default RVE
-#: whose second held set is indefinite converge in 9 iterations instead of 15 and 1954
-#: FIRE steps; the 1e-3 increments stay indefinite and leave at once
-WARM_INDEFINITE = 1
 #: a line search near convergence (residual below ``ONSET_RESIDUAL`` of the force scale)
 #: that has to go below this step is at contact onset (``_line_search``)
 ONSET_STEP = 1.0 / 64.0
@@ -477,8 +469,11 @@ def _rows_of(nb, key: np.ndarray) -> np.ndarray:
     return member(nb.i, nb.j, nb.image, key)
 
 
-class _Minimiser:
-    """The state of one relaxation (see :func:`relax` and the module docstring)."""
+class _Minimiser(Minimiser):
+    """The state of one relaxation (see :func:`relax` and the module docstring): the native
+    backend of the shared skeleton (``relaxed/minimiser.py``)."""
+
+    warm_failures = (InadmissibleState, _RoundOff)
 
     def __init__(self, kn, nb_provider, F, w0, tol, max_iterations, rattlers, positions, order):
         self.kn, self.provider, self.F = kn, nb_provider, F
@@ -501,20 +496,7 @@ class _Minimiser:
         self.centred = False
         self.history: list[float] = []
 
-    def solve(self) -> Relaxation:
-        while not (self.model.res <= self.target and self._finished()):
-            if self.model.res <= self.target:
-                continue  # _finished moved w (centring, a saddle escape): check again
-            if self.it >= self.max_iterations:
-                raise InadmissibleState(
-                    f"relaxation did not converge in {self.max_iterations} Newton iterations: "
-                    f"force residual {self.model.res / self.scale:.2e} of kn*mean(overlap) "
-                    f"(tolerance {self.tol:.0e})"
-                )
-            if self._fire_due():
-                self._fire()
-                continue
-            self._newton_step()
+    def _result(self) -> Relaxation:
         res = self.model.res / self.scale if self.scale > 0 else 0.0
         return Relaxation(
             self.w,
@@ -529,66 +511,57 @@ class _Minimiser:
             self.warm_start,
         )
 
-    def warm(self, held_keys):
-        """Warm start: active-set iterations from w_n holding the committed contact set.
+    # -- the warm start's hooks (``Minimiser.warm``): from w_n, Newton on the smooth model
+    # E_S of the held set S (``_Model`` with ``keep``, rows of the list); the true model
+    # at its minimum; S becomes the true set; accepted at the tolerance, or where the true
+    # set differs from S only by contacts at the round-off of eps (``_onset_roundoff``)
+    def _warm_begin(self, held_keys):
+        self._wkeys = np.asarray(held_keys, dtype=np.int64)
+        self._wnb, self._ww = self.nb, self.w
+        self._wkeep = _rows_of(self._wnb, self._wkeys)
+        return _Model(self.kn, self._wnb, self.F, self._ww, self.N, self._wkeep)
 
-        Newton on the smooth model E_S of the held set S (relaxed_newton's
-        ``_Model`` with ``keep``) to ``WARM_LOOSE`` of the force scale and
-        ``WARM_REDUCTION`` of the residual it starts from, then S
-        becomes the true contact set there; when the true set equals S the
-        held solve is taken to the tolerance.  Done when the true residual
-        meets the tolerance.  A set met before (cycling), a failed line
-        search, an indefinite held model or ``WARM_ITERATIONS`` Newton
-        iterations end it: the minimisation then restarts from w_n on the
-        usual path (the iterations spent count).
-        """
-        kn, F, N, d = self.kn, self.F, self.N, self.d
-        w0, nb = self.w, self.nb
-        keys = np.asarray(held_keys, dtype=np.int64)
-        keep = _rows_of(nb, keys)
-        w, its, tight, seen, indefinite = w0, 0, False, set(), 0
-        try:
-            held = _Model(kn, nb, F, w, N, keep)
-            while its < WARM_ITERATIONS:
-                loose = min(WARM_LOOSE * self.scale, WARM_REDUCTION * held.res)
-                tol = self.target if tight else max(self.target, loose)
-                while held.res > tol:
-                    if its >= WARM_ITERATIONS:
-                        raise InadmissibleState("warm start: iteration budget")
-                    its += 1
-                    hold = None if self.rattlers is None else self.rattlers(held.c)
-                    p, mu = newton_direction(held, N, d, 0.0, hold, self.order)
-                    indefinite += mu > 2e-10 * kn
-                    if indefinite > WARM_INDEFINITE:  # not an elastic increment: the usual path
-                        raise InadmissibleState("warm start: held model not positive definite")
-                    w, held, nb_new = _line_search(
-                        kn, self.provider, nb, F, w, p, held, N, self.scale, keep=keep, keys=keys
-                    )
-                    if nb_new is not nb:
-                        nb, keep = nb_new, _rows_of(nb_new, keys)
-                true = _Model(kn, nb, F, w, N)
-                new = true.c.index
-                if true.res <= self.target or self._onset_roundoff(held, true, keep, new):
-                    self.it += its
-                    self.warm_its, self.warm_start = its, True
-                    self.last_fire = self.it
-                    self._moved(w, true, nb)
-                    return
-                if np.array_equal(new, keep):
-                    tight = True
-                    continue
-                keys = contact_keys(true.c)
-                key = keys.tobytes()
-                if key in seen:
-                    raise InadmissibleState("warm start: the contact set cycles")
-                seen.add(key)
-                keep, tight = new, False
-                held = true  # the held model of the new set at w is the true model
-        except (InadmissibleState, _RoundOff) as exc:
-            self.warm_failure = str(exc) or "round-off"
-        self.it += its
-        self.warm_its = its
-        self.last_fire = self.it
+    def _warm_tolerance(self, tight: bool, loose: float) -> float:
+        return self.target if tight else max(self.target, loose)
+
+    def _held_direction(self, held):
+        hold = None if self.rattlers is None else self.rattlers(held.c)
+        return newton_direction(held, self.N, self.d, 0.0, hold, self.order)
+
+    def _held_step(self, held, p):
+        w, held, nb_new = _line_search(
+            self.kn, self.provider, self._wnb, self.F, self._ww, p, held, self.N, self.scale,
+            keep=self._wkeep, keys=self._wkeys,
+        )  # fmt: skip
+        if nb_new is not self._wnb:
+            self._wnb, self._wkeep = nb_new, _rows_of(nb_new, self._wkeys)
+        self._ww = w
+        return held
+
+    def _true_of(self, held):
+        true = _Model(self.kn, self._wnb, self.F, self._ww, self.N)
+        self._wnew = true.c.index
+        return true
+
+    def _warm_converged(self, held, true) -> bool:
+        return true.res <= self.target or self._onset_roundoff(held, true, self._wkeep, self._wnew)
+
+    def _warm_accept(self, true) -> None:
+        self._moved(self._ww, true, self._wnb)
+
+    def _same_set(self, true) -> bool:
+        return np.array_equal(self._wnew, self._wkeep)
+
+    def _set_key(self, true) -> bytes:
+        self._wkeys = contact_keys(true.c)
+        return self._wkeys.tobytes()
+
+    def _next_held(self, true):
+        self._wkeep = self._wnew
+        return true  # the held model of the new set at w is the true model
+
+    def _warm_fail(self, exc) -> None:
+        self.warm_failure = str(exc) or "round-off"
 
     def _stalled(self) -> None:
         """Where the residual is below ``STALL_FLOOR`` round-off floors and has not halved
@@ -629,13 +602,13 @@ class _Minimiser:
             self.nb = self.provider(self.F, w)
         self.model = model if model is not None else _Model(self.kn, self.nb, self.F, w, self.N)
 
-    def _finished(self) -> bool:
-        """At a converged iterate: centre w, then check for a strict minimum (or a saddle to
-        leave).  True when done; False when w moved and the residual must be checked again."""
-        if not self.centred:  # mean(w) = 0 before the final checks, so they see the final w
-            self._moved(self.w - self.w.mean(axis=0))
-            self.centred = True
-            return False
+    def _centre(self) -> None:
+        """mean(w) = 0 before the final checks, so they see the final w."""
+        self._moved(self.w - self.w.mean(axis=0))
+
+    def _strict_minimum(self) -> bool:
+        """At a converged, centred iterate: a strict minimum (True), or a saddle left along
+        its negative curvature (False: w moved and the residual must be checked again)."""
         if self.rattlers is None:
             return True
         # the stability check holds out only force-free particles (no contact above
@@ -673,12 +646,6 @@ class _Minimiser:
         self._moved(w, model, nb)
         self.mu = 0.0
         return False
-
-    def _fire_due(self) -> bool:
-        return (
-            self.it - self.last_fire >= NEWTON_BEFORE_FIRE
-            and self.model.res > FIRE_HANDOVER * self.scale
-        )
 
     def _fire(self, target=None):
         """FIRE to ``target`` (force, default ``FIRE_TARGET`` of the force scale)."""
