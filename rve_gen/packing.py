@@ -53,6 +53,7 @@ from collections.abc import Callable
 import numpy as np
 
 from coupler.errors import ConvergenceError, InputError, LammpsError
+from coupler.micro.contact import ContactLaw
 from coupler.rve import RVE
 from rve_gen.psd import QUARTZ_SAND, SieveCurve, sample_radii
 
@@ -396,7 +397,7 @@ class _Packer:
     SEARCH_ITERATIONS = 20000  #: FIRE iterations a search relaxation may take (final: 10x)
 
     def __init__(self, radii: np.ndarray, positions: np.ndarray, side: float, kn: float):
-        from coupler.lammps_runtime import open_lammps, render_template, run_commands
+        from coupler.lammps.runtime import open_lammps, render_template, run_commands
 
         self._render, self._run = render_template, run_commands
         self.kn, self.radii, self.side = float(kn), radii, float(side)
@@ -411,7 +412,7 @@ class _Packer:
         setup = self._render(
             "pack_setup",
             side=self.side,
-            kn=self.kn,
+            **ContactLaw(self.kn).lammps_pair("granular"),
             skin=0.25 * r_mean,
             dimension=d,
             zlo=z_range[0],

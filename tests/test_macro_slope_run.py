@@ -74,7 +74,7 @@ def test_cli_writes_the_outputs(tmp_path, capsys):
         == 0
     )
     assert "step  1/1" in capsys.readouterr().out
-    if importlib.util.find_spec("workflows.output") is not None:
+    if importlib.util.find_spec("workflows.output.writer") is not None:
         assert (out / "results.h5").is_file() and (out / "report.md").is_file()
         report = (out / "report.md").read_text().splitlines()
         assert report[2] == (
@@ -93,7 +93,7 @@ def test_cli_bad_scene_exits_2(tmp_path, capsys):
 
 def _lammps_available():
     try:
-        importlib.import_module("coupler.micro.lammps")
+        importlib.import_module("coupler.micro.affine.lammps")
     except ImportError:
         return False
     return True
@@ -102,7 +102,7 @@ def _lammps_available():
 @pytest.mark.lammps
 def test_both_engines_give_the_same_slope(tmp_path):
     if not _lammps_available():
-        pytest.skip("coupler.micro.lammps not importable")
+        pytest.skip("coupler.micro.affine.lammps not importable")
     scene = load_scene(_scene(tmp_path, sample=4))
     native = run_slope(scene, engine="native", progress=lambda s: None)
     lammps = run_slope(scene, engine="lammps", progress=lambda s: None)
@@ -118,7 +118,7 @@ def test_crosscheck_deviation_measures_the_relative_difference_of_P():
     from macro_small import native_engine
 
     from coupler.micro.engine import MicroResponse
-    from workflows.runner import crosscheck_deviation
+    from workflows.run.runner import crosscheck_deviation
 
     engine = native_engine()
 

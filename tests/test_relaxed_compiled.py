@@ -8,10 +8,12 @@ import pytest
 from compare import near_touching_offsets, rel
 
 from coupler.errors import InadmissibleState
-from coupler.micro import relaxed as R
-from coupler.micro import relaxed_kernels as rk
-from coupler.micro import relaxed_ldl as ldl
-from coupler.micro import relaxed_newton as RN
+from coupler.micro.contact import keys as contact_keys
+from coupler.micro.relaxed import ldl
+from coupler.micro.relaxed import model as rk
+from coupler.micro.relaxed import native as R
+from coupler.micro.relaxed import minimiser
+from coupler.micro.relaxed import newton as RN
 from coupler.rve import default_rve_path, load_rve
 
 SHEAR = np.array([[0.3, 1.0], [0.0, -0.2]])
@@ -269,7 +271,7 @@ def test_contact_set_lookup_by_packed_keys_equals_the_row_comparison(rve, loaded
     want = np.flatnonzero([tuple(r) in set(map(tuple, keys.tolist())) for r in rows])
     assert np.array_equal(got, want)
     # an image too large for the packing takes the row comparison
-    assert RN._packed(np.array([1]), np.array([2]), np.array([[5000, 0]]), 10) is None
+    assert contact_keys.codes(np.array([1]), np.array([2]), np.array([[5000, 0]]), 10) is None
 
 
 def _bench_increment():
@@ -308,7 +310,7 @@ def test_one_indefinite_held_model_keeps_the_warm_start(monkeypatch):
     rve, cache, F, state, warm = _bench_increment()
     assert warm.relaxation.warm_start and warm.relaxation.fire_steps == 0
     assert warm.relaxation.iterations <= 12
-    monkeypatch.setattr(RN, "WARM_INDEFINITE", 0)
+    monkeypatch.setattr(minimiser, "WARM_INDEFINITE", 0)
     cold = R.evaluate(rve, F, state, neighbours=cache)
     assert not cold.relaxation.warm_start and cold.relaxation.fire_steps > 0
     scale = np.abs(warm.first_piola).max()
@@ -360,7 +362,7 @@ def test_a_line_search_at_contact_onset_hands_over_to_the_held_set(rve, monkeypa
 def test_max_distance_gives_the_bits_of_the_numpy_norm(d):
     """The list's coverage check and the line search's step bound use the compiled
     ``max_distance``: bitwise ``np.linalg.norm(a - b, axis=1).max()``."""
-    from coupler.micro.relaxed_neighbours import max_distance
+    from coupler.micro.geometry.neighbours import max_distance
 
     rng = np.random.default_rng(3)
     a, b = rng.standard_normal((2, 50, d)) * 1e-6

@@ -29,12 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.atomic import atomic_write, write_json, write_text
+from coupler.atomic_files import atomic_write, write_json, write_text
 from coupler.provenance import provenance
+from workflows.studies.tasks import read_result_h5, result_path, split_finished
 from workflows.sweep.runner import frozen_sweep
 from workflows.sweep.scenes import adapter
 from workflows.sweep.stats import Summary, bias, finite, one_run_error, summarise
-from workflows.tasks import read_result_h5, result_path, split_finished
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """``report.md`` and ``run.json`` of a slope run: the figures and tables with
 a short reading generated from the numbers, parameters, versions, timings, and
 the comparison with the paper (§5, Figs. 6-7, Table 2), which only the slope has.
-The table pieces are the generic report's (workflows/report.py).
+The table pieces are the generic report's (workflows/output/report.py).
 """
 
 from __future__ import annotations
@@ -11,12 +11,18 @@ import re
 
 import numpy as np
 
+from coupler.citation import citation_line
 from coupler.micro.registry import partner
-from coupler.reference import citation_line
 from coupler.tensors import smallest_singular_value
-from workflows.fields import von_mises_gauss
-from workflows.report import flatten, kv_table, limit_search_lines, note_lines, provenance_rows
-from workflows.results import to_json
+from workflows.output.fields import von_mises_gauss
+from workflows.output.report import (
+    flatten,
+    kv_table,
+    limit_search_lines,
+    note_lines,
+    provenance_rows,
+)
+from workflows.output.results import to_json
 from workflows.scenes.slope import tables as slope_tables
 from workflows.scenes.slope.points import footing_numbers
 
@@ -215,7 +221,8 @@ def _micro_section(run) -> list[str]:
         "Each Gauss point keeps its committed fluctuations w_n; every Newton evaluation "
         "relaxes from them, and a converged (sub-)increment commits (docs/relaxed.md). A "
         "Gauss point *jumped* to another minimum in a step when the contact set of its "
-        "committed state changed and its energy W dropped (`coupler/micro/rearrangements.py`; "
+        "committed state changed and its energy W dropped "
+        "(`coupler/micro/state/rearrangements.py`; "
         "an upper estimate: an elastic unloading that opens a contact counts too). A jump "
         "that spoils a Newton step shows as line-search dampings (α < 1) and step cuts.", "",
         "| step | load factor | jumped | contact set changed | energy dropped | "
@@ -315,7 +322,7 @@ def _run_sections(run, timings: dict) -> list[str]:
         *kv_table({f"{k} [s]": float(v) for k, v in timings.items()}, ("phase", "wall time")),
         "", "Timings are wall-clock on a shared machine and noisy; `output` covers the files "
         "before this report.", "",
-        "## Files", "", "- `results.h5`: full record (layout in `workflows/results.py`)",
+        "## Files", "", "- `results.h5`: full record (layout in `workflows/output/results.py`)",
         "- `slope.xdmf` (mesh) and `slope_gauss.xdmf` (Gauss points) + `slope.h5`: ParaView "
         "series over the steps",
         "- `run.json`: parameters, provenance, versions, timings and the numbers above", "",

@@ -1,0 +1,162 @@
+"""The per-Gauss-point state of a path-dependent engine, serial or over MPI ranks.
+
+A path-dependent engine (relaxed kinematics, docs/theory.md §7) has ``commit()``
+and ``discard()`` and keeps its committed states in a
+:class:`~coupler.micro.state.store.StateStore` (``engine.store``, batch index m =
+Gauss point m).  Under MPI a :class:`~coupler.micro.state.distributed.DistributedEngine`
+holds each rank's states on that rank and provides the same three operations
+itself; these functions take either.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coupler.micro.engine import ContactSet, MicroResponse, deformation_batch
+from coupler.micro.state import rearrangements
+from coupler.micro.state.store import MicroState, StateStore
+
+
+def is_stateful(engine) -> bool:
+    """Whether ``engine`` carries a committed state per Gauss point."""
+    return hasattr(engine, "commit")
+
+
+def annotate_step(engine, F) -> dict:
+    """After a converged load step: per Gauss point, whether its committed state jumped
+    (:func:`coupler.micro.state.rearrangements.annotate`) and the RVE relaxation's Newton
+    iterations in the last evaluation (``iterations``, -1 where unknown)."""
+    if hasattr(engine, "annotate_step"):  # distributed: each rank its block, gathered
+        return engine.annotate_step(F)
+    flags = rearrangements.annotate(engine.rve, engine.store, F)
+    its = np.asarray(getattr(engine, "last_iterations", ()), dtype=np.int64)
+    M = len(flags["changed"])
+    flags["iterations"] = its if len(its) == M else np.full(M, -1, dtype=np.int64)
+    return flags
+
+
+def committed_states(engine, M: int) -> list[MicroState]:
+    """The committed states of Gauss points 0..M-1 (on every rank under MPI)."""
+    if hasattr(engine, "committed_states"):
+        return engine.committed_states(M)
+    return engine.store.committed_states(M)
+
+
+def restore_states(engine, states) -> None:
+    """Make ``states[m]`` the committed state of Gauss point m (a restart)."""
+    if hasattr(engine, "restore_states"):
+        engine.restore_states(states)
+    else:
+        engine.store.restore(states)
+
+
+class RelaxedStateEngine:
+    """The per-Gauss-point trial/commit of a relaxed engine (docs/theory.md §7), native or
+    LAMMPS; a subclass supplies the relaxations.
+
+    Batch index m is Gauss point m: :meth:`evaluate` relaxes each F[m] from the
+    committed state of Gauss point m and records the trial; :meth:`commit` makes the
+    trials committed (after a converged macro step), :meth:`discard` forgets them.
+    The initial committed state is the RVE relaxed at F = I from its file positions
+    (on first use).  A subclass sets ``rve`` and defines ``_relax_start()`` (that
+    relaxation at I, a :class:`~coupler.micro.relaxed.native.RelaxedResult`),
+    ``_relax_batch(F, committed, tangent)`` (an iterable of one RelaxedResult per
+    Gauss point, each a pure function of (F[m], committed[m])) and
+    ``_relax_contacts(F, state)`` (one relaxation whose trial is not recorded).
+
+    Attributes
+    ----------
+    last_iterations, last_rattlers, last_fire_steps : ndarray (M,) int
+        Newton iterations, rattlers and FIRE steps of the last batch.
+    """
+
+    _store: StateStore | None = None
+    start = None
+    last_iterations = last_rattlers = last_fire_steps = np.zeros(0, dtype=np.int64)
+
+    @property
+    def store(self) -> StateStore:
+        """Committed and trial states; created by relaxing at F = I."""
+        if self._store is None:
+            self.start = self._relax_start()
+            self._store = StateStore(self.start.state)
+        return self._store
+
+    def evaluate(self, F, *, tangent: bool = True) -> MicroResponse:
+        """Relaxed W, P, A for a batch of F (Gauss point m = F[m])."""
+        d = self.rve.dimension
+        F = deformation_batch(F, self.rve)
+        store = self.store
+        M = F.shape[0]
+        W = np.zeros(M)
+        P = np.zeros((M, d, d))
+        A = np.zeros((M, d, d, d, d)) if tangent else None
+        nc, its, rat, fire = (np.zeros(M, dtype=np.int64) for _ in range(4))
+        results = self._relax_batch(F, [store.committed(m) for m in range(M)], tangent)
+        for m, r in enumerate(results):
+            store.set_trial(m, r.state)
+            W[m], P[m], nc[m] = r.energy, r.first_piola, r.contacts
+            its[m], rat[m], fire[m] = r.iterations, r.rattlers, r.relaxation.fire_steps
+            if tangent:
+                A[m] = r.tangent
+        self.last_iterations, self.last_rattlers, self.last_fire_steps = its, rat, fire
+        return MicroResponse(W, P, A, nc)
+
+    def commit(self) -> int:
+        """Make the trial states committed; returns how many Gauss points."""
+        return self.store.commit()
+
+    def discard(self) -> None:
+        self.store.discard()
+
+    def contacts(self, F) -> ContactSet:
+        """Per-contact data of Gauss point 0 relaxed at one F (its trial is not recorded)."""
+        c = self._relax_contacts(F, self.store.committed(0)).relaxation.contacts
+        return contact_set(self.rve.kn, c)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+__all__ = [
+    "RelaxedStateEngine",
+    "annotate_step",
+    "committed_states",
+    "is_stateful",
+    "restore_states",
+]
+
+
+def relaxed_contact_set(rve, F, fluctuation):
+    """The contacts of a committed relaxed state (F, w) and an RVE that draws it.
+
+    Returns ``(drawn, contacts)``: ``drawn`` has the pulled-back centres
+    ``X + F^-1 w`` (so ``F X' = F X + w``, docs/theory.md (12)) and the RVE's
+    radii, cell and kn; ``contacts`` is a :class:`~coupler.micro.engine.ContactSet`
+    with ``l = F L + w_j - w_i`` (13) as current branch and the forces (7).
+    """
+    from coupler.micro.geometry.neighbours import build_neighbours
+    from coupler.micro.relaxed import model as rk
+    from coupler.rve import RVE
+
+    F = np.asarray(F, dtype=float)
+    w = np.asarray(fluctuation, dtype=float)
+    nb = build_neighbours(rve, F, w, 0.5 * float(rve.radii.min()))
+    c = rk.touching(nb, F, w)
+    drawn = RVE(rve.positions + np.linalg.solve(F, w.T).T, rve.radii, rve.cell, rve.kn)
+    return drawn, contact_set(rve.kn, c)
+
+
+def contact_set(kn: float, c) -> ContactSet:
+    """A :class:`~coupler.micro.engine.ContactSet` of relaxed contacts ``c``
+    (``relaxed_kernels`` contacts, current branches in the frame of F) with the forces (7)
+    at normal stiffness ``kn`` [N/m^2], as the relaxed kernels form them."""
+    from coupler.micro.relaxed import model as rk
+
+    return ContactSet(
+        c.i, c.j, c.image, c.branch, c.current_branch, c.overlap, c.distance,
+        force=rk.contact_forces(kn, c),
+    )  # fmt: skip
