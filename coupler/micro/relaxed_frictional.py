@@ -1,0 +1,316 @@
+"""The frictional relaxed RVE: force and torque balance of the incremental problem (§8).
+
+For one trial F and the committed state (F_n, w_n, theta_n, the committed contacts and
+their tangential history), :func:`relax` solves g(q) = 0 (37) for q = (w, theta):
+
+* **Unknowns**: the fluctuations of the particles with a contact (one pinned against
+  the translations) and the rotations of the non-rattlers (particles with at least two
+  contacts to non-rattlers, found iteratively: a disc on one contact rolls freely, so its
+  rotation is held and its contact pushes it out as in the frictionless RVE).
+* **Predictor**: the committed w and theta turned by the rotation of the increment
+  ``F F_n^-1`` (polar), so that a superposed rigid rotation turns the whole solve.
+* **Newton** on g with the algorithmic Jacobian (39), non-symmetric where contacts slide,
+  factorised by sparse LU (SuperLU); a rotation whose contacts all slide has no
+  stiffness of its own, and gets its stick stiffness on the diagonal (a modified Newton
+  step that brings a contact back to stick; the converged state does not depend on it).
+  **Line search** on the merit |g|^2 / 2 (Coulomb friction has no incremental potential),
+  no particle moving more than ``STEP_RADII`` of the smallest radius per step.
+* **Damped dynamics** (FIRE on the same incremental problem) where Newton stalls (a
+  network instability: contacts switching between stick and slip at every iterate), to
+  ``FIRE_TARGET`` of the force scale; Newton finishes.
+* **Stop** when ``max |g| <= tol kn mean(eps)`` (eps of the predictor), forces and
+  torques / r_ref alike.
+
+The tangent (40) condenses the final Jacobian with one LU factorisation
+(:func:`condensed_tangent`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from coupler.errors import InadmissibleState
+from coupler.micro.contact import keys
+from coupler.micro.relaxed_frictional_model import jacobian, residual
+
+RESIDUAL_TOLERANCE = 1e-12
+MAX_ITERATIONS = 60
+#: Newton iterations without the residual halving over this window hand over to FIRE
+STALL_WINDOW = 8
+FIRE_TARGET = 1e-6
+MAX_FIRE_STEPS = 200_000
+#: largest move of a particle per Newton step, in smallest radii
+STEP_RADII = 0.1
+#: a rotation whose diagonal stiffness is below this fraction of its stick stiffness is free
+FREE_ROTATION = 1e-3
+#: shift of the diagonal that lifts the null directions of floppy particles [kn]
+SHIFT = 1e-10
+ARMIJO = 1e-4
+
+
+@dataclass(frozen=True)
+class Committed:
+    """The committed state one increment starts from (a Gauss point's state)."""
+
+    F: np.ndarray  # (2, 2)
+    w: np.ndarray  # (N, 2) [m]
+    theta: np.ndarray  # (N,) [rad]
+    key: np.ndarray  # (C, 4) int64 contact identity
+    xi: np.ndarray  # (C,) [m] tangential history
+
+
+@dataclass
+class Iterate:
+    """One evaluation of the incremental problem at (w, theta) on a neighbour list."""
+
+    nb: object
+    w: np.ndarray
+    theta: np.ndarray
+    sel: np.ndarray
+    eps: np.ndarray
+    xi: np.ndarray
+    xi_trial: np.ndarray
+    sliding: np.ndarray
+    force: np.ndarray
+    torque: np.ndarray
+    g: np.ndarray  # (N, 3)
+
+    @property
+    def res(self) -> float:
+        return float(np.abs(self.g).max()) if self.g.size else 0.0
+
+
+@dataclass(frozen=True)
+class FrictionalRelaxation:
+    """The result of one relaxation."""
+
+    iterate: Iterate
+    iterations: int
+    fire_steps: int
+    residual: float  # max |g| / force scale
+    force_scale: float
+    free: np.ndarray  # the unknowns (flat indices into 3N)
+
+
+class Problem:
+    """The incremental problem of one trial F from one committed state."""
+
+    def __init__(self, rve, law, F, committed: Committed, nb_provider):
+        self.rve, self.law = rve, law
+        self.F = np.ascontiguousarray(F, dtype=float)
+        self.c = committed
+        self.provider = nb_provider
+        self.radii = np.ascontiguousarray(rve.radii, dtype=float)
+        self.rref = float(np.mean(rve.radii))
+        self.N = rve.n_particles
+        self._xin_for = None
+        self._xin = None
+
+    def _history(self, nb) -> np.ndarray:
+        """The committed history on the rows of ``nb`` (zero for rows not in the set)."""
+        if self._xin_for is not nb:
+            rows = keys.rows(nb.i, nb.j, nb.image)
+            self._xin = np.ascontiguousarray(keys.carry(self.c.key, self.c.xi, rows)[:, 0])
+            self._xin_for = nb
+        return self._xin
+
+    def at(self, w, theta, nb=None) -> Iterate:
+        if nb is None or not nb.covers(self.F, w):
+            nb = self.provider(self.F, w)
+        law = self.law
+        out = residual(
+            nb.branch, nb.i, nb.j, nb.radius_sum, self.radii, self.F,
+            np.ascontiguousarray(w), np.ascontiguousarray(theta),
+            self.c.F, self.c.w, self.c.theta, self._history(nb),
+            law.kn, law.kt, law.mu, self.rref,
+        )  # fmt: skip
+        return Iterate(nb, w, theta, *out)
+
+    def jacobian(self, it: Iterate):
+        law = self.law
+        nb = it.nb
+        rows, cols, vals, dgdF, P, dPdq, dPdF, stick = jacobian(
+            nb.branch, nb.i, nb.j, nb.radius_sum, self.radii, self.F,
+            np.ascontiguousarray(it.w), np.ascontiguousarray(it.theta),
+            self.c.F, self.c.w, self.c.theta, self._history(nb), it.sel,
+            law.kn, law.kt, law.mu, self.rref, self.rve.volume,
+        )  # fmt: skip
+        K = sp.csc_matrix((vals, (rows, cols)), shape=(3 * self.N, 3 * self.N))
+        return K, dgdF, P, dPdq, dPdF, stick
+
+    def free_dofs(self, it: Iterate) -> np.ndarray:
+        """Translations of particles with a contact (one pinned), rotations of non-rattlers."""
+        N = self.N
+        i, j = it.nb.i[it.sel], it.nb.j[it.sel]
+        count = np.bincount(i, minlength=N) + np.bincount(j, minlength=N)
+        rat = rattlers(i, j, N)
+        free = np.zeros((N, 3), dtype=bool)
+        active = count > 0
+        free[active, :2] = True
+        free[active & ~rat, 2] = True
+        if active.any():
+            free[int(np.argmax(count)), :2] = False
+        return np.flatnonzero(free.ravel())
+
+
+def rattlers(i: np.ndarray, j: np.ndarray, n_particles: int, need: int = 2) -> np.ndarray:
+    """Particles with fewer than ``need`` contacts to non-rattlers, removed iteratively
+    (self-image contacts do not hold a particle)."""
+    pair = i != j
+    i, j = i[pair], j[pair]
+    rat = np.zeros(n_particles, dtype=bool)
+    while True:
+        keep = ~(rat[i] | rat[j])
+        cnt = np.bincount(i[keep], minlength=n_particles) + np.bincount(
+            j[keep], minlength=n_particles
+        )
+        new = ~rat & (cnt < need)
+        if not new.any():
+            return rat
+        rat |= new
+
+
+def predictor(F, committed: Committed):
+    """The committed (w, theta) turned by the rotation R of ``F F_n^-1`` (polar)."""
+    U, _, Vt = np.linalg.svd(F @ np.linalg.inv(committed.F))
+    R = U @ Vt
+    return committed.w @ R.T, committed.theta + np.arctan2(R[1, 0], R[0, 0])
+
+
+def relax(problem: Problem, tol: float = RESIDUAL_TOLERANCE) -> FrictionalRelaxation:
+    """Solve g = 0 from the predictor (module docstring)."""
+    N = problem.N
+    rref = problem.rref
+    w, th = predictor(problem.F, problem.c)
+    it = problem.at(w, th)
+    scale = problem.law.kn * float(np.mean(it.eps)) if len(it.eps) else 0.0
+    target = tol * scale
+    step_max = STEP_RADII * float(problem.rve.radii.min())
+    history: list[float] = []
+    fire_steps = iterations = 0
+    fired = False
+    while True:
+        if it.res <= target:
+            break
+        if iterations >= MAX_ITERATIONS:
+            raise InadmissibleState(
+                f"frictional relaxation did not converge in {MAX_ITERATIONS} Newton "
+                f"iterations: force residual {it.res / scale:.2e} of kn*mean(overlap)"
+            )
+        h = history
+        if (
+            not fired
+            and len(h) > STALL_WINDOW
+            and min(h[-STALL_WINDOW:]) > 0.5 * h[-STALL_WINDOW - 1]
+        ):
+            it, steps = fire(problem, it, FIRE_TARGET * scale)
+            fire_steps += steps
+            fired = True
+            history.clear()
+            continue
+        iterations += 1
+        it = _newton_step(problem, it, step_max)
+        history.append(it.res)
+    free = problem.free_dofs(it)
+    return FrictionalRelaxation(it, iterations, fire_steps, it.res / scale if scale else 0.0,
+                                scale, free)  # fmt: skip
+
+
+def _newton_step(problem: Problem, it: Iterate, step_max: float) -> Iterate:
+    N, rref = problem.N, problem.rref
+    K, *_, stick = problem.jacobian(it)
+    fi = problem.free_dofs(it)
+    diag = K.diagonal()
+    reg = np.zeros(3 * N)
+    rot = np.arange(3 * N) % 3 == 2
+    st = np.repeat(stick, 3)
+    free_rot = rot & (np.abs(diag) < FREE_ROTATION * st)
+    reg[free_rot] = st[free_rot]
+    Kf = K[fi][:, fi] + sp.diags(reg[fi] + SHIFT * problem.law.kn, format="csc")
+    g = it.g.ravel()
+    p = np.zeros(3 * N)
+    try:
+        p[fi] = spla.splu(Kf.tocsc()).solve(-g[fi])
+    except RuntimeError as exc:
+        raise InadmissibleState(f"frictional relaxation: singular Jacobian ({exc})") from None
+    pw = p.reshape(N, 3)
+    big = float(np.abs(pw).max())
+    t = min(1.0, step_max / big) if big > 0 else 1.0
+    phi0 = 0.5 * float(g[fi] @ g[fi])
+    for _ in range(40):
+        new = problem.at(it.w + t * pw[:, :2], it.theta + t * pw[:, 2] / rref, it.nb)
+        gn = new.g.ravel()[fi]
+        if 0.5 * float(gn @ gn) <= (1.0 - 2.0 * ARMIJO * t) * phi0:
+            return new
+        t *= 0.5
+    return new  # the smallest step; the stall rule hands over to FIRE
+
+
+def fire(problem: Problem, it: Iterate, target: float, max_steps: int = MAX_FIRE_STEPS):
+    """FIRE (unit masses in the scaled unknowns, time in units of sqrt(1/kn)) on the
+    incremental problem, from ``it`` until ``max |g| <= target``."""
+    N, rref = problem.N, problem.rref
+    q = np.concatenate([it.w, (rref * it.theta)[:, None]], axis=1)
+    v = np.zeros_like(q)
+    dt, dt_max, alpha, n_pos = 0.1, 0.5, 0.1, 0
+    unit = 1.0 / np.sqrt(problem.law.kn)
+    cur = it
+    for step in range(max_steps):
+        if cur.res <= target:
+            return cur, step
+        force = -cur.g
+        power = float(np.sum(force * v))
+        if power > 0.0:
+            v = (1.0 - alpha) * v + alpha * np.linalg.norm(v) / np.linalg.norm(force) * force
+            n_pos += 1
+            if n_pos > 5:
+                dt, alpha = min(1.1 * dt, dt_max), 0.99 * alpha
+        else:
+            q -= 0.5 * dt * unit * v
+            v[:] = 0.0
+            dt, alpha, n_pos = 0.5 * dt, 0.1, 0
+        v += dt * unit * force
+        q += dt * unit * v
+        cur = problem.at(q[:, :2].copy(), q[:, 2] / rref, cur.nb)
+    raise InadmissibleState(
+        f"frictional relaxation: FIRE did not reach {target:.2e} in {max_steps} steps"
+    )
+
+
+def condensed_tangent(problem: Problem, rel: FrictionalRelaxation) -> tuple[np.ndarray, ...]:
+    """A (2, 2, 2, 2) (40) and P (2, 2) (38) at the relaxed state, one LU factorisation.
+
+    Over the network: the contacts between non-rattlers (a rattler's contact carries no
+    force at the relaxed state, and kept it would act as if the rattler were held), the
+    unknowns of the non-rattlers (one pinned); a rotation whose contacts all slide has no
+    stiffness and puts nothing into P, and is held out.
+    """
+    it = rel.iterate
+    N = problem.N
+    _, _, P, *_ = problem.jacobian(it)
+    i, j = it.nb.i[it.sel], it.nb.j[it.sel]
+    rat = rattlers(i, j, N)
+    net = ~(rat[i] | rat[j])
+    sub = Iterate(it.nb, it.w, it.theta, it.sel[net], *(x[net] for x in (
+        it.eps, it.xi, it.xi_trial, it.sliding, it.force, it.torque)), it.g)  # fmt: skip
+    K, dgdF, _, dPdq, dPdF, stick = problem.jacobian(sub)
+    count = np.bincount(i[net], minlength=N) + np.bincount(j[net], minlength=N)
+    free = np.zeros((N, 3), dtype=bool)
+    free[count > 0] = True
+    if (count > 0).any():
+        free[int(np.argmax(count)), :2] = False
+    diag = K.diagonal().reshape(N, 3)[:, 2]
+    free[:, 2] &= ~(np.abs(diag) < FREE_ROTATION * stick)
+    fi = np.flatnonzero(free.ravel())
+    A = dPdF.copy()
+    if len(fi):
+        try:
+            lu = spla.splu(K[fi][:, fi].tocsc())
+        except RuntimeError as exc:
+            raise InadmissibleState(f"frictional tangent: singular stiffness ({exc})") from None
+        A -= dPdq[:, fi] @ lu.solve(dgdF[fi])
+    return A.reshape(2, 2, 2, 2), P
