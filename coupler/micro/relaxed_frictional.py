@@ -35,7 +35,8 @@ import scipy.sparse.linalg as spla
 
 from coupler.errors import InadmissibleState
 from coupler.micro.contact import keys
-from coupler.micro.relaxed_frictional_model import jacobian, residual
+from coupler.micro.relaxed_fire import ALPHA_START, DT_START
+from coupler.micro.relaxed_frictional_model import fire_run, jacobian, residual
 
 RESIDUAL_TOLERANCE = 1e-12
 MAX_ITERATIONS = 60
@@ -71,6 +72,7 @@ class Iterate:
     w: np.ndarray
     theta: np.ndarray
     sel: np.ndarray
+    current_branch: np.ndarray
     eps: np.ndarray
     xi: np.ndarray
     xi_trial: np.ndarray
@@ -251,31 +253,29 @@ def _newton_step(problem: Problem, it: Iterate, step_max: float) -> Iterate:
 
 
 def fire(problem: Problem, it: Iterate, target: float, max_steps: int = MAX_FIRE_STEPS):
-    """FIRE (unit masses in the scaled unknowns, time in units of sqrt(1/kn)) on the
-    incremental problem, from ``it`` until ``max |g| <= target``."""
-    N, rref = problem.N, problem.rref
-    q = np.concatenate([it.w, (rref * it.theta)[:, None]], axis=1)
+    """FIRE on the incremental problem (``relaxed_frictional_model.fire_run``: unit masses in
+    the scaled unknowns, time in units of sqrt(1/kn)), from ``it`` until
+    ``max |g| <= target``; the list is rebuilt where it may no longer cover.  Returns the
+    iterate and the steps taken."""
+    N, rref, law, c = problem.N, problem.rref, problem.law, problem.c
+    q = np.ascontiguousarray(np.concatenate([it.w, (rref * it.theta)[:, None]], axis=1))
     v = np.zeros_like(q)
-    dt, dt_max, alpha, n_pos = 0.1, 0.5, 0.1, 0
-    unit = 1.0 / np.sqrt(problem.law.kn)
-    cur = it
-    for step in range(max_steps):
-        if cur.res <= target:
-            return cur, step
-        force = -cur.g
-        power = float(np.sum(force * v))
-        if power > 0.0:
-            v = (1.0 - alpha) * v + alpha * np.linalg.norm(v) / np.linalg.norm(force) * force
-            n_pos += 1
-            if n_pos > 5:
-                dt, alpha = min(1.1 * dt, dt_max), 0.99 * alpha
-        else:
-            q -= 0.5 * dt * unit * v
-            v[:] = 0.0
-            dt, alpha, n_pos = 0.5 * dt, 0.1, 0
-        v += dt * unit * force
-        q += dt * unit * v
-        cur = problem.at(q[:, :2].copy(), q[:, 2] / rref, cur.nb)
+    g = np.zeros_like(q)
+    scratch = np.zeros(N)
+    control = np.array([DT_START, ALPHA_START, 0.0])
+    nb, done = it.nb, 0
+    while done < max_steps:
+        steps, status = fire_run(
+            nb.branch, nb.i, nb.j, nb.radius_sum, problem.radii, problem.F, q, scratch,
+            c.F, c.w, c.theta, problem._history(nb), law.kn, law.kt, law.mu, rref, v, g,
+            control, target, max_steps - done, nb.w_b, nb.slack(problem.F),
+        )  # fmt: skip
+        done += steps
+        w = np.ascontiguousarray(q[:, :2])
+        if status == 0:
+            return problem.at(w, q[:, 2] / rref, nb), done
+        if status == 1 or not nb.covers(problem.F, w):
+            nb = problem.provider(problem.F, w)
     raise InadmissibleState(
         f"frictional relaxation: FIRE did not reach {target:.2e} in {max_steps} steps"
     )
@@ -296,7 +296,8 @@ def condensed_tangent(problem: Problem, rel: FrictionalRelaxation) -> tuple[np.n
     rat = rattlers(i, j, N)
     net = ~(rat[i] | rat[j])
     sub = Iterate(it.nb, it.w, it.theta, it.sel[net], *(x[net] for x in (
-        it.eps, it.xi, it.xi_trial, it.sliding, it.force, it.torque)), it.g)  # fmt: skip
+        it.current_branch, it.eps, it.xi, it.xi_trial, it.sliding, it.force, it.torque)),
+        it.g)  # fmt: skip
     K, dgdF, _, dPdq, dPdF, stick = problem.jacobian(sub)
     count = np.bincount(i[net], minlength=N) + np.bincount(j[net], minlength=N)
     free = np.zeros((N, 3), dtype=bool)

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from coupler.micro.contact import harmonic, tangential
+from coupler.micro.relaxed_fire import ALPHA_START, DT_MAX, F_ALPHA, F_DEC, F_INC, N_MIN
 from coupler.micro.relaxed_kernels import APART
 
 #: rows of the per-contact outputs (``_contact``): f0, f1, tau_i, tau_j
@@ -43,14 +44,15 @@ def _kinematics(L0, L1, a, b, F, w, Fn, wn):
 def residual(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, kn, kt, mu, rref):
     """The contacts of the list at the trial and the residual g (37).
 
-    Returns ``(sel, eps, xi, xi_trial, sliding, force, tau, g)``: the touching rows of the
-    list, their overlap [m], history after the return mapping [m], its trial value [m],
+    Returns ``(sel, l, eps, xi, xi_trial, sliding, force, tau, g)``: the touching rows of
+    the list, their current branch (C, 2) [m] and overlap [m], history after the return mapping [m], its trial value [m],
     sliding flag, force on i from j (C, 2) [N/m], torques (C, 2) on i and j [N], and
     g (N, 3) [N/m] (the third column: minus the net torque / r_ref).
     """
     K = len(ci)
     N = w.shape[0]
     sel = np.empty(K, dtype=np.int64)
+    l_o = np.empty((K, 2))
     eps_o = np.empty(K)
     xi_o = np.empty(K)
     xtr_o = np.empty(K)
@@ -82,6 +84,7 @@ def residual(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, kn, kt, mu
         f0 = -fn * n0 + ft * t0
         f1 = -fn * n1 + ft * t1
         sel[cnt] = r
+        l_o[cnt, 0], l_o[cnt, 1] = l0, l1
         eps_o[cnt], xi_o[cnt], xtr_o[cnt], slide_o[cnt] = eps, xi, xtr, sliding
         f_o[cnt, 0], f_o[cnt, 1] = f0, f1
         tau_o[cnt, 0], tau_o[cnt, 1] = ai * ft, aj * ft
@@ -95,6 +98,7 @@ def residual(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, kn, kt, mu
         g[b, 2] -= aj * ft / rref
     return (
         sel[:cnt].copy(),
+        l_o[:cnt].copy(),
         eps_o[:cnt].copy(),
         xi_o[:cnt].copy(),
         xtr_o[:cnt].copy(),
@@ -103,6 +107,107 @@ def residual(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, kn, kt, mu
         tau_o[:cnt].copy(),
         g,
     )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def forces(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, kn, kt, mu, rref, g):
+    """g (37) only, into ``g`` (N, 3) (the operations of :func:`residual`, the same bits),
+    and ``max |g|``: the force evaluation of the damped-dynamics fallback."""
+    g[:] = 0.0
+    for r in range(len(ci)):
+        a, b = ci[r], cj[r]
+        l0, l1, m0, m1 = _kinematics(branch[r, 0], branch[r, 1], a, b, F, w, Fn, wn)
+        s = l0 * l0 + l1 * l1
+        rs = rsum[r]
+        if s > rs * rs * (1.0 + APART):
+            continue
+        dist = np.sqrt(s)
+        eps = harmonic.overlap(rs, dist)
+        if eps < 0.0:
+            continue
+        n0, n1 = l0 / dist, l1 / dist
+        t0, t1 = -n1, n0
+        ai, aj = tangential.levers(radii[a], radii[b], eps)
+        dphi = tangential.branch_rotation(m0, m1, l0, l1)
+        du = tangential.slip(ai, aj, dphi, th[a] - thn[a], th[b] - thn[b])
+        fn = -harmonic.force(kn, eps)
+        xi, _, _ = tangential.return_map(kt, mu, fn, xin[r] + du)
+        ft = tangential.force(kt, xi)
+        f0 = -fn * n0 + ft * t0
+        f1 = -fn * n1 + ft * t1
+        if a != b:
+            g[b, 0] += f0
+            g[b, 1] += f1
+            g[a, 0] -= f0
+            g[a, 1] -= f1
+        g[a, 2] -= ai * ft / rref
+        g[b, 2] -= aj * ft / rref
+    res = 0.0
+    for p in range(g.shape[0]):
+        for k in range(3):
+            res = max(res, abs(g[p, k]))
+    return res
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def fire_run(branch, ci, cj, rsum, radii, F, q, th0, Fn, wn, thn, xin, kn, kt, mu, rref, v, g,
+             control, target, max_steps, w_b, slack):  # fmt: skip
+    """FIRE steps (Bitzek et al. 2006; the parameters of ``relaxed_fire``) on the
+    incremental problem in the scaled unknowns ``q`` (N, 3) = (w, r_ref theta), unit masses,
+    time in units of ``sqrt(1/kn)``, on one neighbour list; ``q``, ``v`` and
+    ``control = [dt, alpha, n_pos]`` are updated in place.  Stops when ``max |g| <= target``
+    (returns (steps, 0)), when a particle has moved so far from the list's build state
+    ``w_b`` that the list may not cover (``2 max |w - w_b| >= slack``: (steps, 1)), or after
+    ``max_steps`` (steps, 2).  ``th0`` (N,) is scratch for the rotations."""
+    N = q.shape[0]
+    dt, alpha, n_pos = control[0], control[1], int(control[2])
+    unit = 1.0 / np.sqrt(kn)
+    w = np.empty((N, 2))
+    steps, status = 0, 2
+    while steps < max_steps:
+        for p in range(N):
+            w[p, 0], w[p, 1] = q[p, 0], q[p, 1]
+            th0[p] = q[p, 2] / rref
+        res = forces(branch, ci, cj, rsum, radii, F, w, th0, Fn, wn, thn, xin, kn, kt, mu,
+                     rref, g)  # fmt: skip
+        if res <= target:
+            status = 0
+            break
+        power = vv = ff = 0.0
+        for p in range(N):
+            for k in range(3):
+                power -= g[p, k] * v[p, k]
+                vv += v[p, k] * v[p, k]
+                ff += g[p, k] * g[p, k]
+        if power > 0.0:
+            scale = alpha * np.sqrt(vv) / np.sqrt(ff)
+            for p in range(N):
+                for k in range(3):
+                    v[p, k] = (1.0 - alpha) * v[p, k] - scale * g[p, k]
+            n_pos += 1
+            if n_pos > N_MIN:
+                dt = min(dt * F_INC, DT_MAX)
+                alpha *= F_ALPHA
+        else:
+            for p in range(N):
+                for k in range(3):
+                    q[p, k] -= 0.5 * dt * unit * v[p, k]
+                    v[p, k] = 0.0
+            dt *= F_DEC
+            alpha, n_pos = ALPHA_START, 0
+        far = 0.0
+        for p in range(N):
+            for k in range(3):
+                v[p, k] -= dt * unit * g[p, k]
+                q[p, k] += dt * unit * v[p, k]
+            e0, e1 = q[p, 0] - w_b[p, 0], q[p, 1] - w_b[p, 1]
+            far = max(far, e0 * e0 + e1 * e1)
+        steps += 1
+        if 2.0 * np.sqrt(far) >= slack:
+            status = 1
+            break
+    control[0], control[1], control[2] = dt, alpha, n_pos
+    return steps, status
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -19,10 +19,11 @@ Where the values come from: ``kn`` is an attribute of the RVE file
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from coupler.errors import InputError
-from coupler.micro.contact import harmonic
+from coupler.micro.contact import harmonic, tangential
 from coupler.rve_model import check_kn
 
 
@@ -59,11 +60,33 @@ NORMAL = {
         "harmonic", "normal", {"kn": "N/m^2"}, harmonic.HISTORY, harmonic, "hooke"
     ),
 }
-#: tangential sub-models (spring k_t and Coulomb slider mu, one history value per contact
-#: in 2D): the slot of the frictional contacts
-TANGENTIAL: dict[str, SubModel] = {}
+#: tangential sub-models: the linear spring k_t with a Coulomb slider mu (docs/theory.md §8),
+#: one history value per contact in 2D
+TANGENTIAL = {
+    "linear": SubModel(
+        "linear", "tangential", {"kt": "N/m^2", "mu": "1"}, tangential.HISTORY, tangential,
+        "linear_history",
+    ),
+}
+#: the tangential stiffness where a frictional law gives none: k_t = KT_OVER_KN kn (a usual
+#: choice for discs; YADE's FEMxDEM takes 0.8, PBC3D 0.63-1)
+KT_OVER_KN = 0.5
+#: the largest friction coefficient accepted (the extremes battery goes to 10)
+MU_MAX = 100.0
+#: the range of k_t / k_n accepted
+KT_RATIO = (1e-6, 1e3)
 #: rolling-resistance sub-models: the slot of the frictional contacts
 ROLLING: dict[str, SubModel] = {}
+
+
+def _check_number(value, where: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{where} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise InputError(f"{where} must be finite, got {value!r}")
+    return v
 
 
 @dataclass(frozen=True)
@@ -76,32 +99,65 @@ class ContactLaw:
         Normal stiffness [2D: N/m^2 (force per unit thickness per unit overlap); 3D: N/m].
     normal : str
         The normal sub-model (:data:`NORMAL`).
+    mu : float
+        Coulomb friction coefficient [-]; 0: frictionless (no tangential sub-model).
+    kt : float or None
+        Tangential stiffness [2D: N/m^2]; None: ``KT_OVER_KN kn`` where ``mu > 0``.
     """
 
     kn: float
     normal: str = "harmonic"
+    mu: float = 0.0
+    kt: float | None = None
 
     def __post_init__(self):
         if self.normal not in NORMAL:
             raise InputError(
                 f"unknown normal contact model {self.normal!r}; choose one of {', '.join(NORMAL)}"
             )
-        object.__setattr__(self, "kn", check_kn(self.kn, source="contact law"))
+        kn = check_kn(self.kn, source="contact law")
+        object.__setattr__(self, "kn", kn)
+        mu = _check_number(self.mu, "mu (friction coefficient)")
+        if not 0.0 <= mu <= MU_MAX:
+            raise InputError(f"mu (friction coefficient) must be in [0, {MU_MAX:g}], got {mu!r}")
+        object.__setattr__(self, "mu", mu)
+        if self.kt is None:
+            kt = KT_OVER_KN * kn if mu > 0.0 else 0.0
+        else:
+            kt = _check_number(self.kt, "kt (tangential stiffness)")
+            lo, hi = KT_RATIO
+            if mu > 0.0 and not lo * kn <= kt <= hi * kn:
+                raise InputError(
+                    f"kt (tangential stiffness) must be between {lo:g} and {hi:g} times kn = "
+                    f"{kn:g} for a frictional law, got {kt!r}"
+                )
+            if kt < 0.0:
+                raise InputError(f"kt (tangential stiffness) must be >= 0, got {kt!r}")
+        object.__setattr__(self, "kt", float(kt))
 
     @classmethod
-    def from_rve(cls, rve, kn: float | None = None) -> ContactLaw:
-        """The law of ``rve`` (its ``kn``), with ``kn`` overriding the file's if given."""
-        return cls(kn=rve.kn if kn is None else kn)
+    def from_rve(cls, rve, kn: float | None = None, **friction) -> ContactLaw:
+        """The law of ``rve`` (its ``kn``), with ``kn`` overriding the file's if given and
+        ``friction`` (``mu``, ``kt``) the frictional sub-model's parameters."""
+        return cls(kn=rve.kn if kn is None else kn, **friction)
+
+    @property
+    def tangential(self) -> str | None:
+        """The tangential sub-model (:data:`TANGENTIAL`), None for a frictionless law."""
+        return "linear" if self.frictional else None
 
     @property
     def submodels(self) -> tuple[SubModel, ...]:
         """The sub-models, normal first."""
-        return (NORMAL[self.normal],)
+        out = [NORMAL[self.normal]]
+        if self.frictional:
+            out.append(TANGENTIAL["linear"])
+        return tuple(out)
 
     @property
     def frictional(self) -> bool:
-        """Whether a sub-model acts tangentially (none yet)."""
-        return any(m.kind != "normal" for m in self.submodels)
+        """Whether a sub-model acts tangentially (``mu > 0`` with ``kt > 0``)."""
+        return self.mu > 0.0 and self.kt > 0.0
 
     def history_size(self, dimension: int = 2) -> int:
         """Per-contact history values of the law (the sum over its sub-models)."""
@@ -109,17 +165,28 @@ class ContactLaw:
 
     def as_dict(self) -> dict:
         """The law as JSON-ready values (run.json, results)."""
-        return {"normal": self.normal, "kn": self.kn}
+        out = {"normal": self.normal, "kn": self.kn}
+        if self.frictional:
+            out.update(tangential="linear", kt=self.kt, mu=self.mu)
+        return out
 
     # ------------------------------------------------------------- LAMMPS
     def lammps_pair_coeff(self) -> str:
         """The ``pair_coeff`` arguments of ``pair_style granular`` for this law.
 
         The harmonic normal spring is GRANULAR's ``hooke`` with zero damping
-        coefficient; ``tangential linear_nohistory 0.0 0.0`` switches the tangential
-        force off (``tangential none`` and ``damping none`` are refused, zero
-        coefficients are accepted; docs/lammps_engine.md).
+        coefficient.  Frictionless: ``tangential linear_nohistory 0.0 0.0`` switches the
+        tangential force off (``tangential none`` and ``damping none`` are refused, zero
+        coefficients are accepted; LAMMPS-NOTES, "The contact law").  Frictional:
+        ``tangential linear_history KT 0.0 MU`` with ``damping mass_velocity`` at zero
+        coefficient, so that the stored history is exactly ``-F_t / k_t`` (LAMMPS-NOTES,
+        "Friction with history").
         """
+        if self.frictional:
+            return (
+                f"* * hooke {self.kn!r} 0.0 tangential linear_history {self.kt!r} 0.0 "
+                f"{self.mu!r} damping mass_velocity"
+            )
         return f"* * hooke {self.kn!r} 0.0 tangential linear_nohistory 0.0 0.0 damping velocity"
 
     def lammps_pair(self, style: str = "granular") -> dict:

@@ -81,3 +81,43 @@ def dissipation(kt, xi, xi_trial):
     """The work dissipated by the slider over the step, ``f_t (du - (xi - xi_n))`` =
     ``kt xi (xi_tr - xi)`` [J/m] >= 0 (zero where the contact sticks)."""
     return kt * xi * (xi_trial - xi)
+
+
+def lammps_step(h, dx, vr, w_sum, kt, mu, fn):
+    """One step of LAMMPS's ``tangential linear_history`` (22 Jul 2025, zero damping) for a
+    touching 2D pair, in LAMMPS's own variables: the history ``h`` (2,) [m], the branch
+    ``dx = x_i - x_j`` (2,) [m], the relative velocity times dt ``vr = (v_i - v_j) dt``
+    (2,) [m], ``w_sum = (R_i omega_i + R_j omega_j) dt`` [m] (full radii), ``fn`` = kn delta.
+
+    The history is turned onto the current tangent plane keeping its length (where its
+    normal part is above LAMMPS's threshold), incremented by the tangential relative
+    displacement ``vt - w_sum z x nx`` and capped at ``mu fn`` (radial return).  Returns
+    ``(h, fs, sliding)``: the new history, the tangential force on i ``fs = -kt h`` (2,)
+    and whether the cap acted.  (``coupler.validation.contact_path`` runs LAMMPS itself on
+    the same path.)
+    """
+    h = np.array(h, dtype=float)
+    r = np.sqrt(dx[0] * dx[0] + dx[1] * dx[1])
+    nx = np.array([dx[0] / r, dx[1] / r])
+    fscrit = mu * fn
+    rsht = h[0] * nx[0] + h[1] * nx[1]
+    if abs(rsht) * kt > 1e-10 * fscrit:  # rotate_rescale_vec(history, nx)
+        length = np.sqrt(h[0] * h[0] + h[1] * h[1])
+        h = h - rsht * nx
+        plen = np.sqrt(h[0] * h[0] + h[1] * h[1])
+        h = h * (length / plen) if plen > 0.0 else h * 0.0
+    vn = vr[0] * nx[0] + vr[1] * nx[1]
+    vt = np.array([vr[0] - vn * nx[0], vr[1] - vn * nx[1]])
+    # wr x nx with wr = (0, 0, w_sum): (-w_sum nx_y, w_sum nx_x)
+    vtr = np.array([vt[0] + w_sum * nx[1], vt[1] - w_sum * nx[0]])
+    h = h + vtr
+    fs = -kt * h
+    mag = np.sqrt(fs[0] * fs[0] + fs[1] * fs[1])
+    sliding = bool(mag > fscrit)
+    if sliding:
+        if np.sqrt(h[0] * h[0] + h[1] * h[1]) != 0.0:
+            fs = fs * (fscrit / mag)
+            h = -fs / kt
+        else:
+            fs = fs * 0.0
+    return h, fs, sliding

@@ -128,7 +128,7 @@ class StateStore:
 #: suffix of the per-Gauss-point row counts of a ragged field in :func:`stack_states`
 RAGGED = "@counts"
 #: fields of varying length, always stored ragged (so the layout does not depend on the data)
-RAGGED_FIELDS = ("contacts",)
+RAGGED_FIELDS = ("contacts", "history", "sliding", "dissipation")
 
 
 def stack_states(states) -> dict[str, np.ndarray]:

@@ -1,0 +1,238 @@
+"""The native frictional relaxed engine: W, P (38) and A (40) of the RVE with frictional
+contacts at force and torque balance of the incremental problem (docs/theory.md §8).
+
+``evaluate(rve, law, F, state)`` is a pure function of (F, committed state): it solves the
+incremental problem from the committed fluctuations, rotations, deformation and per-contact
+history (relaxed_frictional.py) and returns the response and the trial state; the
+committed state is never changed.  :class:`RelaxedFrictionalEngine` wraps it in the
+engine interface with one committed state per Gauss point, initially the RVE relaxed at
+F = I by the frictionless minimiser (a frictionless equilibrium with zero tangential
+forces is a frictional one: every contact sticks).
+
+The state of a Gauss point (``MicroState``):
+
+* ``fluctuation`` (N, 2) [m], ``rotation`` (N,) [rad], ``deformation`` (2, 2): the
+  committed w, theta and F;
+* ``contacts`` (C, 4) int64: the committed contacts' identity (i, j, n) in canonical
+  order, and ``history`` (C,) [m]: their tangential spring elongation xi;
+* ``rattler`` (N,) bool; ``sliding`` (C,) bool and ``dissipation`` (C,) [J/m] of the step
+  that led to it (output, not used by the next step).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from coupler.errors import InputError
+from coupler.micro import relaxed as R
+from coupler.micro.contact import tangential
+from coupler.micro.contact.record import Contacts
+from coupler.micro.relaxed_frictional import (
+    Committed,
+    FrictionalRelaxation,
+    Problem,
+    condensed_tangent,
+    rattlers,
+    relax,
+)
+from coupler.micro.state import MicroState
+from coupler.micro.stateful import RelaxedStateEngine
+from coupler.rve import RVE
+from coupler.tensors import as_deformation_batch
+
+
+@dataclass(frozen=True)
+class FrictionalResult:
+    """One frictional relaxed evaluation (the fields of ``relaxed.RelaxedResult``)."""
+
+    energy: float
+    first_piola: np.ndarray
+    tangent: np.ndarray | None
+    contacts: int
+    state: MicroState
+    relaxation: FrictionalRelaxation
+    sliding: int
+    dissipation: float
+
+    @property
+    def iterations(self) -> int:
+        return self.relaxation.iterations
+
+    @property
+    def rattlers(self) -> int:
+        return int(self.state["rattler"].sum())
+
+
+def frictional_state(rve: RVE, state: MicroState) -> MicroState:
+    """A relaxed (frictionless) state as the start of a frictional one: zero rotations,
+    the deformation I, its contacts with zero history."""
+    n, d = rve.n_particles, rve.dimension
+    key = np.asarray(state["contacts"], dtype=np.int64) if "contacts" in state else None
+    if key is None:
+        key = np.zeros((0, 2 + d), dtype=np.int64)
+    return MicroState(
+        fluctuation=np.asarray(state["fluctuation"], dtype=float),
+        rotation=np.zeros(n),
+        deformation=np.eye(d),
+        contacts=key,
+        history=np.zeros(len(key)),
+        rattler=np.asarray(state["rattler"], dtype=bool)
+        if "rattler" in state
+        else np.zeros(n, dtype=bool),
+        sliding=np.zeros(len(key), dtype=bool),
+        dissipation=np.zeros(len(key)),
+    )
+
+
+def committed_of(rve: RVE, state: MicroState) -> Committed:
+    """The committed data of a frictional state, validated against the RVE."""
+    n = rve.n_particles
+    w = np.ascontiguousarray(state["fluctuation"], dtype=float)
+    th = np.ascontiguousarray(state["rotation"], dtype=float)
+    F = np.ascontiguousarray(state["deformation"], dtype=float)
+    key = np.asarray(state["contacts"], dtype=np.int64)
+    xi = np.ascontiguousarray(state["history"], dtype=float).reshape(-1)
+    ok = (
+        w.shape == (n, 2)
+        and th.shape == (n,)
+        and F.shape == (2, 2)
+        and key.ndim == 2
+        and key.shape[1] == 4
+        and xi.shape == (len(key),)
+        and all(np.all(np.isfinite(a)) for a in (w, th, F, xi))
+        and np.linalg.det(F) > 0.0
+    )
+    if not ok:
+        raise InputError(
+            f"frictional state: fluctuation ({n}, 2), rotation ({n},), deformation (2, 2) with "
+            f"det > 0, contacts (C, 4) and history (C,), all finite, expected for this RVE"
+        )
+    return Committed(F, w, th, key, xi)
+
+
+def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
+             neighbours: R.NeighbourCache | None = None) -> FrictionalResult:  # fmt: skip
+    """Solve the incremental problem from ``state`` at F; W, P (38), A (40) and the trial.
+
+    A pure function of (F, state): ``neighbours`` only saves work.  W is the elastic
+    energy stored in the contacts (normal and tangential springs) per unit volume.
+    """
+    if rve.dimension != 2:
+        raise InputError("frictional contacts are two-dimensional for now (discs)")
+    F = as_deformation_batch(F, 2)[0]
+    cache = R.NeighbourCache(rve) if neighbours is None else neighbours
+    problem = Problem(rve, law, F, committed_of(rve, state), cache)
+    rel = relax(problem)
+    it = rel.iterate
+    A = None
+    if tangent:
+        A, P = condensed_tangent(problem, rel)
+    else:
+        P = np.einsum("ca,cb->ab", it.force, it.nb.branch[it.sel]) / rve.volume
+    nb = it.nb
+    key = np.column_stack([nb.i[it.sel], nb.j[it.sel], nb.image[it.sel]]).astype(np.int64)
+    i, j = nb.i[it.sel], nb.j[it.sel]
+    kt = law.kt
+    diss = tangential.dissipation(kt, it.xi, it.xi_trial)
+    energy = (0.5 * law.kn * float(it.eps @ it.eps) + 0.5 * kt * float(it.xi @ it.xi)) / rve.volume
+    w = it.w - it.w.mean(axis=0)
+    trial = state.replace(
+        fluctuation=w,
+        rotation=it.theta,
+        deformation=F,
+        contacts=key,
+        history=it.xi,
+        rattler=rattlers(i, j, rve.n_particles),
+        sliding=it.sliding,
+        dissipation=diss,
+    )
+    return FrictionalResult(
+        energy=energy,
+        first_piola=P,
+        tangent=A,
+        contacts=len(it.sel),
+        state=trial,
+        relaxation=rel,
+        sliding=int(it.sliding.sum()),
+        dissipation=float(diss.sum()),
+    )
+
+
+def frictional_contacts(result: FrictionalResult) -> Contacts:
+    """The per-contact record of a result: (i, j, n), branches, overlaps and the forces on i
+    from j, normal and tangential (36)."""
+    it = result.relaxation.iterate
+    nb, sel = it.nb, it.sel
+    return Contacts(
+        nb.i[sel], nb.j[sel], nb.image[sel], nb.branch[sel], it.current_branch, it.eps,
+        force=it.force, index=sel,
+    )  # fmt: skip
+
+
+class RelaxedFrictionalEngine(RelaxedStateEngine):
+    """The native engine with relaxed kinematics and frictional contacts (module docstring);
+    implements ``MicroEngine`` with per-Gauss-point state (``commit``/``discard``)."""
+
+    name = "native"
+    kinematics = "relaxed"
+
+    def __init__(self, rve: RVE, law, threads: int | None = None):
+        if not law.frictional:
+            raise InputError("the frictional engine needs a frictional law (mu > 0, kt > 0)")
+        self.rve, self.law = rve, law
+        self.threads = R.default_threads() if threads is None else int(threads)
+        self._frictionless = R.RelaxedNativeEngine(rve, threads=1)
+        self._gp: dict[int, R.NeighbourCache] = {}
+        self.last_sliding = self.last_dissipation = np.zeros(0)
+
+    def _relax_start(self):
+        start = self._frictionless._relax_start()
+        return _Start(start, frictional_state(self.rve, start.state))
+
+    def _cache(self, m: int) -> R.NeighbourCache:
+        cache = self._gp.get(m)
+        if cache is None:
+            cache = self._gp[m] = R.NeighbourCache(self.rve)
+        return cache
+
+    def _relax_batch(self, F, committed, tangent: bool):
+        M = F.shape[0]
+        caches = [self._cache(m) for m in range(M)]
+
+        def one(m):
+            return evaluate(self.rve, self.law, F[m], committed[m], tangent=tangent,
+                            neighbours=caches[m])  # fmt: skip
+
+        workers = min(self.threads, M)
+        if workers > 1:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                out = list(pool.map(one, range(M)))
+        else:
+            out = [one(m) for m in range(M)]
+        self.last_sliding = np.array([r.sliding for r in out], dtype=np.int64)
+        self.last_dissipation = np.array([r.dissipation for r in out])
+        return out
+
+    def _relax_contacts(self, F, state):
+        return evaluate(self.rve, self.law, F, state, tangent=False, neighbours=self._cache(-1))
+
+    def contacts(self, F) -> Contacts:
+        """Per-contact data of Gauss point 0 relaxed at one F (its trial is not recorded),
+        with the frictional forces and the sliding flags (``frictional_contacts``)."""
+        return frictional_contacts(self._relax_contacts(F, self.store.committed(0)))
+
+    def close(self) -> None:
+        for cache in self._gp.values():
+            cache.list = None
+        self._frictionless.close()
+
+
+@dataclass(frozen=True)
+class _Start:
+    """The start of the frictional engine: the frictionless relaxation at I, as a state."""
+
+    base: object
+    state: MicroState

@@ -1,0 +1,93 @@
+"""LAMMPS itself along a two-disc path (``twoscale contact path --check-lammps``).
+
+The path of :mod:`coupler.micro.contact.path` in LAMMPS's ``pair_style granular`` with
+the law's ``pair_coeff`` (``ContactLaw.lammps_pair``): no time integrator; for every later
+state the centres are set, the velocities to ``dx/dt`` and ``omega = dtheta/dt``, and one
+``run 1 pre no post no`` increments the history once (``lammps_inputs/pair_path.lmp``).
+Read back per state: the force on i and the torques (LAMMPS's per-atom arrays: only the
+pair acts), the tangential force on i (``compute pair/local p1 p2``), from which
+``ft = fs . t``, the history ``xi = ft / kt`` and whether the cap acted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coupler.lammps_runtime import open_lammps, render_template, run_command_list, run_commands
+from coupler.micro.contact import harmonic, tangential
+from coupler.micro.contact.path import PathState
+
+_STYLE_LOCAL, _TYPE_ARRAY = 2, 2
+
+
+def lammps_path(states: list[PathState], radii, law, dt: float = 1e-3) -> list[dict]:
+    """LAMMPS's forces, torques and history along ``states`` (the fields of
+    :func:`coupler.micro.contact.path.run_path`)."""
+    ri, rj = (float(r) for r in radii)
+    xs = np.array([s.x for s in states]).reshape(-1, 2)
+    lo = xs.min(axis=0) - 20.0 * (ri + rj)
+    hi = xs.max(axis=0) + 20.0 * (ri + rj)
+    s0 = states[0]
+    lmp = open_lammps()
+    try:
+        run_commands(
+            lmp,
+            render_template(
+                "pair_path",
+                xlo=float(lo[0]), xhi=float(hi[0]), ylo=float(lo[1]), yhi=float(hi[1]),
+                xi=float(s0.x[0, 0]), yi=float(s0.x[0, 1]), xj=float(s0.x[1, 0]),
+                yj=float(s0.x[1, 1]), di=2.0 * ri, dj=2.0 * rj,
+                skin=0.5 * (ri + rj), dt=float(dt), **law.lammps_pair("granular"),
+            ),
+        )  # fmt: skip
+        lmp.numpy.extract_atom("radius")[:2] = [ri, rj]
+        out = []
+        prev = s0
+        for s in states[1:]:
+            x = lmp.numpy.extract_atom("x")
+            v = lmp.numpy.extract_atom("v")
+            om = lmp.numpy.extract_atom("omega")
+            x[:2, :2] = s.x
+            v[:2, :2] = (s.x - prev.x) / dt
+            om[:2, 2] = (s.theta - prev.theta) / dt
+            run_command_list(lmp, ["run 1 pre no post no"])
+            out.append(_read(lmp, s, ri, rj, law))
+            prev = s
+        return out
+    finally:
+        lmp.close()
+
+
+def _read(lmp, s: PathState, ri: float, rj: float, law) -> dict:
+    f = lmp.numpy.extract_atom("f")
+    torque = lmp.numpy.extract_atom("torque")
+    l = s.x[1] - s.x[0]
+    dist = float(np.hypot(l[0], l[1]))
+    eps = harmonic.overlap(ri + rj, dist)
+    n = l / dist
+    t = np.array([-n[1], n[0]])
+    rows = lmp.numpy.extract_compute("pl", _STYLE_LOCAL, _TYPE_ARRAY)
+    pairs = lmp.numpy.extract_compute("pp", _STYLE_LOCAL, _TYPE_ARRAY)
+    if rows is None or len(np.atleast_2d(rows)) == 0 or not eps > 0.0:
+        return {"force_i": [float(f[0, 0]), float(f[0, 1])], "torque_i": float(torque[0, 2]),
+                "torque_j": float(torque[1, 2]), "fn": 0.0, "ft": 0.0, "sliding": False,
+                "history": 0.0, "touching": False}  # fmt: skip
+    fs = np.array(np.atleast_2d(rows)[0, :2], dtype=float)
+    if int(np.atleast_2d(pairs)[0, 0]) != 1:  # the row's I is j: its force on i is -fs
+        fs = -fs
+    fn = -harmonic.force(law.kn, eps)
+    ft = float(fs @ t)
+    cap = law.mu * fn
+    return {
+        "force_i": [float(f[0, 0]), float(f[0, 1])],
+        "torque_i": float(torque[0, 2]),
+        "torque_j": float(torque[1, 2]),
+        "fn": float(fn),
+        "ft": ft,
+        "sliding": bool(np.hypot(fs[0], fs[1]) >= cap * (1.0 - 1e-12)),
+        "history": ft / law.kt if law.kt > 0 else 0.0,
+        "touching": True,
+    }
+
+
+__all__ = ["lammps_path", "tangential"]
