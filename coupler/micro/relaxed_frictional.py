@@ -36,20 +36,24 @@ import scipy.sparse.linalg as spla
 from coupler.errors import InadmissibleState
 from coupler.micro.contact import keys
 from coupler.micro.relaxed_fire import ALPHA_START, DT_START
-from coupler.micro.relaxed_frictional_model import fire_run, jacobian, residual
+from coupler.micro.relaxed_frictional_model import fire_run, jacobian, rattler_mask, residual
 
 RESIDUAL_TOLERANCE = 1e-12
 MAX_ITERATIONS = 60
 #: Newton iterations without the residual halving over this window hand over to FIRE
-STALL_WINDOW = 8
+STALL_WINDOW = 4
 FIRE_TARGET = 1e-6
 MAX_FIRE_STEPS = 200_000
 #: largest move of a particle per Newton step, in smallest radii
 STEP_RADII = 0.1
 #: a rotation whose diagonal stiffness is below this fraction of its stick stiffness is free
 FREE_ROTATION = 1e-3
-#: shift of the diagonal that lifts the null directions of floppy particles [kn]
+#: shift of the diagonal that lifts the null directions of floppy particles [kn]: the
+#: smallest, and the factor by which a failed line search raises it (``_newton_step``)
 SHIFT = 1e-10
+SHIFT_FACTOR = 100.0
+SHIFT_TRIES = 2
+LINE_SEARCH = 12
 ARMIJO = 1e-4
 
 
@@ -80,6 +84,7 @@ class Iterate:
     force: np.ndarray
     torque: np.ndarray
     g: np.ndarray  # (N, 3)
+    rattler: np.ndarray  # (N,) bool: particles whose contacts are frictionless
 
     @property
     def res(self) -> float:
@@ -138,7 +143,7 @@ class Problem:
         rows, cols, vals, dgdF, P, dPdq, dPdF, stick = jacobian(
             nb.branch, nb.i, nb.j, nb.radius_sum, self.radii, self.F,
             np.ascontiguousarray(it.w), np.ascontiguousarray(it.theta),
-            self.c.F, self.c.w, self.c.theta, self._history(nb), it.sel,
+            self.c.F, self.c.w, self.c.theta, self._history(nb), it.sel, it.rattler,
             law.kn, law.kt, law.mu, self.rref, self.rve.volume,
         )  # fmt: skip
         K = sp.csc_matrix((vals, (rows, cols)), shape=(3 * self.N, 3 * self.N))
@@ -149,7 +154,7 @@ class Problem:
         N = self.N
         i, j = it.nb.i[it.sel], it.nb.j[it.sel]
         count = np.bincount(i, minlength=N) + np.bincount(j, minlength=N)
-        rat = rattlers(i, j, N)
+        rat = it.rattler
         free = np.zeros((N, 3), dtype=bool)
         active = count > 0
         free[active, :2] = True
@@ -159,21 +164,11 @@ class Problem:
         return np.flatnonzero(free.ravel())
 
 
-def rattlers(i: np.ndarray, j: np.ndarray, n_particles: int, need: int = 2) -> np.ndarray:
-    """Particles with fewer than ``need`` contacts to non-rattlers, removed iteratively
-    (self-image contacts do not hold a particle)."""
-    pair = i != j
-    i, j = i[pair], j[pair]
-    rat = np.zeros(n_particles, dtype=bool)
-    while True:
-        keep = ~(rat[i] | rat[j])
-        cnt = np.bincount(i[keep], minlength=n_particles) + np.bincount(
-            j[keep], minlength=n_particles
-        )
-        new = ~rat & (cnt < need)
-        if not new.any():
-            return rat
-        rat |= new
+def rattlers(i: np.ndarray, j: np.ndarray, n_particles: int) -> np.ndarray:
+    """Particles with fewer than two contacts to non-rattlers, removed iteratively
+    (``relaxed_frictional_model.rattler_mask``)."""
+    return rattler_mask(np.ascontiguousarray(i, dtype=np.int64),
+                        np.ascontiguousarray(j, dtype=np.int64), int(n_particles))  # fmt: skip
 
 
 def predictor(F, committed: Committed):
@@ -195,6 +190,7 @@ def relax(problem: Problem, tol: float = RESIDUAL_TOLERANCE) -> FrictionalRelaxa
     history: list[float] = []
     fire_steps = iterations = 0
     fired = False
+    shift = [SHIFT]
     while True:
         if it.res <= target:
             break
@@ -213,17 +209,23 @@ def relax(problem: Problem, tol: float = RESIDUAL_TOLERANCE) -> FrictionalRelaxa
             fire_steps += steps
             fired = True
             history.clear()
+            shift[0] = SHIFT
             continue
         iterations += 1
-        it = _newton_step(problem, it, step_max)
+        it = _newton_step(problem, it, step_max, shift)
         history.append(it.res)
     free = problem.free_dofs(it)
     return FrictionalRelaxation(it, iterations, fire_steps, it.res / scale if scale else 0.0,
                                 scale, free)  # fmt: skip
 
 
-def _newton_step(problem: Problem, it: Iterate, step_max: float) -> Iterate:
+def _newton_step(problem: Problem, it: Iterate, step_max: float, shift: list) -> Iterate:
+    """One Newton step with a merit line search; where the line search cannot lower the
+    merit (a mechanism of sliding contacts makes K nearly singular, so the step is huge and
+    its first-order model useless), the diagonal shift grows (Levenberg-Marquardt) and
+    the step is solved again.  ``shift`` [1] holds the shift [kn] between steps."""
     N, rref = problem.N, problem.rref
+    kn = problem.law.kn
     K, *_, stick = problem.jacobian(it)
     fi = problem.free_dofs(it)
     diag = K.diagonal()
@@ -232,23 +234,27 @@ def _newton_step(problem: Problem, it: Iterate, step_max: float) -> Iterate:
     st = np.repeat(stick, 3)
     free_rot = rot & (np.abs(diag) < FREE_ROTATION * st)
     reg[free_rot] = st[free_rot]
-    Kf = K[fi][:, fi] + sp.diags(reg[fi] + SHIFT * problem.law.kn, format="csc")
+    Kff = K[fi][:, fi]
     g = it.g.ravel()
-    p = np.zeros(3 * N)
-    try:
-        p[fi] = spla.splu(Kf.tocsc()).solve(-g[fi])
-    except RuntimeError as exc:
-        raise InadmissibleState(f"frictional relaxation: singular Jacobian ({exc})") from None
-    pw = p.reshape(N, 3)
-    big = float(np.abs(pw).max())
-    t = min(1.0, step_max / big) if big > 0 else 1.0
     phi0 = 0.5 * float(g[fi] @ g[fi])
-    for _ in range(40):
-        new = problem.at(it.w + t * pw[:, :2], it.theta + t * pw[:, 2] / rref, it.nb)
-        gn = new.g.ravel()[fi]
-        if 0.5 * float(gn @ gn) <= (1.0 - 2.0 * ARMIJO * t) * phi0:
-            return new
-        t *= 0.5
+    for _ in range(SHIFT_TRIES):
+        Kf = Kff + sp.diags(reg[fi] + shift[0] * kn, format="csc")
+        p = np.zeros(3 * N)
+        try:
+            p[fi] = spla.splu(Kf.tocsc()).solve(-g[fi])
+        except RuntimeError as exc:
+            raise InadmissibleState(f"frictional relaxation: singular Jacobian ({exc})") from None
+        pw = p.reshape(N, 3)
+        big = float(np.abs(pw).max())
+        t = min(1.0, step_max / big) if big > 0 else 1.0
+        for _ in range(LINE_SEARCH):
+            new = problem.at(it.w + t * pw[:, :2], it.theta + t * pw[:, 2] / rref, it.nb)
+            gn = new.g.ravel()[fi]
+            if 0.5 * float(gn @ gn) <= (1.0 - 2.0 * ARMIJO * t) * phi0:
+                shift[0] = max(SHIFT, shift[0] / SHIFT_FACTOR)
+                return new
+            t *= 0.5
+        shift[0] *= SHIFT_FACTOR
     return new  # the smallest step; the stall rule hands over to FIRE
 
 
@@ -293,11 +299,11 @@ def condensed_tangent(problem: Problem, rel: FrictionalRelaxation) -> tuple[np.n
     N = problem.N
     _, _, P, *_ = problem.jacobian(it)
     i, j = it.nb.i[it.sel], it.nb.j[it.sel]
-    rat = rattlers(i, j, N)
+    rat = it.rattler
     net = ~(rat[i] | rat[j])
     sub = Iterate(it.nb, it.w, it.theta, it.sel[net], *(x[net] for x in (
         it.current_branch, it.eps, it.xi, it.xi_trial, it.sliding, it.force, it.torque)),
-        it.g)  # fmt: skip
+        it.g, rat)  # fmt: skip
     K, dgdF, _, dPdq, dPdF, stick = problem.jacobian(sub)
     count = np.bincount(i[net], minlength=N) + np.bincount(j[net], minlength=N)
     free = np.zeros((N, 3), dtype=bool)

@@ -145,7 +145,7 @@ def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
         deformation=F,
         contacts=key,
         history=it.xi,
-        rattler=rattlers(i, j, rve.n_particles),
+        rattler=it.rattler,
         sliding=it.sliding,
         dissipation=diss,
     )

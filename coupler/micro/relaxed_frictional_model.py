@@ -9,9 +9,17 @@ history of each row ``xi_n``:
 * :func:`residual` -- the contacts (eps >= 0), their tangential history after the return
   mapping (35), sliding flags, forces and torques (36), and the residual g (37) (minus
   the net force and torque / r_ref of every particle);
-* :func:`jacobian` -- in addition the algorithmic stiffness (39) assembled as
-  K = dg/dq (COO triplets), dg/dF, and P (38) with dP/dq and dP/dF, for Newton and the
-  condensed tangent (40).
+* :func:`forces` -- g alone, for the damped-dynamics fallback (:func:`fire_run`);
+* :func:`jacobian` -- the algorithmic stiffness (39) assembled as K = dg/dq (COO
+  triplets), dg/dF, and P (38) with dP/dq and dP/dF, for Newton and the condensed
+  tangent (40).
+
+**Rattlers** (particles with fewer than two contacts to non-rattlers at the iterate,
+found iteratively: :func:`rattler_mask`) have frictionless contacts: a disc held by one
+contact must carry no force at all at equilibrium (its contact opens to eps = 0, where
+the Coulomb cap mu kn eps is zero too), so this leaves the equilibria unchanged, and it
+keeps the problem well posed on the way there (a disc on one sticking contact rolls
+freely: a null direction of K).  Their contacts keep no history.
 
 d = 2 only (rotations are scalars).  Sums run over the list in its (canonical) order, so
 results are a pure function of the trial and the committed state, bitwise.
@@ -26,8 +34,8 @@ from coupler.micro.contact import harmonic, tangential
 from coupler.micro.relaxed_fire import ALPHA_START, DT_MAX, F_ALPHA, F_DEC, F_INC, N_MIN
 from coupler.micro.relaxed_kernels import APART
 
-#: rows of the per-contact outputs (``_contact``): f0, f1, tau_i, tau_j
-_N_OUT = 4
+#: contacts a particle needs to non-rattlers not to be a rattler (2D, with friction)
+HOLD = 2
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -40,55 +48,105 @@ def _kinematics(L0, L1, a, b, F, w, Fn, wn):
     return l0, l1, m0, m1
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def residual(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, kn, kt, mu, rref):
-    """The contacts of the list at the trial and the residual g (37).
+@njit(cache=True, inline="always", error_model="numpy")
+def _law(l0, l1, m0, m1, dist, eps, ri, rj, dthi, dthj, xin, kn, kt, mu):
+    """One touching contact (30)-(36): ``(n0, n1, ai, aj, dphi, xi_tr, xi, sliding, sign,
+    fn, ft)``; ``kt = 0``: a frictionless contact (xi = 0)."""
+    n0, n1 = l0 / dist, l1 / dist
+    ai, aj = tangential.levers(ri, rj, eps)
+    dphi = tangential.branch_rotation(m0, m1, l0, l1)
+    xtr = xin + tangential.slip(ai, aj, dphi, dthi, dthj)
+    fn = -harmonic.force(kn, eps)  # kn eps >= 0, the normal force's magnitude
+    if kt > 0.0:
+        xi, sliding, sign = tangential.return_map(kt, mu, fn, xtr)
+    else:
+        xi, sliding, sign = 0.0, False, 1.0
+    return n0, n1, ai, aj, dphi, xtr, xi, sliding, sign, fn, tangential.force(kt, xi)
 
-    Returns ``(sel, l, eps, xi, xi_trial, sliding, force, tau, g)``: the touching rows of
-    the list, their current branch (C, 2) [m] and overlap [m], history after the return mapping [m], its trial value [m],
-    sliding flag, force on i from j (C, 2) [N/m], torques (C, 2) on i and j [N], and
-    g (N, 3) [N/m] (the third column: minus the net torque / r_ref).
-    """
-    K = len(ci)
-    N = w.shape[0]
-    sel = np.empty(K, dtype=np.int64)
-    l_o = np.empty((K, 2))
-    eps_o = np.empty(K)
-    xi_o = np.empty(K)
-    xtr_o = np.empty(K)
-    slide_o = np.empty(K, dtype=np.bool_)
-    f_o = np.empty((K, 2))
-    tau_o = np.empty((K, 2))
-    g = np.zeros((N, 3))
+
+@njit(cache=True, nogil=True)
+def rattler_mask(i, j, n_particles):
+    """Particles with fewer than ``HOLD`` contacts (pairs (i, j), self-images excluded) to
+    non-rattlers, removed iteratively."""
+    rattler = np.zeros(n_particles, dtype=np.bool_)
+    count = np.zeros(n_particles, dtype=np.int64)
+    while True:
+        count[:] = 0
+        for c in range(len(i)):
+            a, b = i[c], j[c]
+            if a != b and not (rattler[a] or rattler[b]):
+                count[a] += 1
+                count[b] += 1
+        new = False
+        for p in range(n_particles):
+            if not rattler[p] and count[p] < HOLD:
+                rattler[p] = True
+                new = True
+        if not new:
+            return rattler
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _touching(branch, ci, cj, rsum, F, w, Fn, wn, sel, l, lc, dist, eps):
+    """The rows of the list with eps >= 0 at the trial (into ``sel``, their l, l_n, |l|,
+    eps); returns their count."""
     cnt = 0
-    for r in range(K):
+    for r in range(len(ci)):
         a, b = ci[r], cj[r]
         l0, l1, m0, m1 = _kinematics(branch[r, 0], branch[r, 1], a, b, F, w, Fn, wn)
         s = l0 * l0 + l1 * l1
         rs = rsum[r]
         if s > rs * rs * (1.0 + APART):  # apart for certain (relaxed_kernels.APART)
             continue
-        dist = np.sqrt(s)
-        eps = harmonic.overlap(rs, dist)
-        if eps < 0.0:
+        d = np.sqrt(s)
+        e = harmonic.overlap(rs, d)
+        if e < 0.0:
             continue
-        n0, n1 = l0 / dist, l1 / dist
-        t0, t1 = -n1, n0
-        ai, aj = tangential.levers(radii[a], radii[b], eps)
-        dphi = tangential.branch_rotation(m0, m1, l0, l1)
-        du = tangential.slip(ai, aj, dphi, th[a] - thn[a], th[b] - thn[b])
-        xtr = xin[r] + du
-        fn = -harmonic.force(kn, eps)  # kn eps >= 0, the normal force's magnitude
-        xi, sliding, _ = tangential.return_map(kt, mu, fn, xtr)
-        ft = tangential.force(kt, xi)
-        f0 = -fn * n0 + ft * t0
-        f1 = -fn * n1 + ft * t1
         sel[cnt] = r
-        l_o[cnt, 0], l_o[cnt, 1] = l0, l1
-        eps_o[cnt], xi_o[cnt], xtr_o[cnt], slide_o[cnt] = eps, xi, xtr, sliding
-        f_o[cnt, 0], f_o[cnt, 1] = f0, f1
-        tau_o[cnt, 0], tau_o[cnt, 1] = ai * ft, aj * ft
+        l[cnt, 0], l[cnt, 1], lc[cnt, 0], lc[cnt, 1] = l0, l1, m0, m1
+        dist[cnt], eps[cnt] = d, e
         cnt += 1
+    return cnt
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def residual(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, kn, kt, mu, rref):
+    """The contacts of the list at the trial and the residual g (37).
+
+    Returns ``(sel, l, eps, xi, xi_trial, sliding, force, tau, g, rattler)``: the touching
+    rows of the list, their current branch (C, 2) [m], overlap [m], history after the
+    return mapping [m] and its trial value [m], sliding flag, force on i from j (C, 2)
+    [N/m], torques (C, 2) on i and j [N], g (N, 3) [N/m] (the third column: minus the net
+    torque / r_ref) and the rattlers (N,).
+    """
+    K = len(ci)
+    N = w.shape[0]
+    sel = np.empty(K, dtype=np.int64)
+    l = np.empty((K, 2))
+    lc = np.empty((K, 2))
+    dist = np.empty(K)
+    eps = np.empty(K)
+    cnt = _touching(branch, ci, cj, rsum, F, w, Fn, wn, sel, l, lc, dist, eps)
+    rattler = rattler_mask(ci[sel[:cnt]], cj[sel[:cnt]], N)
+    xi_o = np.empty(cnt)
+    xtr_o = np.empty(cnt)
+    slide_o = np.empty(cnt, dtype=np.bool_)
+    f_o = np.empty((cnt, 2))
+    tau_o = np.empty((cnt, 2))
+    g = np.zeros((N, 3))
+    for c in range(cnt):
+        r = sel[c]
+        a, b = ci[r], cj[r]
+        ktc = 0.0 if rattler[a] or rattler[b] else kt
+        n0, n1, ai, aj, _, xtr, xi, sliding, _, fn, ft = _law(
+            l[c, 0], l[c, 1], lc[c, 0], lc[c, 1], dist[c], eps[c], radii[a], radii[b],
+            th[a] - thn[a], th[b] - thn[b], xin[r], kn, ktc, mu,
+        )  # fmt: skip
+        f0 = -fn * n0 - ft * n1  # -fn n + ft t, t = (-n1, n0)
+        f1 = -fn * n1 + ft * n0
+        xi_o[c], xtr_o[c], slide_o[c] = xi, xtr, sliding
+        f_o[c, 0], f_o[c, 1] = f0, f1
+        tau_o[c, 0], tau_o[c, 1] = ai * ft, aj * ft
         if a != b:
             g[b, 0] += f0
             g[b, 1] += f1
@@ -98,43 +156,39 @@ def residual(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, kn, kt, mu
         g[b, 2] -= aj * ft / rref
     return (
         sel[:cnt].copy(),
-        l_o[:cnt].copy(),
-        eps_o[:cnt].copy(),
-        xi_o[:cnt].copy(),
-        xtr_o[:cnt].copy(),
-        slide_o[:cnt].copy(),
-        f_o[:cnt].copy(),
-        tau_o[:cnt].copy(),
+        l[:cnt].copy(),
+        eps[:cnt].copy(),
+        xi_o,
+        xtr_o,
+        slide_o,
+        f_o,
+        tau_o,
         g,
+        rattler,
     )
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def forces(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, kn, kt, mu, rref, g):
+def forces(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, kn, kt, mu, rref, g,
+           scratch):  # fmt: skip
     """g (37) only, into ``g`` (N, 3) (the operations of :func:`residual`, the same bits),
-    and ``max |g|``: the force evaluation of the damped-dynamics fallback."""
+    and ``max |g|``: the force evaluation of the damped-dynamics fallback.  ``scratch`` is
+    ``(sel, l, lc, dist, eps)`` sized for the list."""
+    sel, l, lc, dist, eps = scratch
+    N = w.shape[0]
+    cnt = _touching(branch, ci, cj, rsum, F, w, Fn, wn, sel, l, lc, dist, eps)
+    rattler = rattler_mask(ci[sel[:cnt]], cj[sel[:cnt]], N)
     g[:] = 0.0
-    for r in range(len(ci)):
+    for c in range(cnt):
+        r = sel[c]
         a, b = ci[r], cj[r]
-        l0, l1, m0, m1 = _kinematics(branch[r, 0], branch[r, 1], a, b, F, w, Fn, wn)
-        s = l0 * l0 + l1 * l1
-        rs = rsum[r]
-        if s > rs * rs * (1.0 + APART):
-            continue
-        dist = np.sqrt(s)
-        eps = harmonic.overlap(rs, dist)
-        if eps < 0.0:
-            continue
-        n0, n1 = l0 / dist, l1 / dist
-        t0, t1 = -n1, n0
-        ai, aj = tangential.levers(radii[a], radii[b], eps)
-        dphi = tangential.branch_rotation(m0, m1, l0, l1)
-        du = tangential.slip(ai, aj, dphi, th[a] - thn[a], th[b] - thn[b])
-        fn = -harmonic.force(kn, eps)
-        xi, _, _ = tangential.return_map(kt, mu, fn, xin[r] + du)
-        ft = tangential.force(kt, xi)
-        f0 = -fn * n0 + ft * t0
-        f1 = -fn * n1 + ft * t1
+        ktc = 0.0 if rattler[a] or rattler[b] else kt
+        n0, n1, ai, aj, _, _, _, _, _, fn, ft = _law(
+            l[c, 0], l[c, 1], lc[c, 0], lc[c, 1], dist[c], eps[c], radii[a], radii[b],
+            th[a] - thn[a], th[b] - thn[b], xin[r], kn, ktc, mu,
+        )  # fmt: skip
+        f0 = -fn * n0 - ft * n1
+        f1 = -fn * n1 + ft * n0
         if a != b:
             g[b, 0] += f0
             g[b, 1] += f1
@@ -143,7 +197,7 @@ def forces(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, kn, kt, mu, 
         g[a, 2] -= ai * ft / rref
         g[b, 2] -= aj * ft / rref
     res = 0.0
-    for p in range(g.shape[0]):
+    for p in range(N):
         for k in range(3):
             res = max(res, abs(g[p, k]))
     return res
@@ -160,6 +214,9 @@ def fire_run(branch, ci, cj, rsum, radii, F, q, th0, Fn, wn, thn, xin, kn, kt, m
     ``w_b`` that the list may not cover (``2 max |w - w_b| >= slack``: (steps, 1)), or after
     ``max_steps`` (steps, 2).  ``th0`` (N,) is scratch for the rotations."""
     N = q.shape[0]
+    K = len(ci)
+    scratch = (np.empty(K, dtype=np.int64), np.empty((K, 2)), np.empty((K, 2)), np.empty(K),
+               np.empty(K))  # fmt: skip
     dt, alpha, n_pos = control[0], control[1], int(control[2])
     unit = 1.0 / np.sqrt(kn)
     w = np.empty((N, 2))
@@ -169,7 +226,7 @@ def fire_run(branch, ci, cj, rsum, radii, F, q, th0, Fn, wn, thn, xin, kn, kt, m
             w[p, 0], w[p, 1] = q[p, 0], q[p, 1]
             th0[p] = q[p, 2] / rref
         res = forces(branch, ci, cj, rsum, radii, F, w, th0, Fn, wn, thn, xin, kn, kt, mu,
-                     rref, g)  # fmt: skip
+                     rref, g, scratch)  # fmt: skip
         if res <= target:
             status = 0
             break
@@ -213,29 +270,26 @@ def fire_run(branch, ci, cj, rsum, radii, F, q, th0, Fn, wn, thn, xin, kn, kt, m
 @njit(cache=True, nogil=True, error_model="numpy")
 def _local(l0, l1, m0, m1, rs, ri, rj, dthi, dthj, xin, kn, kt, mu, J):
     """Force, torques and their derivatives (39) of one contact; ``J`` (4, 4) is filled:
-    rows (f0, f1, tau_i, tau_j), columns (l0, l1, theta_i, theta_j)."""
-    s = l0 * l0 + l1 * l1
-    dist = np.sqrt(s)
+    rows (f0, f1, tau_i, tau_j), columns (l0, l1, theta_i, theta_j).  ``kt = 0``: a
+    frictionless (rattler's) contact."""
+    dist = np.sqrt(l0 * l0 + l1 * l1)
     eps = harmonic.overlap(rs, dist)
-    n0, n1 = l0 / dist, l1 / dist
+    n0, n1, ai, aj, dphi, _, _, sliding, sign, fn, ft = _law(
+        l0, l1, m0, m1, dist, eps, ri, rj, dthi, dthj, xin, kn, kt, mu
+    )
     t0, t1 = -n1, n0
-    ai, aj = tangential.levers(ri, rj, eps)
-    dphi = tangential.branch_rotation(m0, m1, l0, l1)
-    du = tangential.slip(ai, aj, dphi, dthi, dthj)
-    xtr = xin + du
-    fn = -harmonic.force(kn, eps)
-    xi, sliding, sign = tangential.return_map(kt, mu, fn, xtr)
-    ft = tangential.force(kt, xi)
     # d xi / d (l0, l1, th_i, th_j) (39)
-    if sliding:
+    if kt == 0.0:
+        x0 = x1 = xa = xb = 0.0
+    elif sliding:
         c = -sign * mu * kn / kt
         x0, x1, xa, xb = c * n0, c * n1, 0.0, 0.0
     else:
         q = dphi - 0.5 * (dthi + dthj)
         x0, x1, xa, xb = t0 + q * n0, t1 + q * n1, -ai, -aj
-    b_ = harmonic.stiffness(eps, dist)[1]
-    # d(-fn n)/dl = kn n n - (kn eps/|l|) t t ; d(ft t)/dl = kt t x_l - (ft/|l|) n t
-    gt = kn * b_
+    # d(-fn n)/dl = kn n n - kn b t t (b = eps/|l|, harmonic.stiffness);
+    # d(ft t)/dl = kt t x_l - (ft/|l|) n t
+    gt = kn * harmonic.stiffness(eps, dist)[1]
     ftd = ft / dist
     J[0, 0] = kn * n0 * n0 - gt * t0 * t0 + kt * t0 * x0 - ftd * n0 * t0
     J[0, 1] = kn * n0 * n1 - gt * t0 * t1 + kt * t0 * x1 - ftd * n0 * t1
@@ -250,19 +304,18 @@ def _local(l0, l1, m0, m1, rs, ri, rj, dthi, dthj, xin, kn, kt, mu, J):
     J[3, 1] = 0.5 * ft * n1 + aj * kt * x1
     J[2, 2], J[2, 3] = ai * kt * xa, ai * kt * xb
     J[3, 2], J[3, 3] = aj * kt * xa, aj * kt * xb
-    f0 = -fn * n0 + ft * t0
-    f1 = -fn * n1 + ft * t1
-    return f0, f1, ai * ft, aj * ft, ai, aj
+    return -fn * n0 + ft * t0, -fn * n1 + ft * t1, ai * ft, aj * ft, ai, aj
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def jacobian(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, sel, kn, kt, mu, rref,
-             volume):  # fmt: skip
-    """For the contacts ``sel`` (rows of the list, from :func:`residual`): K = dg/dq as COO
-    triplets (rows, cols, values; unknowns ``(w_p0, w_p1, vartheta_p)`` at ``3 p + k``),
-    dg/dF (3N, 4), P (2, 2) (38), dP/dq (4, 3N), dP/dF (4, 4) [Pa], and the stick
-    stiffness of every particle's rotation (N,) (``sum a^2 kt / r_ref^2``, for the
-    free-rotation regularisation of the minimiser)."""
+def jacobian(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, sel, rattler, kn, kt,
+             mu, rref, volume):  # fmt: skip
+    """For the contacts ``sel`` (rows of the list) with ``rattler`` the particles whose
+    contacts are frictionless: K = dg/dq as COO triplets (rows, cols, values; unknowns
+    ``(w_p0, w_p1, vartheta_p)`` at ``3 p + k``), dg/dF (3N, 4), P (2, 2) (38), dP/dq
+    (4, 3N), dP/dF (4, 4) [Pa], and the stick stiffness of every particle's rotation (N,)
+    (``sum a^2 kt / r_ref^2`` over its frictional contacts, for the minimiser's
+    free-rotation rule)."""
     N = w.shape[0]
     C = len(sel)
     rows = np.empty(36 * C, dtype=np.int64)
@@ -274,34 +327,29 @@ def jacobian(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, sel, kn, k
     P = np.zeros((2, 2))
     stick = np.zeros(N)
     J = np.empty((4, 4))
-    # per contact: generalised-coordinate map of the local variables (l0, l1, th_i, th_j):
-    # l = F L + w_j - w_i, theta = vartheta / rref
     idx = np.empty(6, dtype=np.int64)
-    G = np.empty((4, 6))  # d(local vars)/d(w_i0, w_i1, vt_i, w_j0, w_j1, vt_j)
-    out_rows = np.empty(6, dtype=np.int64)
-    D = np.empty((6, 4))  # d g_(rows)/d(local outputs f0, f1, tau_i, tau_j)
+    G = np.empty((4, 6))  # d(l0, l1, th_i, th_j)/d(w_i0, w_i1, vt_i, w_j0, w_j1, vt_j)
+    D = np.empty((6, 4))  # d g_(those rows)/d(f0, f1, tau_i, tau_j)
     inv = 1.0 / volume
     nz = 0
     for c in range(C):
         r = sel[c]
         a, b = ci[r], cj[r]
+        ktc = 0.0 if rattler[a] or rattler[b] else kt
         L0, L1 = branch[r, 0], branch[r, 1]
         l0, l1, m0, m1 = _kinematics(L0, L1, a, b, F, w, Fn, wn)
-        f0, f1, tau_i, tau_j, ai, aj = _local(
+        f0, f1, _, _, ai, aj = _local(
             l0, l1, m0, m1, rsum[r], radii[a], radii[b], th[a] - thn[a], th[b] - thn[b],
-            xin[r], kn, kt, mu, J,
+            xin[r], kn, ktc, mu, J,
         )  # fmt: skip
-        stick[a] += ai * ai * kt / (rref * rref)
-        stick[b] += aj * aj * kt / (rref * rref)
+        stick[a] += ai * ai * ktc / (rref * rref)
+        stick[b] += aj * aj * ktc / (rref * rref)
         P[0, 0] += f0 * L0 * inv
         P[0, 1] += f0 * L1 * inv
         P[1, 0] += f1 * L0 * inv
         P[1, 1] += f1 * L1 * inv
         pair = a != b
-        # local variables in the unknowns (i block then j block)
-        for x in range(4):
-            for y in range(6):
-                G[x, y] = 0.0
+        G[:, :] = 0.0
         if pair:
             G[0, 0], G[1, 1], G[0, 3], G[1, 4] = -1.0, -1.0, 1.0, 1.0
         G[2, 2] = 1.0 / rref
@@ -309,10 +357,7 @@ def jacobian(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, sel, kn, k
         for k in range(3):
             idx[k] = 3 * a + k
             idx[3 + k] = 3 * b + k
-        # g rows: w_i -= f, w_j += f, vt_i -= tau_i / rref, vt_j -= tau_j / rref
-        for x in range(6):
-            for y in range(4):
-                D[x, y] = 0.0
+        D[:, :] = 0.0
         if pair:
             D[0, 0], D[1, 1], D[3, 0], D[4, 1] = -1.0, -1.0, 1.0, 1.0
         D[2, 2] = -1.0 / rref
