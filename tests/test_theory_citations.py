@@ -49,7 +49,8 @@ def test_theory_defines_a_contiguous_numbering():
     text = PAGE.read_text()
     eqs = defined_equations(text)
     assert eqs == set(range(1, max(eqs) + 1))
-    assert defined_sections(text) == set(range(1, 8))
+    sections = defined_sections(text)
+    assert sections == set(range(1, max(sections) + 1)) and max(sections) >= 8
 
 
 @pytest.mark.parametrize("path", _sources(), ids=lambda p: str(p.relative_to(ROOT)))
