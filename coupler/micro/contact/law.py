@@ -177,9 +177,9 @@ class ContactLaw:
         The harmonic normal spring is GRANULAR's ``hooke`` with zero damping
         coefficient.  Frictionless: ``tangential linear_nohistory 0.0 0.0`` switches the
         tangential force off (``tangential none`` and ``damping none`` are refused, zero
-        coefficients are accepted; LAMMPS-NOTES, "The contact law").  Frictional:
+        coefficients are accepted; docs/lammps_engine.md).  Frictional:
         ``tangential linear_history KT 0.0 MU`` with ``damping mass_velocity`` at zero
-        coefficient, so that the stored history is exactly ``-F_t / k_t`` (LAMMPS-NOTES,
+        coefficient, so that the stored history is exactly ``-F_t / k_t`` (docs/friction.md,
         "Friction with history").
         """
         if self.frictional:
