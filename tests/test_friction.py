@@ -8,15 +8,15 @@ import pytest
 
 from coupler.errors import InputError
 from coupler.micro import make_engine
-from coupler.micro import relaxed_frictional as RF
 from coupler.micro.contact import ContactLaw, tangential
-from coupler.micro.relaxed import NeighbourCache
-from coupler.micro.relaxed_frictional_engine import (
+from coupler.micro.relaxed import frictional as RF
+from coupler.micro.relaxed.frictional_engine import (
     RelaxedFrictionalEngine,
     committed_of,
     evaluate,
     frictional_state,
 )
+from coupler.micro.relaxed.native import NeighbourCache
 from coupler.rve import example_rve_path, load_rve
 
 D = np.array([[-0.6, 0.3], [0.2, 0.1]]) / np.linalg.norm([-0.6, 0.3, 0.2, 0.1])
@@ -186,7 +186,9 @@ def test_objective_under_a_superposed_rotation_of_the_trial(start):
     QA = np.einsum("ia,kb,aJbL->iJkL", Q, Q, a.tangent)
     assert np.abs(b.tangent - QA).max() <= 1e-8 * np.abs(a.tangent).max()
     assert b.sliding == a.sliding
-    assert np.allclose(b.state["history"], a.state["history"], atol=1e-12 * np.abs(a.state["history"]).max())
+    assert np.allclose(
+        b.state["history"], a.state["history"], atol=1e-12 * np.abs(a.state["history"]).max()
+    )
 
 
 def test_dissipation_is_not_negative_at_any_contact_and_step(start):

@@ -9,10 +9,9 @@ from compare import near_touching_offsets, rel
 
 from coupler.errors import InadmissibleState
 from coupler.micro.contact import keys as contact_keys
-from coupler.micro.relaxed import ldl
+from coupler.micro.relaxed import ldl, minimiser
 from coupler.micro.relaxed import model as rk
 from coupler.micro.relaxed import native as R
-from coupler.micro.relaxed import minimiser
 from coupler.micro.relaxed import newton as RN
 from coupler.rve import default_rve_path, load_rve
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coupler.lammps_runtime import open_lammps, render_template, run_command_list, run_commands
+from coupler.lammps.runtime import open_lammps, render_template, run_command_list, run_commands
 from coupler.micro.contact import harmonic, tangential
 from coupler.micro.contact.path import PathState
 

@@ -64,7 +64,11 @@ NORMAL = {
 #: one history value per contact in 2D
 TANGENTIAL = {
     "linear": SubModel(
-        "linear", "tangential", {"kt": "N/m^2", "mu": "1"}, tangential.HISTORY, tangential,
+        "linear",
+        "tangential",
+        {"kt": "N/m^2", "mu": "1"},
+        tangential.HISTORY,
+        tangential,
         "linear_history",
     ),
 }

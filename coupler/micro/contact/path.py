@@ -134,7 +134,9 @@ def run_path(states: list[PathState], radii, law, convention: str = "project",
             du = tangential.slip(ai, aj, dphi, dth[0], dth[1])
             xin = xi if was_touching else 0.0
             xi_tr = xin + du
-            xi, sliding, _ = tangential.return_map(kt, mu, fn, xi_tr) if kt > 0 else (0.0, False, 1.0)
+            xi, sliding, _ = (
+                tangential.return_map(kt, mu, fn, xi_tr) if kt > 0 else (0.0, False, 1.0)
+            )
             ft = tangential.force(kt, xi)
             extra = {"dissipation": float(tangential.dissipation(kt, xi, xi_tr))}
         else:

@@ -3,7 +3,7 @@ contacts at force and torque balance of the incremental problem (docs/theory.md 
 
 ``evaluate(rve, law, F, state)`` is a pure function of (F, committed state): it solves the
 incremental problem from the committed fluctuations, rotations, deformation and per-contact
-history (relaxed_frictional.py) and returns the response and the trial state; the
+history (relaxed/frictional.py) and returns the response and the trial state; the
 committed state is never changed.  :class:`RelaxedFrictionalEngine` wraps it in the
 engine interface with one committed state per Gauss point, initially the RVE relaxed at
 F = I by the frictionless minimiser (a frictionless equilibrium with zero tangential
@@ -27,19 +27,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from coupler.errors import InputError
-from coupler.micro import relaxed as R
 from coupler.micro.contact import tangential
 from coupler.micro.contact.record import Contacts
-from coupler.micro.relaxed_frictional import (
+from coupler.micro.relaxed import native as R
+from coupler.micro.relaxed.frictional import (
     Committed,
     FrictionalRelaxation,
     Problem,
     condensed_tangent,
-    rattlers,
     relax,
 )
-from coupler.micro.state import MicroState
-from coupler.micro.stateful import RelaxedStateEngine
+from coupler.micro.state.engine import RelaxedStateEngine
+from coupler.micro.state.store import MicroState
 from coupler.rve import RVE
 from coupler.tensors import as_deformation_batch
 
@@ -134,7 +133,6 @@ def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
         P = np.einsum("ca,cb->ab", it.force, it.nb.branch[it.sel]) / rve.volume
     nb = it.nb
     key = np.column_stack([nb.i[it.sel], nb.j[it.sel], nb.image[it.sel]]).astype(np.int64)
-    i, j = nb.i[it.sel], nb.j[it.sel]
     kt = law.kt
     diss = tangential.dissipation(kt, it.xi, it.xi_trial)
     energy = (0.5 * law.kn * float(it.eps @ it.eps) + 0.5 * kt * float(it.xi @ it.xi)) / rve.volume

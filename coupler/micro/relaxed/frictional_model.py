@@ -31,8 +31,8 @@ import numpy as np
 from numba import njit
 
 from coupler.micro.contact import harmonic, tangential
-from coupler.micro.relaxed_fire import ALPHA_START, DT_MAX, F_ALPHA, F_DEC, F_INC, N_MIN
-from coupler.micro.relaxed_kernels import APART
+from coupler.micro.relaxed.fire import ALPHA_START, DT_MAX, F_ALPHA, F_DEC, F_INC, N_MIN
+from coupler.micro.relaxed.model import APART
 
 #: contacts a particle needs to non-rattlers not to be a rattler (2D, with friction)
 HOLD = 2

@@ -35,8 +35,8 @@ import scipy.sparse.linalg as spla
 
 from coupler.errors import InadmissibleState
 from coupler.micro.contact import keys
-from coupler.micro.relaxed_fire import ALPHA_START, DT_START
-from coupler.micro.relaxed_frictional_model import fire_run, jacobian, rattler_mask, residual
+from coupler.micro.relaxed.fire import ALPHA_START, DT_START
+from coupler.micro.relaxed.frictional_model import fire_run, jacobian, rattler_mask, residual
 
 RESIDUAL_TOLERANCE = 1e-12
 MAX_ITERATIONS = 60
@@ -166,7 +166,7 @@ class Problem:
 
 def rattlers(i: np.ndarray, j: np.ndarray, n_particles: int) -> np.ndarray:
     """Particles with fewer than two contacts to non-rattlers, removed iteratively
-    (``relaxed_frictional_model.rattler_mask``)."""
+    (``relaxed.frictional_model.rattler_mask``)."""
     return rattler_mask(np.ascontiguousarray(i, dtype=np.int64),
                         np.ascontiguousarray(j, dtype=np.int64), int(n_particles))  # fmt: skip
 
@@ -180,8 +180,6 @@ def predictor(F, committed: Committed):
 
 def relax(problem: Problem, tol: float = RESIDUAL_TOLERANCE) -> FrictionalRelaxation:
     """Solve g = 0 from the predictor (module docstring)."""
-    N = problem.N
-    rref = problem.rref
     w, th = predictor(problem.F, problem.c)
     it = problem.at(w, th)
     scale = problem.law.kn * float(np.mean(it.eps)) if len(it.eps) else 0.0
@@ -259,7 +257,7 @@ def _newton_step(problem: Problem, it: Iterate, step_max: float, shift: list) ->
 
 
 def fire(problem: Problem, it: Iterate, target: float, max_steps: int = MAX_FIRE_STEPS):
-    """FIRE on the incremental problem (``relaxed_frictional_model.fire_run``: unit masses in
+    """FIRE on the incremental problem (``relaxed.frictional_model.fire_run``: unit masses in
     the scaled unknowns, time in units of sqrt(1/kn)), from ``it`` until
     ``max |g| <= target``; the list is rebuilt where it may no longer cover.  Returns the
     iterate and the steps taken."""
