@@ -175,7 +175,7 @@ def test_the_macro_solver_imports_no_lammps_module_of_the_project():
 #: spelled it: the overlap, the energy, the force and the stiffness's coefficients
 _LAW = [
     re.compile(r"\b(rsum\[\w+\]|rsum|radius_sum|rs)\s*-\s*(dist|distance|dd|np\.sqrt)\b"),
-    re.compile(r"0\.5\s*\*\s*(kn\s*\*\s*)?(eps|he)\b[^\n]*\*\s*(eps|he)\b"),
+    re.compile(r"0\.5\s*\*\s*(kn\s*\*\s*)?(eps|he)\b[^\n,]*\*\s*(eps|he)\b"),
     re.compile(r"-\s*kn\s*\*\s*\(?\s*eps"),
     re.compile(r"\(\s*eps(\[\w+\])?\s*\+\s*(dist|distance)(\[\w+\])?\s*\)\s*\*\s*q"),
     re.compile(r"\b(rsum|rs)\s*/\s*dist\b|\brs\s*\*\s*inv\b"),

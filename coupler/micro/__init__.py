@@ -25,13 +25,19 @@ ENGINES = names()
 KINEMATICS = ("affine", "relaxed")
 
 
-def make_engine(name: str, rve: RVE, *, kinematics: str = "affine", **options) -> MicroEngine:
+def make_engine(
+    name: str, rve: RVE, *, kinematics: str = "affine", law=None, **options
+) -> MicroEngine:
     """Create the engine called ``name`` (see :mod:`coupler.micro.registry`) for ``rve``.
 
     ``kinematics`` is "affine" (Taylor, docs/theory.md (1); the default) or
     "relaxed" (fluctuations at a local energy minimum, docs/theory.md §7).
-    ``options`` are the engine's own (:attr:`EngineSpec.options`); an unknown one is
-    a one-line InputError.  LAMMPS is imported only when a LAMMPS engine is made.
+    ``law`` a :class:`~coupler.micro.contact.law.ContactLaw` (default: the RVE's, the
+    frictionless harmonic spring); a frictional one (docs/theory.md §8) needs relaxed
+    kinematics and an engine with friction (:attr:`EngineSpec.frictional`), and a
+    frictionless one is the RVE's own law (its kn must be the RVE's).  ``options`` are
+    the engine's own (:attr:`EngineSpec.options`); an unknown one is a one-line
+    InputError.  LAMMPS is imported only when a LAMMPS engine is made.
     """
     if kinematics not in KINEMATICS:
         raise InputError(
@@ -39,7 +45,22 @@ def make_engine(name: str, rve: RVE, *, kinematics: str = "affine", **options) -
         )
     spec = lookup(name, kinematics)
     check_options(spec, options)
-    return spec.load()(rve, **options)
+    if law is not None and law.kn != rve.kn:
+        raise ValueError(f"the contact law's kn {law.kn!r} is not the RVE's {rve.kn!r}")
+    if law is None or not law.frictional:
+        return spec.load()(rve, **options)
+    if kinematics != "relaxed":
+        raise InputError(
+            "friction (mu > 0) needs relaxed kinematics: under the affine (Taylor) map the "
+            "discs neither slide nor turn (use kinematics relaxed)"
+        )
+    if spec.frictional is None:
+        frictional = [n for n in names() if lookup(n, kinematics).frictional is not None]
+        raise InputError(
+            f"engine {name!r} ({kinematics}) has no frictional contacts; "
+            f"{', '.join(frictional) or 'no engine'} has"
+        )
+    return spec.load(frictional=True)(rve, law, **options)
 
 
 __all__ = [

@@ -32,6 +32,9 @@ class EngineSpec:
         ``[engine]`` table may set exactly these.
     partner : str or None
         The engine that cross-checks this one (the same law computed independently).
+    frictional : str or None
+        ``"module:Class"`` of the engine for a frictional contact law (docs/theory.md §8),
+        made as ``Class(rve, law, **options)``; None: the engine has no friction.
     """
 
     name: str
@@ -39,10 +42,12 @@ class EngineSpec:
     target: str
     options: dict
     partner: str | None = None
+    frictional: str | None = None
 
-    def load(self) -> type:
-        """The engine class (imports its module)."""
-        module, cls = self.target.split(":")
+    def load(self, frictional: bool = False) -> type:
+        """The engine class (imports its module); ``frictional``: the one for a frictional
+        law."""
+        module, cls = (self.frictional if frictional else self.target).split(":")
         return getattr(importlib.import_module(module), cls)
 
 
@@ -123,6 +128,7 @@ register(
         "coupler.micro.relaxed.native:RelaxedNativeEngine",
         {"threads": "threads over Gauss points (default: the cores this process may use)"},
         partner="lammps",
+        frictional="coupler.micro.relaxed.frictional_engine:RelaxedFrictionalEngine",
     )
 )
 register(

@@ -16,7 +16,13 @@ import tomllib
 from coupler.errors import InputError
 from coupler.micro import ENGINES, KINEMATICS
 from workflows import out_lock
-from workflows.cli.common import add_limit_load_argument, restart_point, run_folder
+from workflows.cli.common import (
+    add_friction_arguments,
+    add_limit_load_argument,
+    friction_table,
+    restart_point,
+    run_folder,
+)
 
 
 def register(groups) -> None:
@@ -45,6 +51,7 @@ def register(groups) -> None:
         help="override a dotted key of the scene (value as TOML; repeatable)",
     )
     add_limit_load_argument(p)
+    add_friction_arguments(p)
     p.add_argument(
         "--restart",
         action="store_true",
@@ -82,6 +89,7 @@ def scene_overrides(args, kind) -> dict:
         if kind.limit_load_key is None:
             raise InputError(f"--limit-load: the {kind.name} scene has no limit-load search")
         overrides[kind.limit_load_key] = args.limit_load
+    overrides.update(friction_table(args))
     return overrides
 
 

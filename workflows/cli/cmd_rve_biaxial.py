@@ -13,10 +13,12 @@ from coupler.provenance import provenance
 from coupler.rve import resolve_rve
 from workflows.cli.common import (
     add_engine_argument,
+    add_friction_arguments,
     add_rve_arguments,
     integer,
     number,
     print_json,
+    read_law,
     read_rve_argument,
     writable_dir,
 )
@@ -51,6 +53,7 @@ def register(groups) -> None:
         help="the held lateral stress: cauchy (a pressure on the current faces, default) or "
         "first_piola (a dead load on the reference faces)",
     )
+    add_friction_arguments(p)
     p.add_argument("--out", default=None, help="folder for biaxial.csv, .json and .png")
     p.set_defaults(run=run)
 
@@ -72,7 +75,8 @@ def run(args) -> int:
     record = provenance(rve=rve_file)
     if rve.dimension != 2:
         raise InputError(f"{args.rve}: a {rve.dimension}D RVE; the biaxial test needs a 2D one")
-    with make_engine(args.engine, rve, kinematics=args.kinematics) as engine:
+    law = read_law(args, rve, args.kinematics)
+    with make_engine(args.engine, rve, kinematics=args.kinematics, law=law) as engine:
         confining = args.confining
         if confining is None:
             P0 = engine.evaluate(np.eye(2), tangent=False).first_piola[0]
@@ -88,6 +92,7 @@ def run(args) -> int:
             "rve": str(args.rve),
             "engine": args.engine,
             "kinematics": args.kinematics,
+            "contact": None if law is None else law.as_dict(),
             "confining": confining,
             "measure": args.measure,
             "strain": args.strain,

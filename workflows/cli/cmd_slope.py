@@ -8,7 +8,9 @@ from coupler.errors import InputError
 from coupler.micro import ENGINES, KINEMATICS
 from workflows import out_lock
 from workflows.cli.common import (
+    add_friction_arguments,
     add_limit_load_argument,
+    friction_table,
     integer,
     restart_point,
     run_folder,
@@ -64,6 +66,7 @@ def register(groups) -> None:
         help='RVE: "default", "example" or a file (default: the scene\'s)',
     )
     add_limit_load_argument(p)
+    add_friction_arguments(p)
     p.add_argument(
         "--restart",
         action="store_true",
@@ -113,6 +116,10 @@ def print_sbatch(args) -> int:
         options += ["--steps", str(args.steps)]
     if args.limit_load is not None:
         options += ["--limit-load", repr(args.limit_load)]
+    if args.friction is not None:
+        options += ["--friction", repr(args.friction)]
+    if args.kt is not None:
+        options += ["--kt", repr(args.kt)]
     if args.rve is not None:
         rve = args.rve if args.rve in ("default", "example") else str(Path(args.rve).absolute())
         options += ["--rve", rve]
@@ -134,6 +141,7 @@ def _overrides(args) -> dict:
         overrides["material.rve"] = args.rve
     if args.limit_load is not None:
         overrides["solver.limit_load_tolerance"] = args.limit_load
+    overrides.update(friction_table(args))
     return overrides
 
 

@@ -193,6 +193,57 @@ def add_engine_argument(p, default: str = "native") -> None:
     )
 
 
+def add_friction_arguments(p) -> None:
+    """``--friction MU`` and ``--kt KT``: the frictional contact law (docs/friction.md)."""
+    from coupler.micro.contact.law import KT_OVER_KN
+
+    p.add_argument(
+        "--friction",
+        metavar="MU",
+        type=number,
+        default=None,
+        help="Coulomb friction coefficient of the contacts (a tangential spring and slider, "
+        "docs/theory.md §8; needs --kinematics relaxed); default: frictionless",
+    )
+    p.add_argument(
+        "--kt",
+        metavar="KT",
+        type=number,
+        default=None,
+        help=f"tangential contact stiffness [N/m^2] with --friction (default {KT_OVER_KN:g} kn)",
+    )
+
+
+def friction_table(args) -> dict:
+    """``--friction``/``--kt`` as the scene's ``[contact]`` keys (``contact.mu``,
+    ``contact.kt``), for the scene commands."""
+    out = {}
+    if getattr(args, "friction", None) is not None:
+        out["contact.mu"] = args.friction
+    if getattr(args, "kt", None) is not None:
+        out["contact.kt"] = args.kt
+    return out
+
+
+def read_law(args, rve, kinematics: str):
+    """The contact law of ``--friction``/``--kt`` for ``rve`` (None: frictionless); one-line
+    InputErrors (the law's checks, friction without relaxed kinematics, --kt alone)."""
+    from coupler.micro.contact import ContactLaw
+
+    mu, kt = getattr(args, "friction", None), getattr(args, "kt", None)
+    if mu is None:
+        if kt is not None:
+            raise InputError("--kt: a tangential stiffness needs --friction MU")
+        return None
+    law = ContactLaw(rve.kn, mu=mu, kt=kt)
+    if law.frictional and kinematics != "relaxed":
+        raise InputError(
+            "--friction: needs --kinematics relaxed (under the affine map the discs neither "
+            "slide nor turn)"
+        )
+    return law if law.frictional else None
+
+
 RVE_HELP = (
     "RVE file: HDF5, or a LAMMPS data file (atom_style sphere; told apart by content, not by name)"
 )

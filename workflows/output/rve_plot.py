@@ -17,6 +17,24 @@ from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.patches import Polygon
 
 FORCE_COLOUR = "#8b0000"
+#: frictional contacts that slide (on the Coulomb cone, docs/theory.md (35))
+SLIDING_COLOUR = "#e08a00"
+#: the discs' shade by rotation (frictional RVEs): a diverging map, grey at zero
+ROTATION_MAP = "coolwarm"
+
+
+def rotation_colours(theta: np.ndarray, reference: float) -> np.ndarray:
+    """RGBA (n, 4) of discs rotated by ``theta`` [rad]: ``ROTATION_MAP`` from -reference
+    (blue, clockwise) to +reference (red, counter-clockwise), paled towards white so that
+    the force network stays legible."""
+    from matplotlib import colormaps
+
+    x = 0.5 + 0.5 * np.clip(np.asarray(theta, dtype=float) / reference, -1.0, 1.0)
+    rgba = colormaps[ROTATION_MAP](x)
+    rgba[:, :3] = 0.45 * rgba[:, :3] + 0.55  # pale: the chains are drawn on top
+    return rgba
+
+
 PARTICLE_FACE = "#d9d9d9"
 PARTICLE_EDGE = "#7f7f7f"
 
@@ -38,7 +56,7 @@ def _in_cell(FH: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.all((lo <= 1.0 + 1e-12) & (hi >= -1e-12), axis=-1)
 
 
-def force_segments(rve, F: np.ndarray, contact_set) -> tuple[np.ndarray, np.ndarray]:
+def force_segments(rve, F: np.ndarray, contact_set, *, sliding: bool = False):
     """Contact segments in the deformed cell with the periodic images that reach into it.
 
     Each contact is the segment ``x_i -> x_i + l_ij``; of its nine copies
@@ -52,6 +70,9 @@ def force_segments(rve, F: np.ndarray, contact_set) -> tuple[np.ndarray, np.ndar
         Start and end points [m].
     magnitude : ndarray (K,)
         Contact force ``|f|`` of each segment [N/m].
+    sliding : ndarray (K,) bool
+        Only with ``sliding=True``: whether each segment's contact slides (all False
+        where the record has no sliding flags).
     """
     FH = F @ rve.cell
     x = np.asarray(rve.positions) @ F.T
@@ -61,11 +82,16 @@ def force_segments(rve, F: np.ndarray, contact_set) -> tuple[np.ndarray, np.ndar
     segs = np.concatenate([np.stack([start + s, end + s], axis=1) for s in _shifts(FH)])
     frac = segs @ np.linalg.inv(FH).T
     keep = _in_cell(FH, frac.min(axis=1), frac.max(axis=1))
-    return segs[keep], np.tile(mag, 9)[keep]
+    if not sliding:
+        return segs[keep], np.tile(mag, 9)[keep]
+    flags = contact_set.sliding
+    flags = np.zeros(len(mag), dtype=bool) if flags is None else np.asarray(flags, dtype=bool)
+    return segs[keep], np.tile(mag, 9)[keep], np.tile(flags, 9)[keep]
 
 
-def disc_copies(rve, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centres [m] and radii [m] of the particle copies that overlap the deformed cell."""
+def disc_copies(rve, F: np.ndarray, owners: bool = False):
+    """Centres [m] and radii [m] of the particle copies that overlap the deformed cell
+    (and, with ``owners``, the particle each copy is of)."""
     FH = F @ rve.cell
     inv = np.linalg.inv(FH)
     x = np.asarray(rve.positions) @ F.T
@@ -74,10 +100,13 @@ def disc_copies(rve, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     frac = centres @ inv.T
     reach = radii[:, None] * np.linalg.norm(inv, axis=1)[None, :]  # ellipse half-extents
     keep = _in_cell(FH, frac - reach, frac + reach)
+    if owners:
+        return centres[keep], radii[keep], np.tile(np.arange(len(x)), 9)[keep]
     return centres[keep], radii[keep]
 
 
-def draw_rve(ax, rve, F, contact_set, *, force_ref: float, max_width: float = 3.0) -> None:
+def draw_rve(ax, rve, F, contact_set, *, force_ref: float, max_width: float = 3.0,
+             rotation=None, rotation_ref: float | None = None) -> None:  # fmt: skip
     """Draw one deformed RVE and its force network into ``ax``.
 
     Parameters
@@ -91,12 +120,23 @@ def draw_rve(ax, rve, F, contact_set, *, force_ref: float, max_width: float = 3.
     force_ref : float
         Force [N/m] drawn with ``max_width`` points; the SAME value for every
         panel of a figure, so line widths compare across panels.
+    rotation : ndarray (N,), optional
+        Frictional RVEs: the discs' rotations theta [rad] since the start, drawn as the
+        discs' shade (``ROTATION_MAP``: blue clockwise, red counter-clockwise, full shade
+        at ``rotation_ref``, the same value for every panel; default: the largest |theta|
+        of this RVE).  Sliding contacts (``contact_set.sliding``) are drawn in
+        ``SLIDING_COLOUR``, sticking ones in ``FORCE_COLOUR``.
     """
     F = np.asarray(F, dtype=float)
     FH = F @ rve.cell
     clip = Polygon(cell_polygon(FH), closed=True, transform=ax.transData)
-    centres, radii = disc_copies(rve, F)
+    centres, radii, owner = disc_copies(rve, F, owners=True)
     d = 2.0 * radii
+    face = PARTICLE_FACE
+    if rotation is not None:
+        theta = np.asarray(rotation, dtype=float)[owner]
+        ref = rotation_ref or float(np.max(np.abs(rotation), initial=0.0)) or 1.0
+        face = rotation_colours(theta, ref)
     discs = EllipseCollection(
         d,
         d,
@@ -104,16 +144,17 @@ def draw_rve(ax, rve, F, contact_set, *, force_ref: float, max_width: float = 3.
         units="xy",
         offsets=centres,
         offset_transform=ax.transData,
-        facecolors=PARTICLE_FACE,
+        facecolors=face,
         edgecolors=PARTICLE_EDGE,
         linewidths=min(0.3, 0.1 * max_width),
     )
     discs.set_clip_path(clip)
     ax.add_collection(discs)
-    segs, mag = force_segments(rve, F, contact_set)
+    segs, mag, slides = force_segments(rve, F, contact_set, sliding=True)
     if len(segs):
+        colours = np.where(slides, SLIDING_COLOUR, FORCE_COLOUR)
         lines = LineCollection(
-            segs, linewidths=max_width * mag / force_ref, colors=FORCE_COLOUR, capstyle="round"
+            segs, linewidths=max_width * mag / force_ref, colors=colours, capstyle="round"
         )
         lines.set_clip_path(clip)
         ax.add_collection(lines)

@@ -222,14 +222,15 @@ def default_engine_factory(run):
     return lambda: make_engine("native", rve)
 
 
-def contact_networks(step, points, engine_factory, rve=None) -> tuple:
+def contact_networks(step, points, engine_factory, rve=None, law=None) -> tuple:
     """Contact sets of the Gauss points ``points`` ((element, gauss) pairs) of a step:
     one engine, one F each; no other Gauss point's network is computed.
 
     A step with committed micro states (relaxed kinematics: ``step.micro_state`` with
     its ``fluctuation``) draws each point's committed network instead
     (:func:`committed_networks`): no engine, no relaxation.  ``rve`` is the run's RVE
-    (with the run's kn; None: the engine's).
+    (with the run's kn; None: the engine's), ``law`` its contact law where frictional
+    (:func:`run_law`).
 
     Returns the RVE and, per point, a dict with "F", "contacts" (ContactSet),
     "count" (contacts of the set) and "count_run" (StepData.contacts there); drawn
@@ -240,7 +241,7 @@ def contact_networks(step, points, engine_factory, rve=None) -> tuple:
         if rve is None:
             with engine_factory() as engine:
                 rve = engine.rve
-        return rve, committed_networks(step, points, rve)
+        return rve, committed_networks(step, points, rve, law)
     panels = []
     with engine_factory() as engine:
         rve = engine.rve
@@ -258,7 +259,18 @@ def contact_networks(step, points, engine_factory, rve=None) -> tuple:
     return rve, panels
 
 
-def committed_networks(step, points, rve) -> list[dict]:
+def run_law(run):
+    """The run's frictional contact law (its scene's ``[contact]`` table), or None."""
+    from coupler.micro.contact import ContactLaw
+
+    table = (run.scene or {}).get("contact", {})
+    if not table.get("mu"):
+        return None
+    law = ContactLaw(run.kn, mu=table["mu"], kt=table.get("kt"))
+    return law if law.frictional else None
+
+
+def committed_networks(step, points, rve, law=None) -> list[dict]:
     """The contact networks of the committed micro states of ``points`` ((element, gauss)
     pairs) of ``step``: each point's contacts at its F and committed fluctuation w
     (:func:`coupler.micro.state.engine.relaxed_contact_set`, docs/theory.md (12)-(13)),
@@ -266,21 +278,45 @@ def committed_networks(step, points, rve) -> list[dict]:
     :func:`contact_networks`."""
     from coupler.micro.state.engine import relaxed_contact_set
 
-    w = step.micro_state["fluctuation"]
+    ms = step.micro_state
+    frictional = law is not None and "history" in ms
     panels = []
     for element, gauss in points:
         F = np.asarray(step.F[element, gauss], dtype=float)
-        drawn, cs = relaxed_contact_set(rve, F, w[element, gauss])
-        panels.append(
-            {
-                "F": F,
-                "contacts": cs,
-                "count": len(cs),
-                "count_run": int(step.contacts[element, gauss]),
-                "rve": drawn,
-            }
-        )
+        panel = {"F": F, "count_run": int(step.contacts[element, gauss])}
+        if frictional:
+            from coupler.micro.relaxed.frictional_engine import frictional_contact_set
+
+            drawn, cs, panel["rotation"] = frictional_contact_set(
+                rve, law, F, _state_at(ms, element, gauss)
+            )
+        else:
+            drawn, cs = relaxed_contact_set(rve, F, ms["fluctuation"][element, gauss])
+        panel.update(contacts=cs, count=len(cs), rve=drawn)
+        panels.append(panel)
     return panels
+
+
+def _state_at(micro_state: dict, element: int, gauss: int):
+    """The committed MicroState of one Gauss point from a step's stacked ``micro_state``
+    (ragged fields split by their ``@counts``)."""
+    from coupler.micro.state.store import RAGGED, MicroState
+
+    ne, ng = np.asarray(micro_state["fluctuation"]).shape[:2]
+    k = element * ng + gauss
+    out = {}
+    for name, value in micro_state.items():
+        if name.endswith(RAGGED):
+            continue
+        value = np.asarray(value)
+        counts = micro_state.get(name + RAGGED)
+        if counts is None:
+            out[name] = value.reshape(ne * ng, *value.shape[2:])[k]
+        else:
+            ends = np.cumsum(np.asarray(counts).reshape(-1))
+            start = 0 if k == 0 else int(ends[k - 1])
+            out[name] = value[start : int(ends[k])]
+    return MicroState(**out)
 
 
 def write_all(out_dir, run, *, engine_factory=None, progress=None, writer=None) -> dict:

@@ -44,7 +44,8 @@ from coupler.macro.limit_load import bisect_limit
 from coupler.macro.newton import IncrementResult, LoadNotReached, solve_increment
 from coupler.macro.problem import MacroProblem
 from coupler.macro.system import MacroSystem
-from coupler.micro import make_engine
+from coupler.micro import make_engine, registry
+from coupler.micro.contact import ContactLaw
 from coupler.micro.registry import partner
 from coupler.micro.state import rearrangements
 from coupler.micro.state.distributed import distribute
@@ -83,10 +84,19 @@ def settings_rve(settings: RunSettings) -> RVE:
     return load_rve(settings.rve_path, kn=float(settings.kn))
 
 
-def _make(stack, settings: RunSettings, name: str, rve: RVE, comm, options=None):
+def engine_kwargs(settings: RunSettings, rve: RVE, options=None) -> dict:
+    """``make_engine``'s keywords for the run: the engine's options, the kinematics where
+    not affine, the frictional contact law where the scene has one (``[contact]``)."""
     kwargs = dict(options or {})
     if settings.kinematics != "affine":  # the default: left out
         kwargs["kinematics"] = settings.kinematics
+    if settings.friction:
+        kwargs["law"] = ContactLaw.from_rve(rve, **settings.friction)
+    return kwargs
+
+
+def _make(stack, settings: RunSettings, name: str, rve: RVE, comm, options=None):
+    kwargs = engine_kwargs(settings, rve, options)
     return distribute(stack.enter_context(make_engine(name, rve, **kwargs)), comm)
 
 
@@ -95,6 +105,9 @@ def _other_engine(stack, settings: RunSettings, rve: RVE, progress, comm=None):
         return None
     other = partner(settings.engine, settings.kinematics)
     if other is None:
+        return None
+    if settings.friction and registry.lookup(other, settings.kinematics).frictional is None:
+        progress(f"cross-check off: the {other} engine has no frictional contacts")
         return None
     try:
         return _make(stack, settings, other, rve, comm)
@@ -517,9 +530,7 @@ def write_outputs(run: Run, out_dir: Path, rve: RVE, progress, settings=None, wr
     t0 = time.perf_counter()
     for path in remove_leftovers(out_dir):
         progress(f"removed {path.name}, left beside {out_dir} by a killed run")
-    kwargs = {} if settings is None else dict(settings.engine_options)
-    if settings is not None and settings.kinematics != "affine":
-        kwargs["kinematics"] = settings.kinematics
+    kwargs = {} if settings is None else engine_kwargs(settings, rve, settings.engine_options)
 
     def factory():  # the contact networks the figures draw: the run's own law
         return make_engine(run.engine, rve, **kwargs)

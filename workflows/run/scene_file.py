@@ -51,9 +51,38 @@ def read_scene_file(path, schema: dict, defaults: dict, overrides: dict | None =
     merge_tables(data, override_tables(overrides, src), schema, f"{src}: override")
     for section, keys in schema.items():
         for key, kind in keys.items():
-            if key in data[section]:  # a key the defaults leave out is optional
+            if key in data.get(section, {}):  # a key (or table) the defaults leave out
                 check_kind(data[section][key], kind, f"{src}: {section}.{key}")
     return data
+
+
+#: the optional ``[contact]`` table of every scene type: the frictional sub-model
+#: (docs/theory.md §8, docs/friction.md); left out, or mu = 0: the frictionless law
+CONTACT_SCHEMA = {"mu": NUMBER, "kt": NUMBER}
+
+
+def contact_settings(data: dict, src: str, kn: float, kinematics: str) -> dict:
+    """The run's friction (``RunSettings.friction``) from the optional ``[contact]`` table:
+    ``{}`` for the frictionless law, else ``{"mu": ..., "kt": ...}``; one-line InputErrors
+    (the law's checks, friction without relaxed kinematics, kt without mu)."""
+    from coupler.micro.contact import ContactLaw
+
+    table = data.get("contact", {})
+    mu, kt = table.get("mu", 0.0), table.get("kt")
+    try:
+        law = ContactLaw(kn, mu=mu, kt=kt)
+    except InputError as exc:
+        raise InputError(f"{src}: contact: {exc}") from None
+    if not law.frictional:
+        if kt is not None:
+            raise InputError(f"{src}: contact.kt: a tangential stiffness needs contact.mu > 0")
+        return {}
+    if kinematics != "relaxed":
+        raise InputError(
+            f'{src}: contact.mu: friction needs solver.kinematics = "relaxed" (under the '
+            f"affine map the discs neither slide nor turn)"
+        )
+    return {"mu": law.mu, "kt": law.kt}
 
 
 def merge_tables(data: dict, raw: dict, schema: dict, where: str, open_sections=()) -> None:

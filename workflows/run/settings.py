@@ -32,6 +32,9 @@ class RunSettings:
         The engine's keyword options (a scene's ``[engine]`` table: neigh_one, kernel, ...).
     kinematics : str
         "affine" or "relaxed".
+    friction : dict
+        The frictional sub-model's parameters (``mu``, ``kt``; a scene's ``[contact]``
+        table, docs/friction.md): empty for the frictionless harmonic law.
     newton : NewtonSettings
     crosscheck_sample, crosscheck_seed : int
         Gauss points re-evaluated by the partner engine after each step (0: none)
@@ -59,6 +62,7 @@ class RunSettings:
     engine: str = "native"
     engine_options: dict = field(default_factory=dict)
     kinematics: str = "affine"
+    friction: dict = field(default_factory=dict)
     newton: NewtonSettings = field(default_factory=NewtonSettings)
     crosscheck_sample: int = 0
     crosscheck_seed: int = 0

@@ -43,7 +43,7 @@ class SolverScene:
     @property
     def settings(self):
         """What the generic run loop needs (:class:`workflows.run.settings.RunSettings`)."""
-        from workflows.run.scene_file import limit_load_tolerance
+        from workflows.run.scene_file import contact_settings, limit_load_tolerance
         from workflows.run.settings import RunSettings
 
         return RunSettings(
@@ -52,6 +52,9 @@ class SolverScene:
             kn=float(self["material.kn"]),
             engine=self["solver.engine"],
             kinematics=self["solver.kinematics"],
+            friction=contact_settings(
+                self.data, self.source, float(self["material.kn"]), self["solver.kinematics"]
+            ),
             newton=self.newton,
             limit_load_tolerance=limit_load_tolerance(self.data, self.source),
             data=self.data,
@@ -98,7 +101,7 @@ def solver_schema() -> dict:
     """The schema tables every :class:`SolverScene` file shares (``material``, ``solver``,
     ``output``; workflows/run/scene_file.py), for its type's ``SCHEMA``."""
     from coupler.micro import ENGINES, KINEMATICS
-    from workflows.run.scene_file import INTEGER, NUMBER, STEPS, STRING
+    from workflows.run.scene_file import CONTACT_SCHEMA, INTEGER, NUMBER, STEPS, STRING
 
     return {
         "material": {"rve": STRING, "kn": NUMBER},
@@ -111,6 +114,7 @@ def solver_schema() -> dict:
             "limit_load_tolerance": NUMBER,  # optional (not in the defaults): no search
         },
         "output": {"states": STEPS},
+        "contact": CONTACT_SCHEMA,
     }
 
 
@@ -121,12 +125,13 @@ def solver_settings(data: dict, src: str):
     from coupler.macro.newton import NewtonSettings
     from coupler.rve import load_rve, resolve_rve
     from coupler.rve_model import check_kn
-    from workflows.run.scene_file import limit_load_tolerance
+    from workflows.run.scene_file import contact_settings, limit_load_tolerance
 
     if data["solver"]["max_cuts"] < 0:
         raise InputError(f"{src}: solver.max_cuts: must be >= 0")
     limit_load_tolerance(data, src)
     check_kn(data["material"]["kn"], source=f"{src}: material.kn")
+    contact_settings(data, src, data["material"]["kn"], data["solver"]["kinematics"])
     try:
         rve_path = resolve_rve(data["material"]["rve"])
         rve = load_rve(rve_path, kn=data["material"]["kn"])

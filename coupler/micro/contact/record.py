@@ -37,6 +37,9 @@ class Contacts:
         Force on i from j [2D: N/m] ((7)); None until a law is applied.
     index : ndarray (C,) int, optional
         Rows of the candidate or neighbour list the contacts came from.
+    sliding : ndarray (C,) bool, optional
+        Frictional contacts: whether the contact slides (on the Coulomb cone,
+        docs/theory.md (35)); None for a frictionless law.
     """
 
     i: np.ndarray
@@ -48,6 +51,7 @@ class Contacts:
     distance: np.ndarray | None = None
     force: np.ndarray | None = None
     index: np.ndarray | None = None
+    sliding: np.ndarray | None = None
 
     def __post_init__(self):
         if self.distance is None:
@@ -83,6 +87,7 @@ class Contacts:
             self.distance[mask],
             None if self.force is None else self.force[mask],
             None if self.index is None else self.index[mask],
+            None if self.sliding is None else self.sliding[mask],
         )
 
     def with_forces(self, kn: float) -> Contacts:
@@ -106,6 +111,7 @@ class Contacts:
             self.distance[order],
             None if self.force is None else (s * self.force)[order],
             None if self.index is None else self.index[order],
+            None if self.sliding is None else self.sliding[order],
         )
 
 

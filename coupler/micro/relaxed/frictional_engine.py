@@ -159,6 +159,37 @@ def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
     )
 
 
+def frictional_contact_set(rve: RVE, law, F, state: MicroState):
+    """The contacts of a committed frictional state (F, w, theta, its contacts and their
+    history) and an RVE that draws it, as ``state.engine.relaxed_contact_set`` does for a
+    frictionless one.
+
+    Returns ``(drawn, contacts, rotation)``: ``drawn`` has the pulled-back centres
+    ``X + F^-1 w``; ``contacts`` the state's contacts with ``l = F L + w_j - w_i`` (13),
+    the forces on i, ``-kn eps n + kt xi t`` (36), and the sliding flags of the step that
+    led to the state; ``rotation`` (N,) the discs' rotations theta [rad].
+    """
+    from coupler.micro.contact import harmonic
+    from coupler.micro.geometry.candidates import branch_vectors
+
+    F = np.asarray(F, dtype=float)
+    w = np.asarray(state["fluctuation"], dtype=float)
+    key = np.asarray(state["contacts"], dtype=np.int64).reshape(-1, 2 + rve.dimension)
+    i, j, image = key[:, 0], key[:, 1], key[:, 2:]
+    L = branch_vectors(rve.positions, rve.cell, i, j, image)
+    l = L @ F.T + w[j] - w[i]
+    dist = np.sqrt(np.sum(l * l, axis=1))
+    eps = harmonic.overlap(rve.radii[i] + rve.radii[j], dist)
+    n = l / dist[:, None]
+    t = np.column_stack([-n[:, 1], n[:, 0]])
+    xi = np.asarray(state["history"], dtype=float).reshape(-1)
+    force = harmonic.force(law.kn, eps)[:, None] * n + tangential.force(law.kt, xi)[:, None] * t
+    sliding = np.asarray(state["sliding"], dtype=bool) if "sliding" in state else None
+    drawn = RVE(rve.positions + np.linalg.solve(F, w.T).T, rve.radii, rve.cell, rve.kn)
+    contacts = Contacts(i, j, image, L, l, eps, dist, force=force, sliding=sliding)
+    return drawn, contacts, np.asarray(state["rotation"], dtype=float)
+
+
 def frictional_contacts(result: FrictionalResult) -> Contacts:
     """The per-contact record of a result: (i, j, n), branches, overlaps and the forces on i
     from j, normal and tangential (36)."""
@@ -166,7 +197,7 @@ def frictional_contacts(result: FrictionalResult) -> Contacts:
     nb, sel = it.nb, it.sel
     return Contacts(
         nb.i[sel], nb.j[sel], nb.image[sel], nb.branch[sel], it.current_branch, it.eps,
-        force=it.force, index=sel,
+        force=it.force, index=sel, sliding=it.sliding,
     )  # fmt: skip
 
 
@@ -234,3 +265,11 @@ class _Start:
 
     base: object
     state: MicroState
+
+    @property
+    def iterations(self) -> int:
+        return self.base.iterations
+
+    @property
+    def rattlers(self) -> int:
+        return self.base.rattlers

@@ -25,7 +25,7 @@ from workflows.scenes.biaxial.problem import PLATEN, biaxial_problem
 DEFAULT_SCENE = Path(__file__).with_name("biaxial.toml")
 DEFAULTS = tomllib.loads(DEFAULT_SCENE.read_text())
 DEFAULTS.pop("scene")
-COMMON = solver_schema()  # material, solver, output: as every SolverScene's
+COMMON = solver_schema()  # material, solver, output, contact: as every SolverScene's
 SCHEMA = {
     "specimen": {"width": NUMBER, "height": NUMBER},
     "mesh": {"nx": INTEGER, "ny": INTEGER, "file": STRING},
@@ -33,6 +33,7 @@ SCHEMA = {
     "loading": {"strain": NUMBER, "steps": INTEGER},
     "solver": COMMON["solver"],
     "output": COMMON["output"],
+    "contact": COMMON["contact"],
 }
 
 

@@ -27,7 +27,7 @@ from workflows.scenes.footing.problem import CONTROLS, LOAD, SETTLEMENT, footing
 DEFAULT_SCENE = Path(__file__).with_name("footing.toml")
 DEFAULTS = tomllib.loads(DEFAULT_SCENE.read_text())
 DEFAULTS.pop("scene")
-COMMON = solver_schema()  # material, solver, output: as every SolverScene's
+COMMON = solver_schema()  # material, solver, output, contact: as every SolverScene's
 SCHEMA = {
     "ground": {"width": NUMBER, "depth": NUMBER},
     "footing": {
@@ -48,6 +48,7 @@ SCHEMA = {
     "loading": {"steps": INTEGER},
     "solver": COMMON["solver"],
     "output": COMMON["output"],
+    "contact": COMMON["contact"],
 }
 NEEDED_SETS = ("bottom", "left", "right", "footing")
 

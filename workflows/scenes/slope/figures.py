@@ -398,6 +398,13 @@ def line_width_scale(fig, ax, rve, half: float, cap: float = 3.0) -> float:
     return min(cap, 0.4 * diameter_pt)
 
 
+def rotation_scale(panels) -> float | None:
+    """The largest |theta| [rad] of the frictional panels' discs (one shade scale for all),
+    None where no panel has rotations."""
+    thetas = [np.abs(p["rotation"]).max(initial=0.0) for p in panels if "rotation" in p]
+    return (max(thetas) or 1.0) if thetas else None
+
+
 def _rve_panels(fig, axes, rve, panels, force_ref) -> float:
     """Draw the four RVE panels with one force scale and one length scale.
 
@@ -409,10 +416,14 @@ def _rve_panels(fig, axes, rve, panels, force_ref) -> float:
 
     half = _panel_limits(rve, [p["F"] for p in panels])
     max_width = line_width_scale(fig, axes[0], rve, half)
+    rotation_ref = rotation_scale(panels)
     mm = FuncFormatter(lambda v, _: f"{1e3 * v:.0f}")
     for ax, p in zip(axes, panels, strict=True):
         drawn = p.get("rve", rve)  # relaxed: centres pulled back, F X' = F X + w
-        draw_rve(ax, drawn, p["F"], p["contacts"], force_ref=force_ref, max_width=max_width)
+        draw_rve(
+            ax, drawn, p["F"], p["contacts"], force_ref=force_ref, max_width=max_width,
+            rotation=p.get("rotation"), rotation_ref=rotation_ref,
+        )  # fmt: skip
         c = cell_polygon(np.asarray(p["F"]) @ rve.cell).mean(axis=0)
         ax.set_xlim(c[0] - half, c[0] + half)
         ax.set_ylim(c[1] - half, c[1] + half)
@@ -487,15 +498,27 @@ def plot_von_mises(run, step, vm, pois, rve, panels):
     ]
     labels = [f"{f_leg * k:.4g} N/m" for k in (0.2, 0.5, 1.0)]
     committed = all("rve" in p for p in panels)  # relaxed: drawn from the committed states
+    frictional = rotation_scale(panels)
+    extra = ""
+    if frictional is not None:
+        from workflows.output.rve_plot import SLIDING_COLOUR
+
+        handles.append(Line2D([], [], color=SLIDING_COLOUR, lw=max_width * 0.5))
+        slides = sum(int(np.sum(p["contacts"].sliding)) for p in panels
+                     if p["contacts"].sliding is not None)  # fmt: skip
+        labels.append(f"sliding ({slides} in the four)")
+        extra = (f"; discs shaded by rotation since the start (blue clockwise, red "
+                 f"counter-clockwise, full at {1e3 * frictional:.3g} mrad)")  # fmt: skip
     fig.legend(
         handles,
         labels,
         loc="upper center",
-        ncol=3,
+        ncol=len(handles),
         fontsize=8,
         frameon=False,
         title="contact force |f| (line width, one scale for all four RVEs)"
-        + ("; relaxed RVEs: each point's committed state, discs at F X + w" if committed else ""),
+        + ("; relaxed RVEs: each point's committed state, discs at F X + w" if committed else "")
+        + extra,
         title_fontsize=8,
         bbox_to_anchor=(0.5, axes[0].get_position().y0 - 0.045),
     )

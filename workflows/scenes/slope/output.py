@@ -15,7 +15,7 @@ import numpy as np
 
 from coupler.atomic_files import save_figure, write_text
 from workflows.output.fields import von_mises_gauss
-from workflows.output.writer import ALWAYS, SceneWriter, contact_networks
+from workflows.output.writer import ALWAYS, SceneWriter, contact_networks, run_law
 from workflows.output.xdmf import xdmf_names
 from workflows.scenes.slope import figures as figures_slope
 from workflows.scenes.slope import tables as slope_tables
@@ -45,7 +45,7 @@ def rve_panels(run, step, pois, engine_factory) -> tuple:
     """
     vm = von_mises_gauss(step)
     points = [(p.element, p.gauss) for p in pois]
-    rve, panels = contact_networks(step, points, engine_factory, rve=run_rve(run))
+    rve, panels = contact_networks(step, points, engine_factory, rve=run_rve(run), law=run_law(run))
     for p, panel in zip(pois, panels, strict=True):
         panel["von_mises"] = float(vm[p.element, p.gauss])
         panel["title"] = _panel_title(p, panel["count"], vm[p.element, p.gauss], panel["F"])

@@ -31,6 +31,7 @@ from coupler.rve_model import check_kn
 from workflows.run import state_steps
 from workflows.run.scene_file import (
     check_size,
+    contact_settings,
     limit_load_tolerance,
     merge_tables,
     override_tables,
@@ -72,6 +73,7 @@ SCHEMA = {
     },
     "crosscheck": {"sample": _INT, "seed": _INT},
     "engine": {"name": _STR, "kinematics": _STR},  # old names; and the engine's options
+    "contact": {"mu": _NUMBER, "kt": _NUMBER},  # optional: friction (docs/friction.md)
     "output": {"states": "steps"},
 }
 OPEN_SECTIONS = ("engine",)
@@ -140,6 +142,7 @@ class Scene:
             engine=self["solver.engine"],
             engine_options=self.engine_options,
             kinematics=self["solver.kinematics"],
+            friction=self.friction,
             newton=self.newton,
             crosscheck_sample=int(self["crosscheck.sample"]),
             crosscheck_seed=int(self["crosscheck.seed"]),
@@ -148,6 +151,14 @@ class Scene:
             progress_factor="footing",
             limit_load_tolerance=self.limit_load_tolerance,
             states=tuple(self["output.states"]),
+        )
+
+    @property
+    def friction(self) -> dict:
+        """The frictional sub-model's parameters of the optional ``[contact]`` table
+        (``workflows.run.scene_file.contact_settings``; empty: frictionless)."""
+        return contact_settings(
+            self.data, self.source, float(self["material.kn"]), self["solver.kinematics"]
         )
 
     @property
@@ -206,7 +217,7 @@ def _rename(raw: dict, old: str, new: str, src: str) -> None:
 def _check_types(data: dict, src: str) -> None:
     for section, keys in SCHEMA.items():
         for key, kind in keys.items():
-            if key not in data[section]:
+            if key not in data.get(section, {}):
                 continue
             v = data[section][key]
             if kind == "steps":
@@ -324,6 +335,7 @@ def _build(data: dict, src: str) -> Scene:
     except InputError as exc:
         raise InputError(f"{src}: geometry/footing: {exc}") from None
     rve_path = _check_rve(data["material"]["rve"], src, data["material"]["kn"])
+    contact_settings(data, src, data["material"]["kn"], data["solver"]["kinematics"])
     m, s = data["mesh"], data["solver"]
     divisions = SlopeDivisions(
         tuple(m["crest"]), m["embankment_rows"], m["foundation_rows"], m["toe_columns"]
