@@ -31,10 +31,26 @@ def register(groups) -> None:
     p.add_argument(
         "--kinematics",
         choices=KINEMATICS,
-        default="affine",
+        default=None,
         help="affine (the battery of F, the default) or relaxed: both engines relax "
         "increments from I from the same start, the RVE relaxed natively at F = I "
         "(docs/relaxed.md)",
+    )
+    p.add_argument(
+        "--friction",
+        type=number,
+        default=None,
+        metavar="MU",
+        help="frictional states (relaxed, 2D): the native frictional engine's states after "
+        "increments from the RVE relaxed at I, with friction coefficient MU > 0, put into "
+        "LAMMPS with their tangential history; compares per-contact forces, P and the "
+        "balance of every particle (docs/friction.md, 'Cross-checks against LAMMPS')",
+    )
+    p.add_argument(
+        "--kt",
+        type=number,
+        default=None,
+        help="with --friction: tangential stiffness [2D: N/m^2] (default 0.5 kn)",
     )
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead")
     p.set_defaults(run=run)
@@ -43,7 +59,16 @@ def register(groups) -> None:
 def run(args) -> int:
     if args.tolerance is not None and not (math.isfinite(args.tolerance) and args.tolerance > 0):
         raise InputError(f"--tolerance must be a positive finite number, got {args.tolerance}")
+    if args.kt is not None and args.friction is None:
+        raise InputError("--kt needs --friction MU")
+    if args.friction is not None:
+        if args.kinematics == "affine":
+            raise InputError("--friction checks relaxed frictional states, not --kinematics affine")
+        if not args.friction > 0.0:
+            raise InputError(f"--friction MU must be > 0, got {args.friction:g}")
     rve = read_rve_argument(args)
+    if args.friction is not None:
+        return run_friction(args, rve)
     if args.kinematics == "relaxed":
         return run_relaxed(args, rve)
     if args.tolerance is None:
@@ -112,4 +137,33 @@ def run_relaxed(args, rve) -> int:
     else:
         print(format_table(rows, tol_P, tol_A))
         print(f"{'passed' if passed else 'FAILED'} (relaxed; tolerances P {tol_P:g}, A {tol_A:g})")
+    return 0 if passed else 1
+
+
+def run_friction(args, rve) -> int:
+    """``--friction MU``: coupler.validation.crosscheck_friction (exit 1 outside tolerance)."""
+    from coupler.micro.contact import ContactLaw
+    from coupler.validation.crosscheck_friction import TOLERANCE, crosscheck_friction
+    from coupler.validation.crosscheck_friction import format_table as friction_table
+
+    if rve.dimension != 2:
+        raise InputError("--friction: frictional contacts are two-dimensional for now (discs)")
+    law = ContactLaw.from_rve(rve, mu=args.friction, kt=args.kt)
+    tol = TOLERANCE if args.tolerance is None else args.tolerance
+    rows = crosscheck_friction(rve, law)
+    passed = all(r.passed(tol) for r in rows)
+    if args.json:
+        print_json(
+            {
+                "friction": law.as_dict(),
+                "rows": [r.as_dict() for r in rows],
+                "tolerance": tol,
+                "passed": passed,
+                "provenance": provenance(rve=args.rve),
+            }
+        )
+    else:
+        print(f"contact law: kn {law.kn:g}, kt {law.kt:g}, mu {law.mu:g}")
+        print(friction_table(rows, tol))
+        print(f"{'passed' if passed else 'FAILED'} (friction; tolerance {tol:g})")
     return 0 if passed else 1

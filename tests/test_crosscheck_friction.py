@@ -1,0 +1,160 @@
+"""A frictional state in LAMMPS (coupler.validation.crosscheck_friction, docs/friction.md
+"Cross-checks against LAMMPS"): what LAMMPS's pair/local columns mean for granular, that
+the setup pass writes no history and one step without an integrator writes dt v_tr and
+moves nothing, that the velocity solve meets its equations, and that injected states of
+the native frictional engine (sticking and sliding contacts, a rotated frame) give the
+native per-contact forces, P and balance to round-off -- and do not without the history."""
+
+import numpy as np
+import pytest
+
+from coupler.lammps.runtime import open_lammps, render_template, run_command_list, run_commands
+from coupler.micro.contact import ContactLaw, tangential
+from coupler.validation import crosscheck_friction as X
+from workflows.cli import main
+
+
+def _two_discs(law, xi, xj, ri, rj, dt):
+    lmp = open_lammps()
+    run_commands(lmp, render_template(
+        "pair_path", xlo=-5.0, xhi=5.0, ylo=-5.0, yhi=5.0, xi=float(xi[0]), yi=float(xi[1]),
+        xj=float(xj[0]), yj=float(xj[1]), di=2 * ri, dj=2 * rj, skin=0.5, dt=dt,
+        **law.lammps_pair("granular"),
+    ))  # fmt: skip
+    lmp.numpy.extract_atom("radius")[:2] = [ri, rj]
+    X._after_setup(lmp)
+    run_command_list(lmp, [f"timestep {dt!r}"])
+    return lmp
+
+
+@pytest.mark.lammps
+def test_two_discs_setup_writes_no_history_and_one_step_writes_dt_v_tr():
+    """p1 p2: the tangential force on I (-kt h); fx fy: the normal part only; the setup pass
+    leaves a zero history; one step without an integrator writes h = dt v_tr
+    (tangential.lammps_step from zero) and does not move the discs; the torques use the
+    lever R - delta/2 (33)."""
+    law = ContactLaw(1.0e3, mu=0.3, kt=400.0)
+    ri, rj, dt = 1.0, 0.7, 1e-3
+    xi, xj = np.array([0.1, -0.2]), np.array([1.7, 0.1])
+    lmp = _two_discs(law, xi, xj, ri, rj, dt)
+    try:
+        vi, vj, om = np.array([0.02, 0.05]), np.array([-0.01, -0.04]), np.array([0.3, -0.1])
+        lmp.numpy.extract_atom("v")[:2, :2] = [vi, vj]
+        lmp.numpy.extract_atom("omega")[:2, 2] = om
+        run_command_list(lmp, ["run 0 post no"])
+        I, J, fn0, ft0, dx = X._pairs(lmp)
+        assert (I.tolist(), J.tolist()) == ([0], [1]) and np.all(ft0 == 0.0)
+        np.testing.assert_allclose(dx[0], xi - xj, rtol=0, atol=1e-15)
+        x0 = np.array(lmp.numpy.extract_atom("x")[:2, :2])
+        run_command_list(lmp, load_inject())
+        _, _, fn1, ft1, _ = X._pairs(lmp)
+        x1 = np.array(lmp.numpy.extract_atom("x")[:2, :2])
+        f = np.array(lmp.numpy.extract_atom("f")[:2, :2])
+        torque = np.array(lmp.numpy.extract_atom("torque")[:2, 2])
+    finally:
+        lmp.close()
+    assert np.array_equal(x0, x1)
+    delta = ri + rj - np.linalg.norm(xi - xj)
+    n = (xi - xj) / np.linalg.norm(xi - xj)
+    h, fs, sliding = tangential.lammps_step(
+        np.zeros(2), xi - xj, (vi - vj) * dt, (ri * om[0] + rj * om[1]) * dt, law.kt, law.mu,
+        law.kn * delta,
+    )  # fmt: skip
+    assert not sliding and np.all(h != 0.0)
+    np.testing.assert_allclose(ft1[0], fs, rtol=1e-12)
+    np.testing.assert_allclose(fn1[0], law.kn * delta * n, rtol=1e-12)
+    np.testing.assert_array_equal(fn1, fn0)
+    np.testing.assert_allclose(f[0], fn1[0] + ft1[0], rtol=1e-12)
+    t = np.array([-n[1], n[0]])  # native t for n_ij = -n
+    ft = -fs @ t
+    a_i, a_j = tangential.levers(ri, rj, delta)
+    np.testing.assert_allclose(torque, [a_i * ft, a_j * ft], rtol=1e-12)
+
+
+def load_inject():
+    from coupler.lammps.runtime import load_template
+
+    return load_template("rve_friction_inject").render_commands()
+
+
+def test_injection_velocities_meet_every_row_with_self_images_and_the_sign_of_xi():
+    rng = np.random.default_rng(3)
+    N = 12
+    radii = 0.5 + rng.random(N)
+    I = rng.integers(0, N, 20)
+    J = rng.integers(0, N, 20)
+    I[:3] = J[:3] = [0, 1, 2]  # self-image rows (u_I - u_J = 0, 2 R_I phi_I)
+    I[3:] = np.where(I[3:] == J[3:], (J[3:] + 1) % N, I[3:])
+    dx = rng.normal(size=(20, 2))
+    xi = rng.normal(size=20) * 1e-6
+    u, phi, res = X.injection_velocities(I, J, dx, radii, xi, N)
+    assert res < 1e-12
+    n = dx / np.linalg.norm(dx, axis=1)[:, None]
+    s = np.column_stack([-n[:, 1], n[:, 0]])
+    lhs = np.einsum("ka,ka->k", u[I] - u[J], s) - (radii[I] * phi[I] + radii[J] * phi[J])
+    np.testing.assert_allclose(lhs, xi, rtol=0, atol=1e-12 * np.abs(xi).max())
+    # LAMMPS's h = dt v_tr from these velocities is xi R n_L = -xi t on every row
+    for k in range(20):
+        a, b = I[k], J[k]
+        w_sum = radii[a] * phi[a] + radii[b] * phi[b]
+        h, _, _ = tangential.lammps_step(np.zeros(2), dx[k], u[a] - u[b], w_sum, 1.0, 1e9, 1.0)
+        np.testing.assert_allclose(h, xi[k] * s[k], rtol=0, atol=1e-12 * abs(xi).max())
+    # two self-image contacts of one particle see one rotation: different histories cannot
+    # both be written, and the residual says so
+    I2, J2 = np.array([0, 0]), np.array([0, 0])
+    _, _, res2 = X.injection_velocities(I2, J2, dx[:2], radii, np.array([1e-6, 2e-6]), N)
+    assert res2 > 0.1
+
+
+@pytest.fixture(scope="module")
+def sliding_states(rve):
+    law = ContactLaw.from_rve(rve, mu=0.1)
+    return law, X.frictional_states(rve, law)
+
+
+@pytest.mark.lammps
+def test_injected_states_give_the_native_forces_P_and_balance_to_round_off(rve, sliding_states):
+    law, states = sliding_states
+    rows = X.crosscheck_friction(rve, law, states)
+    assert [r.passed(1e-10) for r in rows] == [True] * len(rows), X.format_table(rows)
+    for r in rows:
+        assert r.contacts[0] == r.contacts[1] and r.sliding[0] == r.sliding[1]
+        assert r.normal <= 2 * r.normal_bound and r.tangential < 1e-12
+        assert r.first_piola < 1e-12 and r.net_torque < 1e-12
+        assert r.injection_residual < 1e-12 and r.setup_tangential == 0.0
+    assert all(r.sliding[0] >= 10 for r in rows[1:])  # contacts slide ...
+    assert all(r.sliding[0] < r.contacts[0] - 100 for r in rows)  # ... and most stick
+    assert rows[0].tangential == 0.0  # the start: no history
+
+
+@pytest.mark.lammps
+def test_without_the_history_the_tangential_forces_and_balance_differ(rve, sliding_states):
+    law, states = sliding_states
+    label, F, state = states[2]
+    row = X.check_state(rve, law, F, state, label, inject=False)
+    assert not row.passed(1e-10)
+    assert row.tangential > 1e-2 and row.net_force > 1e-2 and row.first_piola > 1e-3
+
+
+@pytest.mark.lammps
+def test_cli_friction_crosscheck_passes_and_fails_above_a_tiny_tolerance(capsys):
+    assert main(["rve", "crosscheck", "example", "--friction", "0.3"]) == 0
+    out = capsys.readouterr().out
+    assert "every state within" in out and "passed (friction" in out
+    assert main(["rve", "crosscheck", "example", "--friction", "0.3", "--tolerance", "1e-30"]) == 1
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--kt", "1e6"],
+        ["--friction", "0"],
+        ["--friction", "-0.2"],
+        ["--friction", "0.3", "--kinematics", "affine"],
+        ["--friction", "0.3", "--kt", "1e20"],
+    ],
+)
+def test_cli_friction_refuses_bad_options_in_one_line(capsys, argv):
+    assert main(["rve", "crosscheck", "example", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().count("\n") == 0
