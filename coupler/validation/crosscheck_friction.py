@@ -59,7 +59,11 @@ from coupler.micro.contact import keys
 from coupler.micro.engine import deformation_batch
 from coupler.micro.relaxed.frictional import Committed, Problem
 from coupler.micro.relaxed.frictional_engine import committed_of
-from coupler.micro.relaxed.lammps_kernels import canonical_entries, place_relaxed_at
+from coupler.micro.relaxed.lammps_kernels import (
+    canonical_entries,
+    fluctuations_at,
+    place_relaxed_at,
+)
 from coupler.micro.relaxed.native import NeighbourCache
 from coupler.validation.crosscheck import relative_deviation
 
@@ -271,30 +275,58 @@ def _canonical(rve, I, J, dx, wp, Fp):
     return keys.rows(i, j, image), sign
 
 
-def lammps_at(rve, law, F, w, key, xi, *, inject: bool = True, log: str | None = None):
-    """LAMMPS's forces, torques and P at ``x = F X + w`` with the history ``xi`` (C,) [m] of
-    the contacts ``key`` (C, 4), in a fresh instance (module docstring).  ``inject=False``
-    leaves the velocities at zero (the step then writes no history: the check that the
-    comparison can fail)."""
-    n = rve.n_particles
-    F = deformation_batch(F, rve)
-    box = RveInBox(rve, law, skin_fraction=SKIN_FRACTION, pair_list="granular",
-                   after_setup=_after_setup, log=log)  # fmt: skip
-    try:
+class Injected:
+    """A fresh LAMMPS instance holding a frictional state: the RVE at ``x = F X + w`` in the
+    box of F, its history written by one step (module docstring).  :meth:`read` reads what
+    LAMMPS computes from it, now or after further runs in :attr:`lmp` (e.g. damped
+    dynamics); :meth:`close` (or ``with``) ends the instance.
+
+    Parameters
+    ----------
+    rve, law
+        The RVE and its frictional :class:`~coupler.micro.contact.law.ContactLaw`.
+    F : ndarray (2, 2)
+        The deformation (the box of ``F H M = Q h``, docs/theory.md (17)).
+    w : ndarray (N, 2)
+        Fluctuations [m] (12).
+    key : ndarray (C, 4) int64, xi : ndarray (C,)
+        The contacts and their history [m] (35).
+    inject : bool
+        False: zero velocities (the step writes no history).
+    """
+
+    def __init__(self, rve, law, F, w, key, xi, *, inject: bool = True, log: str | None = None):
+        self.rve, self.law = rve, law
+        self.box = RveInBox(rve, law, skin_fraction=SKIN_FRACTION, pair_list="granular",
+                            after_setup=_after_setup, log=log)  # fmt: skip
+        try:
+            self._inject(deformation_batch(F, rve), w, key, xi, inject)
+        except BaseException:
+            self.box.close()
+            raise
+
+    @property
+    def lmp(self):
+        return self.box.lmp
+
+    def _inject(self, F, w, key, xi, inject: bool) -> None:
+        rve, box, n = self.rve, self.box, self.rve.n_particles
         _, boxes, Fp, plain = box.prepare(F)
-        Q, h = boxes.rotation[0], boxes.h[0]
+        self.boxes, self.Fp = boxes, Fp
+        self.Q, self.h = boxes.rotation[0], boxes.h[0]
+        self.cell_map_inverse = boxes.cell_map_inverse[0].astype(float)
         box.set_bins(float(plain[0]))
-        run_command_list(box.lmp, box.box_commands(h))
+        run_command_list(box.lmp, box.box_commands(self.h))
         lmp, ptr = box.lmp, box.pointers
-        wp = np.ascontiguousarray(np.asarray(w, dtype=float) @ Q)  # Q^T w, row-wise
-        place_relaxed_at(box.fractional, boxes.cell_map_inverse[0].astype(float), h, wp, n,
-                         ptr.atom(b"x"), ptr.atom(b"id"))  # fmt: skip
+        wp = np.ascontiguousarray(np.asarray(w, dtype=float) @ self.Q)  # Q^T w, row-wise
+        place_relaxed_at(box.fractional, self.cell_map_inverse, self.h, wp, n, ptr.atom(b"x"),
+                         ptr.atom(b"id"))  # fmt: skip
         for name in ("v", "omega"):
             lmp.numpy.extract_atom(name)[:n] = 0.0
         box.run()  # setup pass, zero history
         I, J, _, ft0, dx = _pairs(lmp)
-        x0 = _per_atom(lmp, n)[0]
-        rkey, sign = _canonical(rve, I, J, dx, wp, Fp[0])
+        self.x_setup = _per_atom(lmp, n)[0]
+        rkey, _ = _canonical(rve, I, J, dx, wp, Fp[0])
         at = keys.find(np.asarray(key, dtype=np.int64), rkey)
         target = np.where(at >= 0, np.asarray(xi, dtype=float)[np.maximum(at, 0)], 0.0)
         u, phi, residual = injection_velocities(I, J, dx, rve.radii, target, n)
@@ -303,28 +335,62 @@ def lammps_at(rve, law, F, w, key, xi, *, inject: bool = True, log: str | None =
             lmp.numpy.extract_atom("v")[:n, :2] = u[ids] / TIMESTEP
             lmp.numpy.extract_atom("omega")[:n, 2] = phi[ids] / TIMESTEP
         run_command_list(lmp, load_template("rve_friction_inject").render_commands())
-        I1, J1, fnl, ftl, _ = _pairs(lmp)
-        x1, f, torque = _per_atom(lmp, n)
-        P = box.virial_first_piola(Fp, box.pressure()[None], boxes)[0]
-    finally:
-        box.close()
-    if not (np.array_equal(I1, I) and np.array_equal(J1, J)):
-        raise LammpsError("LAMMPS's touching pairs changed over the injecting step")
-    fn = np.linalg.norm(fnl, axis=1)
-    extent = float(np.abs(h).sum(axis=1).max())
-    return LammpsState(
-        key=rkey,
-        normal=sign[:, None] * (fnl @ Q.T),
-        tangential=sign[:, None] * (ftl @ Q.T),
-        net_force=f @ Q.T,
-        net_torque=torque,
-        first_piola=P,
-        at_cap=(np.linalg.norm(ftl, axis=1) >= (1.0 - CAP_MARGIN) * law.mu * fn) & (fn > 0),
-        setup_tangential=float(np.abs(ft0).max(initial=0.0)),
-        moved=float(np.abs(x1 - x0).max(initial=0.0)) / (EPS * extent),
-        x_max=extent + 4.0 * float(rve.radii.max()),
-        injection_residual=residual if inject else float("nan"),
-    )
+        I1, J1 = _pairs(lmp)[:2]
+        if not (np.array_equal(I1, I) and np.array_equal(J1, J)):
+            raise LammpsError("LAMMPS's touching pairs changed over the injecting step")
+        for name in ("v", "omega"):
+            lmp.numpy.extract_atom(name)[:n] = 0.0
+        self.setup_tangential = float(np.abs(ft0).max(initial=0.0))
+        self.injection_residual = residual if inject else float("nan")
+
+    def fluctuations(self) -> np.ndarray:
+        """LAMMPS's fluctuations w (N, 2) [m] (native frame) from its positions now."""
+        ptr, n = self.box.pointers, self.rve.n_particles
+        wp = fluctuations_at(self.box.fractional, self.cell_map_inverse, self.h,
+                             np.linalg.inv(self.h), n, ptr.atom(b"x"), ptr.atom(b"id"))  # fmt: skip
+        return wp @ self.Q.T
+
+    def read(self) -> LammpsState:
+        """What LAMMPS's last run computed (:class:`LammpsState`, native frame; ``moved``:
+        since the setup pass)."""
+        rve, law, lmp, Q = self.rve, self.law, self.lmp, self.Q
+        I, J, fnl, ftl, dx = _pairs(lmp)
+        x, f, torque = _per_atom(lmp, rve.n_particles)
+        rkey, sign = _canonical(rve, I, J, dx, self.fluctuations() @ Q, self.Fp[0])
+        P = self.box.virial_first_piola(self.Fp, self.box.pressure()[None], self.boxes)[0]
+        fn = np.linalg.norm(fnl, axis=1)
+        extent = float(np.abs(self.h).sum(axis=1).max())
+        return LammpsState(
+            key=rkey,
+            normal=sign[:, None] * (fnl @ Q.T),
+            tangential=sign[:, None] * (ftl @ Q.T),
+            net_force=f @ Q.T,
+            net_torque=torque,
+            first_piola=P,
+            at_cap=(np.linalg.norm(ftl, axis=1) >= (1.0 - CAP_MARGIN) * law.mu * fn) & (fn > 0),
+            setup_tangential=self.setup_tangential,
+            moved=float(np.abs(x - self.x_setup).max(initial=0.0)) / (EPS * extent),
+            x_max=extent + 4.0 * float(rve.radii.max()),
+            injection_residual=self.injection_residual,
+        )
+
+    def close(self) -> None:
+        self.box.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def lammps_at(rve, law, F, w, key, xi, *, inject: bool = True, log: str | None = None):
+    """LAMMPS's forces, torques and P at ``x = F X + w`` with the history ``xi`` (C,) [m] of
+    the contacts ``key`` (C, 4), in a fresh instance (:class:`Injected`, the module
+    docstring).  ``inject=False`` leaves the velocities at zero (the step then writes no
+    history: the check that the comparison can fail)."""
+    with Injected(rve, law, F, w, key, xi, inject=inject, log=log) as state:
+        return state.read()
 
 
 # ------------------------------------------------------------------ the comparison
