@@ -5,6 +5,8 @@ moves nothing, that the velocity solve meets its equations, and that injected st
 the native frictional engine (sticking and sliding contacts, a rotated frame) give the
 native per-contact forces, P and balance to round-off -- and do not without the history."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -141,6 +143,11 @@ def test_cli_friction_crosscheck_passes_and_fails_above_a_tiny_tolerance(capsys)
     assert main(["rve", "crosscheck", "example", "--friction", "0.3"]) == 0
     out = capsys.readouterr().out
     assert "every state within" in out and "passed (friction" in out
+    argv = ["rve", "crosscheck", "example", "--friction", "0.5", "--kt", "2.8e7", "--json"]
+    assert main(argv) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["passed"] and record["friction"]["kt"] == 2.8e7
+    assert record["provenance"]["rve"]["name"].endswith("example_rve.h5")
     assert main(["rve", "crosscheck", "example", "--friction", "0.3", "--tolerance", "1e-30"]) == 1
 
 

@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from coupler.errors import ConvergenceError, InputError
 from coupler.macro.material_point import MEASURES, PointSettings, biaxial_path
 from coupler.micro import KINEMATICS, make_engine
 from coupler.provenance import provenance
-from coupler.rve import resolve_rve
 from workflows.cli.common import (
     add_engine_argument,
     add_rve_arguments,
@@ -18,6 +15,7 @@ from workflows.cli.common import (
     number,
     print_json,
     read_rve_argument,
+    rve_file_argument,
     writable_dir,
 )
 
@@ -66,10 +64,7 @@ def run(args) -> int:
         raise InputError(f"--confining: must be a positive pressure [Pa], got {args.confining:g}")
     out = writable_dir(args.out) if args.out is not None else None
     rve = read_rve_argument(args)
-    rve_file = args.rve
-    if args.rve in ("default", "example") and not Path(args.rve).exists():
-        rve_file = resolve_rve(args.rve)
-    record = provenance(rve=rve_file)
+    record = provenance(rve=rve_file_argument(args))
     if rve.dimension != 2:
         raise InputError(f"{args.rve}: a {rve.dimension}D RVE; the biaxial test needs a 2D one")
     with make_engine(args.engine, rve, kinematics=args.kinematics) as engine:

@@ -10,7 +10,13 @@ from coupler.provenance import provenance
 from coupler.validation.crosscheck import RELAXED_TOLERANCE_A as TOLERANCE_A
 from coupler.validation.crosscheck import RELAXED_TOLERANCE_P as TOLERANCE_P
 from coupler.validation.crosscheck import crosscheck, format_table, relative_deviation
-from workflows.cli.common import add_rve_arguments, number, print_json, read_rve_argument
+from workflows.cli.common import (
+    add_rve_arguments,
+    number,
+    print_json,
+    read_rve_argument,
+    rve_file_argument,
+)
 
 DEFAULT_TOLERANCE = 1e-10
 
@@ -102,7 +108,7 @@ def run(args) -> int:
                 "max_deviation": worst,
                 "tolerance": args.tolerance,
                 "passed": worst <= args.tolerance,
-                "provenance": provenance(rve=args.rve),
+                "provenance": provenance(rve=rve_file_argument(args)),
             }
         )
     else:
@@ -131,7 +137,7 @@ def run_relaxed(args, rve) -> int:
                 "tolerance_P": tol_P,
                 "tolerance_A": tol_A,
                 "passed": passed,
-                "provenance": provenance(rve=args.rve),
+                "provenance": provenance(rve=rve_file_argument(args)),
             }
         )
     else:
@@ -159,7 +165,7 @@ def run_friction(args, rve) -> int:
                 "rows": [r.as_dict() for r in rows],
                 "tolerance": tol,
                 "passed": passed,
-                "provenance": provenance(rve=args.rve),
+                "provenance": provenance(rve=rve_file_argument(args)),
             }
         )
     else:

@@ -232,6 +232,15 @@ def read_rve_argument(args, name: str = "rve") -> RVE:
     return load_rve(path, kn=args.kn, dimension=args.dimension)
 
 
+def rve_file_argument(args, name: str = "rve"):
+    """The file behind :func:`add_rve_arguments`' RVE (``default`` and ``example`` resolved as
+    :func:`read_rve_argument` does), for provenance records."""
+    path = getattr(args, name)
+    if path in ("default", "example") and not Path(path).exists():
+        return resolve_rve(path)
+    return path
+
+
 def non_finite(obj, where: str = "") -> str | None:
     """Where ``obj`` (JSON-like: dicts, lists, numbers) holds a NaN or an infinity, or None."""
     if isinstance(obj, float):
