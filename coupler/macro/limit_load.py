@@ -138,7 +138,9 @@ def bisect_limit(
                 {"load": m.as_dict(), "converged": True, "iterations": len(res.energy_norm)}
             )
             state, a = res.state, m
-            limit = IncrementResult(res.state, res.energy_norm, exc.cuts, res.attempts, res.alphas)
+            limit = IncrementResult(
+                res.state, res.energy_norm, exc.cuts, res.attempts, res.alphas, res.branch_changes
+            )
         if progress is not None:
             verdict = "converged" if trials[-1]["converged"] else "failed"
             progress(

@@ -71,6 +71,10 @@ class IncrementResult:
     cuts: int = 0
     attempts: list = field(default_factory=list)
     alphas: list = field(default_factory=list)
+    #: per iteration of the last (sub-)increment, the Gauss points whose micro branch
+    #: (contact set, stick/slip set) changed from the previous iterate (0 at the first);
+    #: None for engines without branches (``MacroSystem.branch_changes``)
+    branch_changes: list | None = None
 
 
 def _solve(system: MacroSystem, state: State) -> np.ndarray:
@@ -113,10 +117,13 @@ def newton_solve(
     alphas: list,
     *,
     tangent: bool = True,
+    changes: list | None = None,
 ) -> State:
     """Iterate from ``state`` (already assembled at the target load) to equilibrium.
 
-    ``history`` receives e_k of every iteration.  The converged state is evaluated
+    ``history`` receives e_k of every iteration, ``changes`` (if given) the Gauss points
+    whose micro branch changed from the previous iterate (``MacroSystem.branch_changes``;
+    Newton is quadratic within a branch).  The converged state is evaluated
     with the tangent only if ``tangent`` (a next increment starts from it).
     Raises ConvergenceError.
     """
@@ -129,6 +136,8 @@ def newton_solve(
     # e_k cannot reach settings.floor: the residual floor decides
     tiny = residual <= floor / np.sqrt(settings.floor)
     for k in range(settings.max_iterations):
+        if changes is not None:
+            changes.append(system.branch_changes(first=k == 0))
         dz = _solve(system, state)
         g0 = float(dz @ state.R)
         if e1 is None:
@@ -221,11 +230,13 @@ def solve_increment(
     moving = start.changed(target)
     attempts, alphas, cuts, limit = [], [], 0, None
     while True:
-        history = []
+        history, changes = [], []
         try:
             trial = system.assemble(state.response, goal)
             final = tangent_after or goal != target
-            new = newton_solve(system, trial, settings, history, alphas, tangent=final)
+            new = newton_solve(
+                system, trial, settings, history, alphas, tangent=final, changes=changes
+            )
         except (ConvergenceError, InadmissibleState) as exc:
             attempts.append(history)
             system.discard()  # a path-dependent engine: the next try starts from w_n again
@@ -236,7 +247,8 @@ def solve_increment(
             continue
         attempts.append(history)
         system.commit()  # converged: a path-dependent engine commits (the last call was here)
+        changes = None if None in changes else changes
         if goal == target:
-            return IncrementResult(new, history, cuts, attempts, alphas)
+            return IncrementResult(new, history, cuts, attempts, alphas, changes)
         state, start, goal = new, goal, target
-        limit = IncrementResult(new, history, cuts, list(attempts), list(alphas))
+        limit = IncrementResult(new, history, cuts, list(attempts), list(alphas), changes)

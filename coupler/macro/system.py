@@ -123,6 +123,12 @@ class MacroSystem:
             c.schedule for c in self.fixed_sets if c.values is not None and c.schedule is not None
         } | {b.schedule for b in self.bodies if b.prescribed and b.schedule is not None}
 
+    def branch_changes(self, first: bool = False) -> int | None:
+        """Gauss points whose micro branch (contact set, stick/slip set) changed since the
+        previous call (``first``: the reference, 0); None for an engine without branches."""
+        count = getattr(self.engine, "branch_changes", None)
+        return None if count is None else count(first)
+
     @property
     def n_unknowns(self) -> int:
         return self._n_unknowns

@@ -195,9 +195,11 @@ def progress_line(step: StepData, last: int, damped: int, describe=None, floor=N
     )
 
 
-def micro_step(engine, step: StepData, damped: int) -> None:
+def micro_step(engine, step: StepData, damped: int, branch_changes=None) -> None:
     """A path-dependent engine after a converged (and committed) step: which Gauss points
-    jumped to another minimum (coupler/micro/state/rearrangements.py, docs/relaxed.md)."""
+    jumped to another minimum (coupler/micro/state/rearrangements.py, docs/relaxed.md) and,
+    per macro iteration, how many changed their branch (contact set or stick/slip set)
+    from the previous iterate (``branch_changes``, coupler/macro/newton.py)."""
     flags = annotate_step(engine, step.F.reshape(-1, 2, 2))
     step.rearranged = flags["jumped"].reshape(step.contacts.shape)
     step.micro = {
@@ -205,6 +207,8 @@ def micro_step(engine, step: StepData, damped: int) -> None:
         "damped": int(damped),
         "micro_iterations_max": int(np.max(flags["iterations"], initial=-1)),
     }
+    if branch_changes is not None:
+        step.micro["branch_changes"] = [int(c) for c in branch_changes]
 
 
 def micro_states(engine, shape) -> dict:
@@ -279,7 +283,7 @@ def solve_steps(
         if other is not None:
             _crosscheck(other, step, settings, run, progress, system.engine)
         if is_stateful(system.engine):
-            micro_step(system.engine, step, damped)
+            micro_step(system.engine, step, damped, res.branch_changes)
         step.wall_time = time.perf_counter() - t0
         run.steps.append(step)
         progress(progress_line(step, last, damped, describe, settings.newton.floor))
@@ -335,7 +339,7 @@ def _keep_limit_state(system, exc, run: Run, problem: MacroProblem, factor) -> N
     step = step_data(system, len(run.steps), limit, factor, 0.0)
     step.limit_state = True
     if is_stateful(system.engine):  # committed at that sub-increment
-        micro_step(system.engine, step, sum(a < 1.0 for a in limit.alphas))
+        micro_step(system.engine, step, sum(a < 1.0 for a in limit.alphas), limit.branch_changes)
         step.micro["micro_iterations_max"] = None  # the last evaluations were the failed tries
     run.steps.append(step)
     run.failure["limit_state_step"] = step.index

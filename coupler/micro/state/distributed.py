@@ -246,6 +246,11 @@ class DistributedStatefulEngine(DistributedEngine):
     def last_iterations(self) -> np.ndarray:
         return np.asarray(self.local.last_iterations)
 
+    def branch_changes(self, first: bool = False) -> int:
+        """Gauss points that changed their branch (``RelaxedStateEngine.branch_changes``),
+        summed over the ranks' blocks."""
+        return int(self.comm.allreduce(self.local.branch_changes(first)))
+
     def committed_states(self, M: int):
         """Every Gauss point's committed state, in batch order, on every rank."""
         from coupler.micro.state.store import MicroState

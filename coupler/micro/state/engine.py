@@ -35,6 +35,19 @@ def annotate_step(engine, F) -> dict:
     return flags
 
 
+def branch_digest(state: MicroState) -> np.ndarray:
+    """Digest (16,) uint8 of a relaxed state's branch: its contacts (i, j, n) and, where the
+    state has them, the sliding flags of its contacts (docs/theory.md §8)."""
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=16)
+    if "contacts" in state:
+        h.update(np.ascontiguousarray(state["contacts"], dtype=np.int64).tobytes())
+    if "sliding" in state:
+        h.update(b"|" + np.ascontiguousarray(state["sliding"], dtype=bool).tobytes())
+    return np.frombuffer(h.digest(), dtype=np.uint8)
+
+
 def committed_states(engine, M: int) -> list[MicroState]:
     """The committed states of Gauss points 0..M-1 (on every rank under MPI)."""
     if hasattr(engine, "committed_states"):
@@ -68,11 +81,16 @@ class RelaxedStateEngine:
     ----------
     last_iterations, last_rattlers, last_fire_steps : ndarray (M,) int
         Newton iterations, rattlers and FIRE steps of the last batch.
+    last_branch : ndarray (M, 16) uint8
+        Per Gauss point, the digest of the last batch's branch: its contact set and, with
+        friction, which contacts slide (:func:`branch_digest`).
     """
 
     _store: StateStore | None = None
     start = None
     last_iterations = last_rattlers = last_fire_steps = np.zeros(0, dtype=np.int64)
+    last_branch = np.zeros((0, 16), dtype=np.uint8)
+    _branch_mark = None
 
     @property
     def store(self) -> StateStore:
@@ -100,7 +118,24 @@ class RelaxedStateEngine:
             if tangent:
                 A[m] = r.tangent
         self.last_iterations, self.last_rattlers, self.last_fire_steps = its, rat, fire
+        self.last_branch = np.array([branch_digest(store.trial(m)) for m in range(M)])
         return MicroResponse(W, P, A, nc)
+
+    def branch_changes(self, first: bool = False) -> int:
+        """How many Gauss points changed their branch (contact set, stick/slip set) from
+        the previous iterate to the last evaluation.  The macro Newton calls it once per
+        iterate (coupler/macro/newton.py; quadratic convergence holds within a branch):
+        ``first`` at the increment's first iterate, whose response is the committed one
+        (0; the next call compares with the committed branches)."""
+        if first:
+            self._branch_mark = None
+            return 0
+        now = self.last_branch
+        mark = self._branch_mark
+        if mark is None or mark.shape != now.shape:
+            mark = np.array([branch_digest(self.store.committed(m)) for m in range(len(now))])
+        self._branch_mark = now
+        return int(np.sum(np.any(mark != now, axis=1)))
 
     def commit(self) -> int:
         """Make the trial states committed; returns how many Gauss points."""
@@ -124,6 +159,7 @@ class RelaxedStateEngine:
 __all__ = [
     "RelaxedStateEngine",
     "annotate_step",
+    "branch_digest",
     "committed_states",
     "is_stateful",
     "restore_states",

@@ -104,25 +104,65 @@ def newton_csv(run) -> str:
     """``newton.csv``: one row per (step, iteration)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["step", "load_factor", "iteration", "energy_norm", "cuts"])
+    branches = any(branch_changes(st) is not None for st in run.steps)
+    w.writerow(
+        ["step", "load_factor", "iteration", "energy_norm", "cuts"]
+        + (["branch_changes"] if branches else [])
+    )
     for st in run.steps:
+        changes = branch_changes(st)
         for k, e in enumerate(st.energy_norm, start=1):
-            w.writerow([st.index, repr(float(st.load_factor)), k, repr(float(e)), st.cuts])
+            row = [st.index, repr(float(st.load_factor)), k, repr(float(e)), st.cuts]
+            if branches:
+                row.append("" if changes is None else changes[k - 1])
+            w.writerow(row)
     return buf.getvalue()
 
 
+def branch_changes(step) -> list | None:
+    """Per macro iteration of a step, the Gauss points whose micro branch (contact set,
+    stick/slip set) changed from the previous iterate; None where not recorded (affine)."""
+    changes = (step.micro or {}).get("branch_changes")
+    return None if changes is None or len(changes) != len(step.energy_norm) else changes
+
+
+def within_branch_order(step, round_off: float | None = None) -> tuple:
+    """``(order, clean)``: the observed order of the step's tail (:func:`convergence_order`)
+    and whether no Gauss point changed its branch in the iterations it is read from
+    (the last three above round-off; quadratic convergence holds within a branch)."""
+    round_off = ROUND_OFF if round_off is None else round_off
+    order = convergence_order(step.energy_norm, round_off)
+    changes = branch_changes(step)
+    if changes is None:
+        return order, True
+    e = np.asarray(step.energy_norm, float)
+    tail = np.flatnonzero(e > round_off)[-3:]
+    return order, not any(changes[k] for k in tail[1:])
+
+
 def newton_summary_rows(run) -> list[str]:
-    """Markdown rows: step, load factor, iterations, last e_k, cuts, wall time."""
-    lines = [
-        "| step | load factor | iterations | last e_k | cuts | wall time [s] |",
-        "|---:|---:|---:|---:|---:|---:|",
-    ]
+    """Markdown rows: step, load factor, iterations, last e_k, the tail's order, cuts, wall
+    time; relaxed runs add the Gauss points that changed their micro branch (contact set,
+    stick/slip set) per iteration, and mark an order read over such a change."""
+    branches = any(branch_changes(st) is not None for st in run.steps)
+    head = "| step | load factor | iterations | last e_k | order | cuts | wall time [s] |"
+    rule = "|---:|---:|---:|---:|---:|---:|---:|"
+    if branches:
+        head += " branch changes per iteration |"
+        rule += "---|"
+    lines = [head, rule]
     for st in run.steps:
         last = sci(st.energy_norm[-1]) if len(st.energy_norm) else "-"
-        lines.append(
-            f"| {st.index} | {st.load_factor:.3g} | {len(st.energy_norm)} | {last} | "
+        order, clean = within_branch_order(st)
+        p = "-" if order is None else f"{order:.2f}" + ("" if clean else " (branch changed)")
+        row = (
+            f"| {st.index} | {st.load_factor:.3g} | {len(st.energy_norm)} | {last} | {p} | "
             f"{st.cuts} | {st.wall_time:.2f} |"
         )
+        if branches:
+            changes = branch_changes(st)
+            row += " " + ("-" if changes is None else " ".join(map(str, changes))) + " |"
+        lines.append(row)
     return lines
 
 
