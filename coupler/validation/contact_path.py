@@ -14,13 +14,17 @@ from __future__ import annotations
 import numpy as np
 
 from coupler.lammps.runtime import open_lammps, render_template, run_command_list, run_commands
-from coupler.micro.contact import harmonic, tangential
-from coupler.micro.contact.path import PathState
+from coupler.micro.contact import tangential
+from coupler.micro.contact.path import DT, PathState, apart, lammps_line
 
 _STYLE_LOCAL, _TYPE_ARRAY = 2, 2
+#: LAMMPS does not say whether its cap acted: a contact counts as sliding where its
+#: tangential force is within this relative distance of ``mu fn`` (the rescaled force
+#: is ``mu fn`` to a few ulp)
+SLIDING_TOLERANCE = 1e-12
 
 
-def lammps_path(states: list[PathState], radii, law, dt: float = 1e-3) -> list[dict]:
+def lammps_path(states: list[PathState], radii, law, dt: float = DT) -> list[dict]:
     """LAMMPS's forces, torques and history along ``states`` (the fields of
     :func:`coupler.micro.contact.path.run_path`)."""
     ri, rj = (float(r) for r in radii)
@@ -59,35 +63,26 @@ def lammps_path(states: list[PathState], radii, law, dt: float = 1e-3) -> list[d
 
 
 def _read(lmp, s: PathState, ri: float, rj: float, law) -> dict:
+    """The line of state ``s`` from LAMMPS: its force on i and torques where the pair
+    touches, the tangential force on i from ``compute pair/local`` (``ft``, the history
+    ``ft / kt``), the normal force ``kn delta`` of LAMMPS's geometry."""
     f = lmp.numpy.extract_atom("f")
     torque = lmp.numpy.extract_atom("torque")
-    l = s.x[1] - s.x[0]
-    dist = float(np.hypot(l[0], l[1]))
-    eps = harmonic.overlap(ri + rj, dist)
-    n = l / dist
-    t = np.array([-n[1], n[0]])
     rows = lmp.numpy.extract_compute("pl", _STYLE_LOCAL, _TYPE_ARRAY)
     pairs = lmp.numpy.extract_compute("pp", _STYLE_LOCAL, _TYPE_ARRAY)
-    if rows is None or len(np.atleast_2d(rows)) == 0 or not eps > 0.0:
-        return {"force_i": [float(f[0, 0]), float(f[0, 1])], "torque_i": float(torque[0, 2]),
-                "torque_j": float(torque[1, 2]), "fn": 0.0, "ft": 0.0, "sliding": False,
-                "history": 0.0, "touching": False}  # fmt: skip
+    touch, delta, nx = tangential.lammps_geometry(s.x[0], s.x[1], ri, rj)
+    if rows is None or len(np.atleast_2d(rows)) == 0 or not touch:
+        line = apart()
+        line.update(force_i=[float(f[0, 0]), float(f[0, 1])], torque_i=float(torque[0, 2]),
+                    torque_j=float(torque[1, 2]))  # fmt: skip
+        return line
     fs = np.array(np.atleast_2d(rows)[0, :2], dtype=float)
     if int(np.atleast_2d(pairs)[0, 0]) != 1:  # the row's I is j: its force on i is -fs
         fs = -fs
-    fn = -harmonic.force(law.kn, eps)
-    ft = float(fs @ t)
+    fn = law.kn * delta
     cap = law.mu * fn
-    return {
-        "force_i": [float(f[0, 0]), float(f[0, 1])],
-        "torque_i": float(torque[0, 2]),
-        "torque_j": float(torque[1, 2]),
-        "fn": float(fn),
-        "ft": ft,
-        "sliding": bool(np.hypot(fs[0], fs[1]) >= cap * (1.0 - 1e-12)),
-        "history": ft / law.kt if law.kt > 0 else 0.0,
-        "touching": True,
-    }
-
-
-__all__ = ["lammps_path", "tangential"]
+    sliding = bool(np.hypot(fs[0], fs[1]) >= cap * (1.0 - SLIDING_TOLERANCE))
+    line = lammps_line(fn, nx, (float(fs[0]), float(fs[1])), ri, rj, delta, law.kt, sliding)
+    line.update(force_i=[float(f[0, 0]), float(f[0, 1])], torque_i=float(torque[0, 2]),
+                torque_j=float(torque[1, 2]))  # fmt: skip
+    return line

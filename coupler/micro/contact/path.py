@@ -9,9 +9,10 @@ frictional law (docs/theory.md §8) from the state before it:
 * ``lammps``: what LAMMPS's ``pair_style granular`` (``hooke KN 0 tangential
   linear_history KT 0 MU damping mass_velocity``) computes when each later state is one
   LAMMPS step (positions set to the state, velocities ``dx/dt`` and ``dtheta/dt``, one
-  ``run 1`` without a time integrator): the history vector turned onto the tangent plane
-  keeping its length, the slip with the full radii, the cap at ``mu kn delta``
-  (``tangential.lammps_step``).
+  ``run 1 pre no post no`` without a time integrator), in LAMMPS's own arithmetic
+  (``tangential.lammps_geometry``, ``tangential.lammps_step``): the history vector turned
+  onto the tangent plane keeping its length, the slip with the full radii, the cap at
+  ``mu kn delta``.  It reproduces LAMMPS bit for bit on the paths of the tests.
 
 A contact that opens (``|x_j - x_i| >= r_i + r_j``) loses its history.  The two agree to
 first order in the increment; the difference is the LAMMPS convention's O(delta/R)
@@ -68,94 +69,133 @@ def read_path(text: str, where: str = "path") -> list[PathState]:
     return states
 
 
-def _result(fn, ft, t, n, ai, aj, xi, sliding, touching, extra=None, fs=None) -> dict:
-    """One JSON-ready line: force on i, torques, fn, ft, sliding, history (``fs``: the
-    tangential force vector where it is not exactly along t, as LAMMPS's)."""
-    if not touching:
-        f = np.zeros(2)
-    else:
-        f = -fn * n + (ft * t if fs is None else fs)
+#: the time step [s] of the LAMMPS convention and of LAMMPS's own run on a path: with 1 s
+#: the velocities ``dx / dt`` are the displacements themselves, so both compute the same
+#: numbers (other values change the results in the last bits only)
+DT = 1.0
+
+
+def _line(f, torques, fn, ft, xi, sliding, touching, dissipation=None) -> dict:
+    """One JSON-ready line: the force on i [N/m], the torques on i and j [N], fn, ft [N/m],
+    sliding, the history xi [m] along t (``ft = kt xi``), touching (and the project
+    convention's dissipation [J/m])."""
     out = {
         "force_i": [float(f[0]), float(f[1])],
-        "torque_i": float(ai * ft) if touching else 0.0,
-        "torque_j": float(aj * ft) if touching else 0.0,
-        "fn": float(fn) if touching else 0.0,
-        "ft": float(ft) if touching else 0.0,
+        "torque_i": float(torques[0]),
+        "torque_j": float(torques[1]),
+        "fn": float(fn),
+        "ft": float(ft),
         "sliding": bool(sliding),
         "history": float(xi),
         "touching": bool(touching),
     }
-    if extra:
-        out.update(extra)
+    if dissipation is not None:
+        out["dissipation"] = float(dissipation)
     return out
 
 
+def apart(dissipation: bool = False) -> dict:
+    """The line of a state where the discs do not touch: no force, no history."""
+    return _line((0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0, False, False, 0.0 if dissipation else None)
+
+
+def check_radii(radii) -> tuple[float, float]:
+    """``(r_i, r_j)`` [m], both positive and finite, or InputError."""
+    try:
+        ri, rj = (float(r) for r in radii)
+    except (TypeError, ValueError):
+        raise InputError(f"radii must be two numbers, got {radii!r}") from None
+    if not all(r > 0.0 and np.isfinite(r) for r in (ri, rj)):
+        raise InputError(f"radii must be positive and finite, got {ri!r}, {rj!r}")
+    return ri, rj
+
+
 def run_path(states: list[PathState], radii, law, convention: str = "project",
-             dt: float = 1.0) -> list[dict]:  # fmt: skip
+             dt: float = DT) -> list[dict]:  # fmt: skip
     """The law along ``states`` (module docstring): one dict per later state.
 
-    ``law`` a :class:`~coupler.micro.contact.law.ContactLaw` (``kn``, ``kt``, ``mu``);
-    ``radii`` (r_i, r_j) [m]; ``dt`` [s] the time step of the LAMMPS convention (its
-    results do not depend on it beyond round-off).  ``history`` is the spring elongation
-    xi [m] along ``t = R n`` (``f_t = kt xi`` on i); ``dissipation`` the work of the slider
-    in the step [J/m] (project convention).
+    Parameters
+    ----------
+    states : list of PathState
+        The path; ``states[0]`` is the start (zero history).
+    radii : (float, float)
+        ``(r_i, r_j)`` [m].
+    law : ContactLaw
+        ``kn``, ``kt`` [N/m^2] and ``mu``.
+    convention : str
+        "project" (docs/theory.md (30)-(36)) or "lammps" (``tangential.lammps_step``).
+    dt : float
+        The time step [s] of the LAMMPS convention (:data:`DT`).
+
+    Returns
+    -------
+    list of dict
+        ``force_i`` (the force on i, [N/m]), ``torque_i``, ``torque_j`` [N], ``fn``,
+        ``ft`` [N/m] (``ft`` along ``t = R n``, on i), ``sliding``, ``history`` (the spring
+        elongation xi [m] along t, ``ft = kt xi``), ``touching``; the project convention
+        adds ``dissipation``, the work of the slider over the step [J/m] (>= 0).
     """
     if convention not in tangential.CONVENTIONS:
         raise InputError(
             f"unknown convention {convention!r}; choose one of {', '.join(tangential.CONVENTIONS)}"
         )
-    ri, rj = (float(r) for r in radii)
-    if not (ri > 0.0 and rj > 0.0 and np.isfinite(ri) and np.isfinite(rj)):
-        raise InputError(f"radii must be positive and finite, got {radii}")
-    kn, kt, mu = law.kn, law.kt, law.mu
-    out = []
-    xi = 0.0
-    h = np.zeros(2)
-    prev = states[0]
-    was_touching = _distance(prev) < ri + rj
-    for s in states[1:]:
-        l = s.x[1] - s.x[0]
-        dist = float(np.hypot(l[0], l[1]))
-        eps = harmonic.overlap(ri + rj, dist)
-        touching = eps > 0.0
-        n = l / dist
-        t = np.array([-n[1], n[0]])
-        if not touching:
-            xi, h = 0.0, np.zeros(2)
-            out.append(_result(0.0, 0.0, t, n, 0.0, 0.0, 0.0, False, False))
-            prev, was_touching = s, False
-            continue
-        fn = -harmonic.force(kn, eps)
-        ai, aj = tangential.levers(ri, rj, eps)
-        dth = s.theta - prev.theta
-        if convention == "project":
-            ln = prev.x[1] - prev.x[0]
-            dphi = tangential.branch_rotation(ln[0], ln[1], l[0], l[1])
-            du = tangential.slip(ai, aj, dphi, dth[0], dth[1])
-            xin = xi if was_touching else 0.0
-            xi_tr = xin + du
-            xi, sliding, _ = (
-                tangential.return_map(kt, mu, fn, xi_tr) if kt > 0 else (0.0, False, 1.0)
-            )
-            ft = tangential.force(kt, xi)
-            extra = {"dissipation": float(tangential.dissipation(kt, xi, xi_tr))}
-        else:
-            if not was_touching:
-                h = np.zeros(2)
-            dx = s.x[0] - s.x[1]  # LAMMPS: x_i - x_j
-            vr = (s.x[0] - prev.x[0]) - (s.x[1] - prev.x[1])
-            w_sum = ri * dth[0] + rj * dth[1]
-            h, fs, sliding = tangential.lammps_step(h, dx, vr, w_sum, kt, mu, fn)
-            ft = float(fs @ t)
-            xi = ft / kt if kt > 0 else 0.0
-            out.append(_result(fn, ft, t, n, ai, aj, xi, sliding, True, None, fs))
-            prev, was_touching = s, True
-            continue
-        out.append(_result(fn, ft, t, n, ai, aj, xi, sliding, True, extra))
-        prev, was_touching = s, True
+    ri, rj = check_radii(radii)
+    if not law.frictional:
+        raise InputError("the path driver needs a frictional law (mu > 0 and kt > 0)")
+    step = _project_step if convention == "project" else _lammps_step
+    out, memory = [], None
+    for prev, s in zip(states[:-1], states[1:], strict=True):
+        line, memory = step(prev, s, ri, rj, law, memory, dt)
+        out.append(line)
     return out
 
 
-def _distance(s: PathState) -> float:
-    d = s.x[1] - s.x[0]
-    return float(np.hypot(d[0], d[1]))
+def _project_step(prev, s, ri, rj, law, xi_n, dt):
+    """One increment in the project convention: (34)-(36) from the committed history
+    ``xi_n`` (None: the pair did not touch at ``prev``)."""
+    l = s.x[1] - s.x[0]
+    dist = float(np.hypot(l[0], l[1]))
+    eps = harmonic.overlap(ri + rj, dist)
+    if not eps > 0.0:
+        return apart(dissipation=True), None
+    n = l / dist
+    t = np.array([-n[1], n[0]])
+    fn = -harmonic.force(law.kn, eps)
+    ai, aj = tangential.levers(ri, rj, eps)
+    dth = s.theta - prev.theta
+    ln = prev.x[1] - prev.x[0]
+    dphi = tangential.branch_rotation(ln[0], ln[1], l[0], l[1])
+    xi_tr = (0.0 if xi_n is None else xi_n) + tangential.slip(ai, aj, dphi, dth[0], dth[1])
+    xi, sliding, _ = tangential.return_map(law.kt, law.mu, fn, xi_tr)
+    ft = tangential.force(law.kt, xi)
+    f = -fn * n + ft * t
+    d = tangential.dissipation(law.kt, xi, xi_tr)
+    return _line(f, (ai * ft, aj * ft), fn, ft, xi, sliding, True, d), xi
+
+
+def _lammps_step(prev, s, ri, rj, law, h, dt):
+    """One state as one LAMMPS step (``tangential.lammps_step``): velocities
+    ``(x - x_prev) / dt`` and ``(theta - theta_prev) / dt``, the stored history ``h``
+    (None: the pair did not touch at the previous step)."""
+    touch, delta, nx = tangential.lammps_geometry(s.x[0], s.x[1], ri, rj)
+    if not touch:
+        return apart(), None
+    v = (s.x - prev.x) / dt
+    omega = (s.theta - prev.theta) / dt
+    vr = (v[0, 0] - v[1, 0], v[0, 1] - v[1, 1])
+    wr = ri * omega[0] + rj * omega[1]
+    fn = law.kn * delta
+    h, fs, sliding = tangential.lammps_step(
+        (0.0, 0.0) if h is None else h, nx, vr, wr, dt, law.kt, law.mu, fn
+    )
+    return lammps_line(fn, nx, fs, ri, rj, delta, law.kt, sliding), h
+
+
+def lammps_line(fn, nx, fs, ri, rj, delta, kt, sliding) -> dict:
+    """The line of a touching state from LAMMPS's variables (:func:`tangential.lammps_geometry`,
+    the tangential force ``fs`` on i): the force ``fn nx + fs`` on i, the torques,
+    ``ft = fs . t`` with ``t = R n = (nx_y, -nx_x)``, the history ``ft / kt``."""
+    f = (fn * nx[0] + fs[0], fn * nx[1] + fs[1])
+    ft = fs[0] * nx[1] - fs[1] * nx[0]
+    torques = tangential.lammps_torques(nx, fs, ri, rj, delta)
+    return _line(f, torques, fn, ft, ft / kt, sliding, True)

@@ -83,41 +83,126 @@ def dissipation(kt, xi, xi_trial):
     return kt * xi * (xi_trial - xi)
 
 
-def lammps_step(h, dx, vr, w_sum, kt, mu, fn):
-    """One step of LAMMPS's ``tangential linear_history`` (22 Jul 2025, zero damping) for a
-    touching 2D pair, in LAMMPS's own variables: the history ``h`` (2,) [m], the branch
-    ``dx = x_i - x_j`` (2,) [m], the relative velocity times dt ``vr = (v_i - v_j) dt``
-    (2,) [m], ``w_sum = (R_i omega_i + R_j omega_j) dt`` [m] (full radii), ``fn`` = kn delta.
+#: LAMMPS's threshold of the frame update (``EPSILON`` in gran_sub_mod_tangential.cpp): the
+#: history is turned onto the tangent plane only where ``|h . nx| kt > LAMMPS_EPSILON mu fn``
+LAMMPS_EPSILON = 1e-10
 
-    The history is turned onto the current tangent plane keeping its length (where its
-    normal part is above LAMMPS's threshold), incremented by the tangential relative
-    displacement ``vt - w_sum z x nx`` and capped at ``mu fn`` (radial return).  Returns
-    ``(h, fs, sliding)``: the new history, the tangential force on i ``fs = -kt h`` (2,)
-    and whether the cap acted.  (``coupler.validation.contact_path`` runs LAMMPS itself on
-    the same path.)
+
+def lammps_geometry(xi, xj, ri, rj):
+    """LAMMPS's contact geometry of a 2D pair (``GranularModel::check_contact`` and the start
+    of ``calculate_forces``, 22 Jul 2025), in its own arithmetic.
+
+    Parameters
+    ----------
+    xi, xj : sequence of 2 floats
+        The centres [m].
+    ri, rj : float
+        The radii [m].
+
+    Returns
+    -------
+    touch : bool
+        ``rsq < radsum**2`` (the ``hooke`` model's test; not ``r < radsum``: the two
+        can differ in the last bit).
+    delta : float
+        The overlap ``radsum - sqrt(rsq)`` [m] (the eps of docs/theory.md (31)).
+    nx : tuple of 2 floats
+        The unit normal ``(x_i - x_j) / r``, **from j to i** (``-n`` of (31)), as
+        ``dx * (1 / r)``.
     """
-    h = np.array(h, dtype=float)
-    r = np.sqrt(dx[0] * dx[0] + dx[1] * dx[1])
-    nx = np.array([dx[0] / r, dx[1] / r])
-    fscrit = mu * fn
-    rsht = h[0] * nx[0] + h[1] * nx[1]
-    if abs(rsht) * kt > 1e-10 * fscrit:  # rotate_rescale_vec(history, nx)
-        length = np.sqrt(h[0] * h[0] + h[1] * h[1])
-        h = h - rsht * nx
-        plen = np.sqrt(h[0] * h[0] + h[1] * h[1])
-        h = h * (length / plen) if plen > 0.0 else h * 0.0
-    vn = vr[0] * nx[0] + vr[1] * nx[1]
-    vt = np.array([vr[0] - vn * nx[0], vr[1] - vn * nx[1]])
-    # wr x nx with wr = (0, 0, w_sum): (-w_sum nx_y, w_sum nx_x)
-    vtr = np.array([vt[0] + w_sum * nx[1], vt[1] - w_sum * nx[0]])
-    h = h + vtr
-    fs = -kt * h
-    mag = np.sqrt(fs[0] * fs[0] + fs[1] * fs[1])
-    sliding = bool(mag > fscrit)
+    dx0, dx1 = xi[0] - xj[0], xi[1] - xj[1]
+    rsq = dx0 * dx0 + dx1 * dx1
+    radsum = ri + rj
+    touch = bool(rsq < radsum * radsum)
+    r = float(np.sqrt(rsq))
+    rinv = 1.0 / r
+    return touch, radsum - r, (dx0 * rinv, dx1 * rinv)
+
+
+def lammps_step(h, nx, vr, wr, dt, kt, mu, fn):
+    """One force computation with history update of LAMMPS's ``tangential linear_history``
+    (``GranSubModTangentialLinearHistory::calculate_forces``, 22 Jul 2025, zero damping)
+    for a touching 2D pair, in LAMMPS's own variables and order of operations.
+
+    Parameters
+    ----------
+    h : sequence of 2 floats
+        The stored history [m] (``-F_t / k_t``; zero for a new contact).
+    nx : sequence of 2 floats
+        The unit normal from j to i (:func:`lammps_geometry`).
+    vr : sequence of 2 floats
+        ``v_i - v_j`` [m/s].
+    wr : float
+        ``R_i omega_i + R_j omega_j`` [m/s] (full radii, z components).
+    dt : float
+        The time step [s].
+    kt, mu : float
+        Tangential stiffness [N/m^2] and friction coefficient.
+    fn : float
+        The normal force ``kn delta`` [N/m] (``Fncrit``).
+
+    Returns
+    -------
+    h : tuple
+        The new history [m].
+    fs : tuple
+        The tangential force on i [N/m] (``-kt h``, capped).
+    sliding : bool
+        Whether the cap ``mu fn`` acted (radial return).
+
+    Notes
+    -----
+    What LAMMPS does, and what the path tests check against the wheel
+    (tests/test_contact_path.py):
+
+    * the history is turned onto the current tangent plane keeping its length only where
+      ``|h . nx| kt > 1e-10 mu fn`` (:data:`LAMMPS_EPSILON`); below that its small normal
+      part is kept and grows with slow rotations of the branch until the threshold is
+      passed;
+    * then ``h += dt vtr`` with ``vtr = vt - wr z x nx``, ``vt`` the tangential part of
+      ``vr`` at the current normal: the full radii, not the levers of (33);
+    * then the cap, ``fs = -kt h`` rescaled to ``mu fn`` and ``h = fs (-1/kt)``;
+    * a contact is new when the pair did not touch at the previous force computation:
+      LAMMPS zeroes the history of every non-touching pair, so the first touching step
+      starts from ``h = 0`` and adds the whole step's ``dt vtr`` (also the part of the
+      motion before the discs met);
+    * ``run N pre no`` computes no forces at its start: one ``run 1 pre no post no`` per
+      state is exactly one call of this function.  A ``run 0`` or a run with its setup
+      does compute forces without history update, and its cap does act on the stored
+      history (a history above ``mu fn`` of the setup's state is cut to it there).
+    """
+    h0, h1 = float(h[0]), float(h[1])
+    n0, n1 = float(nx[0]), float(nx[1])
+    fscrit = fn * mu
+    rsht = h0 * n0 + h1 * n1
+    if abs(rsht) * kt > LAMMPS_EPSILON * fscrit:  # GranSubMod::rotate_rescale_vec
+        shrmag = np.sqrt(h0 * h0 + h1 * h1)
+        h0, h1 = h0 - rsht * n0, h1 - rsht * n1
+        prjmag = np.sqrt(h0 * h0 + h1 * h1)
+        scale = shrmag / prjmag if prjmag > 0.0 else 0.0
+        h0, h1 = scale * h0, scale * h1
+    vnnr = vr[0] * n0 + vr[1] * n1
+    vt0, vt1 = vr[0] - vnnr * n0, vr[1] - vnnr * n1
+    # vtr = vt - wr x nx with wr = (0, 0, wr): wr x nx = (-wr nx_y, wr nx_x)
+    vtr0, vtr1 = vt0 + wr * n1, vt1 - wr * n0
+    h0, h1 = h0 + dt * vtr0, h1 + dt * vtr1
+    fs0, fs1 = -kt * h0, -kt * h1
+    magfs = np.sqrt(fs0 * fs0 + fs1 * fs1)
+    sliding = bool(magfs > fscrit)
     if sliding:
-        if np.sqrt(h[0] * h[0] + h[1] * h[1]) != 0.0:
-            fs = fs * (fscrit / mag)
-            h = -fs / kt
+        if np.sqrt(h0 * h0 + h1 * h1) != 0.0:
+            ratio = fscrit / magfs
+            fs0, fs1 = ratio * fs0, ratio * fs1
+            k_inv = -1.0 / kt
+            h0, h1 = fs0 * k_inv, fs1 * k_inv
         else:
-            fs = fs * 0.0
-    return h, fs, sliding
+            fs0, fs1 = 0.0, 0.0
+    return (float(h0), float(h1)), (float(fs0), float(fs1)), sliding
+
+
+def lammps_torques(nx, fs, ri, rj, delta):
+    """``(torque_i, torque_j)`` [N] (z components) of the tangential force ``fs`` on i:
+    LAMMPS's ``-(nx x fs) (R - delta/2)`` for both discs (the levers of docs/theory.md
+    (33)), in its order of operations."""
+    c = -(nx[0] * fs[1] - nx[1] * fs[0])
+    return float(c * (ri - 0.5 * delta)), float(c * (rj - 0.5 * delta))
