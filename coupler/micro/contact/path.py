@@ -174,9 +174,11 @@ def _project_step(prev, s, ri, rj, law, xi_n, dt):
 
 
 def _lammps_step(prev, s, ri, rj, law, h, dt):
-    """One state as one LAMMPS step (``tangential.lammps_step``): velocities
+    """One state as one LAMMPS step and one read by ``compute pair/local``
+    (``tangential.lammps_step``; ``coupler.validation.contact_path``): velocities
     ``(x - x_prev) / dt`` and ``(theta - theta_prev) / dt``, the stored history ``h``
-    (None: the pair did not touch at the previous step)."""
+    (None: the pair did not touch at the previous step).  The force and torques are the
+    step's; ``ft`` and ``history`` are what the read reports (the last bit can differ)."""
     touch, delta, nx = tangential.lammps_geometry(s.x[0], s.x[1], ri, rj)
     if not touch:
         return apart(), None
@@ -188,7 +190,13 @@ def _lammps_step(prev, s, ri, rj, law, h, dt):
     h, fs, sliding = tangential.lammps_step(
         (0.0, 0.0) if h is None else h, nx, vr, wr, dt, law.kt, law.mu, fn
     )
-    return lammps_line(fn, nx, fs, ri, rj, delta, law.kt, sliding), h
+    line = lammps_line(fn, nx, fs, ri, rj, delta, law.kt, sliding)
+    # what compute pair/local reports after the step (and leaves in LAMMPS's history):
+    # one computation without update on the stored history (tangential.lammps_step)
+    h, fs, _ = tangential.lammps_step(h, nx, vr, wr, dt, law.kt, law.mu, fn, update=False)
+    ft = fs[0] * nx[1] - fs[1] * nx[0]
+    line.update(ft=ft, history=ft / law.kt)
+    return line, h
 
 
 def lammps_line(fn, nx, fs, ri, rj, delta, kt, sliding) -> dict:

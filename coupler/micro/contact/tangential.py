@@ -119,8 +119,8 @@ def lammps_geometry(xi, xj, ri, rj):
     return touch, radsum - r, (dx0 * rinv, dx1 * rinv)
 
 
-def lammps_step(h, nx, vr, wr, dt, kt, mu, fn):
-    """One force computation with history update of LAMMPS's ``tangential linear_history``
+def lammps_step(h, nx, vr, wr, dt, kt, mu, fn, update=True):
+    """One force computation of LAMMPS's ``tangential linear_history``
     (``GranSubModTangentialLinearHistory::calculate_forces``, 22 Jul 2025, zero damping)
     for a touching 2D pair, in LAMMPS's own variables and order of operations.
 
@@ -140,11 +140,15 @@ def lammps_step(h, nx, vr, wr, dt, kt, mu, fn):
         Tangential stiffness [N/m^2] and friction coefficient.
     fn : float
         The normal force ``kn delta`` [N/m] (``Fncrit``).
+    update : bool
+        True: a step of a run (LAMMPS's ``history_update``); False: a computation that
+        does not update the history (a run's setup, ``compute pair/local``) but whose cap
+        still acts on it.
 
     Returns
     -------
     h : tuple
-        The new history [m].
+        The history [m] after the computation.
     fs : tuple
         The tangential force on i [N/m] (``-kt h``, capped).
     sliding : bool
@@ -152,49 +156,52 @@ def lammps_step(h, nx, vr, wr, dt, kt, mu, fn):
 
     Notes
     -----
-    What LAMMPS does, and what the path tests check against the wheel
-    (tests/test_contact_path.py):
+    What LAMMPS does, checked bit for bit against the wheel (tests/test_contact_path.py):
 
-    * the history is turned onto the current tangent plane keeping its length only where
-      ``|h . nx| kt > 1e-10 mu fn`` (:data:`LAMMPS_EPSILON`); below that its small normal
-      part is kept and grows with slow rotations of the branch until the threshold is
-      passed;
+    * with ``update``, the history is turned onto the current tangent plane keeping its
+      length only where ``|h . nx| kt > 1e-10 mu fn`` (:data:`LAMMPS_EPSILON`); below that
+      its small normal part is kept and grows with slow rotations of the branch until the
+      threshold is passed;
     * then ``h += dt vtr`` with ``vtr = vt - wr z x nx``, ``vt`` the tangential part of
       ``vr`` at the current normal: the full radii, not the levers of (33);
-    * then the cap, ``fs = -kt h`` rescaled to ``mu fn`` and ``h = fs (-1/kt)``;
+    * always, the cap: where ``|kt h| > mu fn``, ``fs = (mu fn (1/|fs|)) fs`` and
+      ``h = (mu fn (1/|fs|)) fs (-1/kt)`` (in this order: ``-kt h`` then differs from
+      ``fs`` in the last bit, and a later computation without update can cap again);
     * a contact is new when the pair did not touch at the previous force computation:
       LAMMPS zeroes the history of every non-touching pair, so the first touching step
       starts from ``h = 0`` and adds the whole step's ``dt vtr`` (also the part of the
       motion before the discs met);
     * ``run N pre no`` computes no forces at its start: one ``run 1 pre no post no`` per
-      state is exactly one call of this function.  A ``run 0`` or a run with its setup
-      does compute forces without history update, and its cap does act on the stored
-      history (a history above ``mu fn`` of the setup's state is cut to it there).
+      state is one call with ``update``.  A run with its setup (``run 0``) computes forces
+      once without update, and so does ``compute pair/local`` (``PairGranular::single``,
+      on the stored history): both cap the stored history at the ``mu fn`` of the current
+      state (a setup at a smaller overlap cuts it; after a step only the last bit moves).
     """
     h0, h1 = float(h[0]), float(h[1])
     n0, n1 = float(nx[0]), float(nx[1])
     fscrit = fn * mu
-    rsht = h0 * n0 + h1 * n1
-    if abs(rsht) * kt > LAMMPS_EPSILON * fscrit:  # GranSubMod::rotate_rescale_vec
-        shrmag = np.sqrt(h0 * h0 + h1 * h1)
-        h0, h1 = h0 - rsht * n0, h1 - rsht * n1
-        prjmag = np.sqrt(h0 * h0 + h1 * h1)
-        scale = shrmag / prjmag if prjmag > 0.0 else 0.0
-        h0, h1 = scale * h0, scale * h1
-    vnnr = vr[0] * n0 + vr[1] * n1
-    vt0, vt1 = vr[0] - vnnr * n0, vr[1] - vnnr * n1
-    # vtr = vt - wr x nx with wr = (0, 0, wr): wr x nx = (-wr nx_y, wr nx_x)
-    vtr0, vtr1 = vt0 + wr * n1, vt1 - wr * n0
-    h0, h1 = h0 + dt * vtr0, h1 + dt * vtr1
+    if update:
+        rsht = h0 * n0 + h1 * n1
+        if abs(rsht) * kt > LAMMPS_EPSILON * fscrit:  # GranSubMod::rotate_rescale_vec
+            shrmag = np.sqrt(h0 * h0 + h1 * h1)
+            h0, h1 = h0 - rsht * n0, h1 - rsht * n1
+            prjmag = np.sqrt(h0 * h0 + h1 * h1)
+            scale = shrmag / prjmag if prjmag > 0.0 else 0.0
+            h0, h1 = scale * h0, scale * h1
+        vnnr = vr[0] * n0 + vr[1] * n1
+        vt0, vt1 = vr[0] - vnnr * n0, vr[1] - vnnr * n1
+        # vtr = vt - wr x nx with wr = (0, 0, wr): wr x nx = (-wr nx_y, wr nx_x)
+        vtr0, vtr1 = vt0 + wr * n1, vt1 - wr * n0
+        h0, h1 = h0 + dt * vtr0, h1 + dt * vtr1
     fs0, fs1 = -kt * h0, -kt * h1
     magfs = np.sqrt(fs0 * fs0 + fs1 * fs1)
     sliding = bool(magfs > fscrit)
     if sliding:
         if np.sqrt(h0 * h0 + h1 * h1) != 0.0:
-            ratio = fscrit / magfs
-            fs0, fs1 = ratio * fs0, ratio * fs1
+            ratio = fscrit * (1.0 / magfs)
             k_inv = -1.0 / kt
-            h0, h1 = fs0 * k_inv, fs1 * k_inv
+            h0, h1 = (ratio * fs0) * k_inv, (ratio * fs1) * k_inv
+            fs0, fs1 = ratio * fs0, ratio * fs1
         else:
             fs0, fs1 = 0.0, 0.0
     return (float(h0), float(h1)), (float(fs0), float(fs1)), sliding
