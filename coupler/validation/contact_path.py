@@ -86,3 +86,54 @@ def _read(lmp, s: PathState, ri: float, rj: float, law) -> dict:
     line.update(force_i=[float(f[0, 0]), float(f[0, 1])], torque_i=float(torque[0, 2]),
                 torque_j=float(torque[1, 2]))  # fmt: skip
     return line
+
+
+#: the largest deviation of the LAMMPS convention from LAMMPS that counts as round-off,
+#: relative to the path's force scale (the measured one is 0: bit for bit)
+ROUND_OFF = 1e-12
+
+
+def force_scale(*paths: list[dict]) -> float:
+    """The force scale of the lines of one or more runs of a path: the largest ``fn`` or
+    ``|ft|`` [N/m] (1 where the discs never touch)."""
+    scale = max((max(ln["fn"], abs(ln["ft"])) for p in paths for ln in p), default=0.0)
+    return scale if scale > 0.0 else 1.0
+
+
+def deviations(ours: list[dict], theirs: list[dict], radii) -> list[dict]:
+    """Per line, the deviation of ``ours`` from ``theirs`` (lines of
+    :func:`coupler.micro.contact.path.run_path` and :func:`lammps_path`), relative to the
+    path's :func:`force_scale` F: ``force`` (the largest component of the force on i),
+    ``fn``, ``ft``, ``torque`` (the larger torque, relative to F max(r_i, r_j)), and
+    whether ``touching`` and ``sliding`` agree.  LAMMPS does not report whether its cap
+    acted (:data:`SLIDING_TOLERANCE`): a ``same_sliding`` False with no force deviation
+    is a contact on the Coulomb limit to round-off."""
+    scale = force_scale(ours, theirs)
+    lever = scale * max(float(r) for r in radii)
+    out = []
+    for a, b in zip(ours, theirs, strict=True):
+        df = max(abs(x - y) for x, y in zip(a["force_i"], b["force_i"], strict=True))
+        dt = max(abs(a["torque_i"] - b["torque_i"]), abs(a["torque_j"] - b["torque_j"]))
+        out.append(
+            {
+                "force": df / scale,
+                "fn": abs(a["fn"] - b["fn"]) / scale,
+                "ft": abs(a["ft"] - b["ft"]) / scale,
+                "torque": dt / lever,
+                "same_touching": a["touching"] == b["touching"],
+                "same_sliding": a["sliding"] == b["sliding"],
+            }
+        )
+    return out
+
+
+def worst(rows: list[dict]) -> tuple[float, int | None]:
+    """``(largest numeric deviation, its line)`` of :func:`deviations`' rows; a line whose
+    ``touching`` differs counts as deviation 1."""
+    best, where = 0.0, None
+    for k, row in enumerate(rows):
+        apart = 0.0 if row["same_touching"] else 1.0
+        d = max(row["force"], row["fn"], row["ft"], row["torque"], apart)
+        if d > best:
+            best, where = d, k
+    return best, where

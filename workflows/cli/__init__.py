@@ -17,7 +17,10 @@ import sys
 
 from coupler.errors import InadmissibleState, InputError, TwoscaleError
 
-GROUPS = {"rve": "work with single RVEs (evaluate, convert, cross-check, generate, study)"}
+GROUPS = {
+    "rve": "work with single RVEs (evaluate, convert, cross-check, generate, study)",
+    "contact": "the contact law on its own (two discs along a prescribed path)",
+}
 
 
 class _Parser(argparse.ArgumentParser):
