@@ -128,12 +128,14 @@ def deviations(ours: list[dict], theirs: list[dict], radii) -> list[dict]:
 
 
 def worst(rows: list[dict]) -> tuple[float, int | None]:
-    """``(largest numeric deviation, its line)`` of :func:`deviations`' rows; a line whose
-    ``touching`` differs counts as deviation 1."""
-    best, where = 0.0, None
-    for k, row in enumerate(rows):
-        apart = 0.0 if row["same_touching"] else 1.0
-        d = max(row["force"], row["fn"], row["ft"], row["torque"], apart)
-        if d > best:
-            best, where = d, k
-    return best, where
+    """``(largest numeric deviation, its line)`` of :func:`deviations`' rows (the first line
+    where all are equal; None for no rows); a line whose ``touching`` differs counts as
+    deviation 1."""
+    values = [
+        max(r["force"], r["fn"], r["ft"], r["torque"], 0.0 if r["same_touching"] else 1.0)
+        for r in rows
+    ]
+    if not values:
+        return 0.0, None
+    k = int(np.argmax(values))
+    return values[k], k
