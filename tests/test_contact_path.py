@@ -127,6 +127,20 @@ def test_lammps_convention_matches_lammps_on_a_rigid_rotation_of_a_touching_pair
 
 
 @pytest.mark.lammps
+def test_grazing_contact_opens_and_closes_as_in_lammps():
+    """Centres exactly r_i + r_j apart do not touch (LAMMPS: rsq < radsum^2); one ulp
+    closer they do, with a new history each time."""
+    d0 = RI + RJ
+    xs = [d0 - 1e-6, d0, np.nextafter(d0, 0.0), d0, np.nextafter(np.nextafter(d0, 0.0), 0.0)]
+    states = [_state(0.0, 0.0, 1e-4 * k, x, 0.0, -1e-4 * k) for k, x in enumerate(xs)]
+    theirs = _lammps(states)
+    assert [ln["touching"] for ln in theirs] == [False, True, False, True]
+    assert _worst(run_path(states, (RI, RJ), LAW, "lammps"), theirs) <= LAMMPS_TOLERANCE
+    project = run_path(states, (RI, RJ), LAW, "project")
+    assert [ln["touching"] for ln in project] == [False, True, False, True]
+
+
+@pytest.mark.lammps
 def test_project_convention_differs_from_lammps_by_its_objective_slip():
     """The project convention is not LAMMPS's: on the path with rotations they differ by
     well above round-off, and on a superposed rotation by much more."""
@@ -144,7 +158,9 @@ def _same_scalars(a, b, scale):
     for x, y in zip(a, b, strict=True):
         assert x["touching"] == y["touching"] and x["sliding"] == y["sliding"]
         for key in ("fn", "ft", "torque_i", "torque_j", "dissipation"):
-            assert x[key] == pytest.approx(y[key], abs=1e-12 * scale * (RI if "torque" in key else 1))
+            assert x[key] == pytest.approx(
+                y[key], abs=1e-12 * scale * (RI if "torque" in key else 1)
+            )
         assert x["history"] == pytest.approx(y["history"], abs=1e-12 * scale / LAW.kt)
 
 
@@ -226,7 +242,6 @@ def test_conventions_differ_by_second_order_and_eps_times_the_rotation():
     assert np.allclose(ratios, 4.0, rtol=0.02)
 
 
-
 @pytest.mark.parametrize("convention", CONVENTIONS)
 def test_coulomb_limit_and_dissipation_along_the_path(convention):
     for states in (path_a(), spinning(path_a())):
@@ -246,8 +261,7 @@ def test_coulomb_limit_and_dissipation_along_the_path(convention):
 
 def _csv(states) -> str:
     rows = [HEADER] + [
-        ",".join(repr(float(v)) for v in (*s.x[0], s.theta[0], *s.x[1], s.theta[1]))
-        for s in states
+        ",".join(repr(float(v)) for v in (*s.x[0], s.theta[0], *s.x[1], s.theta[1])) for s in states
     ]
     return "\n".join(rows) + "\n"
 
