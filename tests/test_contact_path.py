@@ -32,7 +32,8 @@ def _state(xi, yi, ti, xj, yj, tj) -> PathState:
 def path_a() -> list[PathState]:
     """Normal loading, stick then slip with both discs turning, creep (the branch turns by
     ~1e-12 rad a step: below LAMMPS's frame-update threshold), unloading while sliding,
-    reversal (stick, then slip the other way), separation, re-contact and slip."""
+    one step that unloads and reverses (a cap at the new state before the step would make
+    it slide), reversal (stick, then slip the other way), separation, re-contact, slip."""
     xj, yj, ti, tj = RI + RJ - 1e-6, 0.0, 0.0, 0.0
     rows = [(xj, yj, ti, tj)]
 
@@ -46,6 +47,7 @@ def path_a() -> list[PathState]:
     segment(16, dy=2e-6, dti=1e-3, dtj=-5e-4)  # stick, slip
     segment(3, dy=1e-15)  # creep
     segment(3, dx=4e-6)  # unload to 9e-6, sliding
+    segment(1, dx=2e-6, dy=-1.2e-5)  # unload and reverse at once: sticks (no setup cap)
     segment(10, dy=-3e-6, dtj=1e-3)  # reversal
     segment(2, dx=1e-5)  # apart by 1.1e-5
     segment(3, dx=-8e-6, dy=1e-6, dti=-2e-3)  # re-contact, overlap 1.3e-5
@@ -138,6 +140,59 @@ def test_grazing_contact_opens_and_closes_as_in_lammps():
     assert _worst(run_path(states, (RI, RJ), LAW, "lammps"), theirs) <= LAMMPS_TOLERANCE
     project = run_path(states, (RI, RJ), LAW, "project")
     assert [ln["touching"] for ln in project] == [False, True, False, True]
+
+
+@pytest.mark.lammps
+def test_a_setup_caps_the_history_and_run_pre_no_has_none():
+    """LAMMPS's force computation without history update (tangential.lammps_step with
+    update=False): ``run 0`` (a run with its setup) caps the stored history at the mu fn
+    of the current state; ``run 0 pre no`` computes nothing (so ``run 1 pre no``, the
+    path driver's step, is one step and nothing else)."""
+    from coupler.lammps import runtime
+    from coupler.micro.contact import tangential
+
+    d0 = RI + RJ
+    for setup in ("run 0 post no", "run 0 pre no post no"):
+        lmp = runtime.open_lammps()
+        try:
+            runtime.run_commands(lmp, runtime.render_template(
+                "pair_path", xlo=-0.05, xhi=0.05, ylo=-0.05, yhi=0.05, xi=0.0, yi=0.0,
+                xj=d0 - 2e-5, yj=0.0, di=2 * RI, dj=2 * RJ, skin=0.8e-3, dt=1.0,
+                **LAW.lammps_pair("granular")))  # fmt: skip
+            x, v = lmp.numpy.extract_atom("x"), lmp.numpy.extract_atom("v")
+            x[1, 1] = v[1, 1] = 3e-5  # slide by 3e-5 in one step: h at the cap
+            runtime.run_command_list(lmp, ["run 1 pre no post no"])
+            before = lmp.numpy.extract_atom("f")[0, :2].copy()
+            v[1, 1] = 0.0
+            x[1, 0] = d0 - 1e-5  # half the overlap, at rest
+            runtime.run_command_list(lmp, [setup])
+            f = lmp.numpy.extract_atom("f")[0, :2].copy()
+            x[1, 0] = d0 - 2e-5  # back at the first overlap: one step at rest
+            runtime.run_command_list(lmp, ["run 1 pre no post no"])
+            after = lmp.numpy.extract_atom("f")[0, :2].copy()
+        finally:
+            lmp.close()
+        _, delta, nx = tangential.lammps_geometry((0.0, 0.0), (d0 - 2e-5, 3e-5), RI, RJ)
+        h, _, _ = tangential.lammps_step(
+            (0.0, 0.0), nx, (0.0, -3e-5), 0.0, 1.0, LAW.kt, LAW.mu, LAW.kn * delta
+        )
+        _, delta, nx = tangential.lammps_geometry((0.0, 0.0), (d0 - 1e-5, 3e-5), RI, RJ)
+        fn = LAW.kn * delta
+        cut, fs, capped = tangential.lammps_step(
+            h, nx, (0.0, 0.0), 0.0, 1.0, LAW.kt, LAW.mu, fn, update=False
+        )
+        if setup == "run 0 post no":
+            assert capped and np.hypot(*fs) == pytest.approx(LAW.mu * fn, rel=1e-15)
+            assert f.tolist() == [fn * nx[0] + fs[0], fn * nx[1] + fs[1]]  # bit for bit
+        else:
+            assert np.array_equal(f, before)
+            cut = h
+        _, delta, nx = tangential.lammps_geometry((0.0, 0.0), (d0 - 2e-5, 3e-5), RI, RJ)
+        fn = LAW.kn * delta
+        _, fs, _ = tangential.lammps_step(cut, nx, (0.0, 0.0), 0.0, 1.0, LAW.kt, LAW.mu, fn)
+        assert after.tolist() == [fn * nx[0] + fs[0], fn * nx[1] + fs[1]]
+        if setup == "run 0 post no":  # the cut stays: about half the cap of this overlap
+            assert np.hypot(*fs) < 0.6 * LAW.mu * fn
 
 
 @pytest.mark.lammps
