@@ -80,9 +80,13 @@ def spinning(states, rate=0.1) -> list[PathState]:
 
 
 def _lammps(states):
+    return _lammps_law(states, LAW)
+
+
+def _lammps_law(states, law):
     from coupler.validation.contact_path import lammps_path
 
-    return lammps_path(states, (RI, RJ), LAW)
+    return lammps_path(states, (RI, RJ), law)
 
 
 def _worst(ours, theirs, same_flags=True):
@@ -438,3 +442,101 @@ def test_cli_missing_file_and_folder_are_one_line_exit_2(tmp_path, capsys):
         capture_output=True, text=True,
     )  # fmt: skip
     assert r.returncode == 2 and r.stdout == "" and r.stderr.count("\n") == 1
+
+
+# ---------------------------------------------------------------- rolling resistance
+
+ROLLING = ContactLaw(kn=1e6, kt=5e5, mu=0.4, kr=2e5, mur=0.05)  # kr [N/m^2]
+REFF = RI * RJ / (RI + RJ)
+
+
+def test_rolling_law_renders_lammps_sds_and_validates():
+    assert ROLLING.rolling == "sds" and ROLLING.history_size() == 2
+    assert ROLLING.lammps_pair_coeff() == (
+        "* * hooke 1000000.0 0.0 tangential linear_history 500000.0 0.0 0.4 "
+        "rolling sds 200000.0 0.0 0.05 damping mass_velocity"
+    )
+    assert "rolling" not in LAW.lammps_pair_coeff() and LAW.rolling is None
+    assert ROLLING.as_dict()["kr"] == 2e5 and "kr" not in LAW.as_dict()
+    from coupler.errors import InputError
+
+    for bad in (dict(kr=2e5), dict(mur=0.05), dict(kr=1e-3, mur=0.05), dict(kr=2e5, mur=-1),
+                dict(kr=float("nan"), mur=0.1), dict(kr=2e5, mur=0.05, mu=0.0)):  # fmt: skip
+        with pytest.raises(InputError):
+            ContactLaw(kn=1e6, **{"kt": 5e5, "mu": 0.4, **bad})
+
+
+@pytest.mark.lammps
+def test_rolling_resistance_matches_lammps_to_round_off():
+    """path_a with rolling resistance: the rolling spring sticks and slides (both discs
+    turn), opens and starts again from zero; LAMMPS's torques bit for bit."""
+    states = path_a()
+    theirs = _lammps_law(states, ROLLING)
+    rolls = [ln["rolling_sliding"] for ln in theirs if ln["touching"]]
+    assert any(rolls) and not all(rolls)
+    ours = run_path(states, (RI, RJ), ROLLING, "lammps")
+    assert _worst(ours, theirs) <= LAMMPS_TOLERANCE
+    assert [a["rolling_sliding"] for a in ours] == [b["rolling_sliding"] for b in theirs]
+    for line in theirs:  # the rolling torque keeps its limit in LAMMPS itself
+        assert abs(line["rolling_torque"]) <= ROLLING.mur * line["fn"] * REFF * (1 + 1e-12)
+    # rolling is objective in both conventions: they agree on it to round-off
+    project = run_path(states, (RI, RJ), ROLLING, "project")
+    scale = max(ln["fn"] for ln in theirs) * REFF
+    for a, b in zip(project, ours, strict=True):
+        assert a["rolling_torque"] == pytest.approx(b["rolling_torque"], abs=1e-12 * scale)
+
+
+@pytest.mark.lammps
+def test_lammps_reverses_the_rolling_torque_where_its_neighbour_list_turns_the_pair():
+    """A rolled contact turned rigidly by 2 pi: no relative rotation, so its rolling torque
+    stays (both conventions).  LAMMPS 22 Jul 2025 negates the rolling history when its
+    neighbour list stores the pair the other way round (the default history transfer,
+    right for the tangential history, wrong for vrl, which does not change sign): its
+    rolling torque flips sign over part of the turn.  Where this fails, LAMMPS has
+    stopped doing so: update rolling.lammps_step's notes and docs/friction.md."""
+    start = [_state(0, 0, 0, RI + RJ - 2e-5, 0, 0), _state(0, 0, 4e-3, RI + RJ - 2e-5, 0, -1e-3)]
+    states = start + rotated([start[1]] * 36, [np.pi / 18 * k for k in range(1, 37)])
+    ours = run_path(states, (RI, RJ), ROLLING, "lammps")
+    theirs = _lammps_law(states, ROLLING)
+    torque = ours[0]["rolling_torque"]
+    assert torque != 0.0
+    assert all(ln["rolling_torque"] == pytest.approx(torque, rel=1e-12) for ln in ours)
+    signs = [np.sign(ln["rolling_torque"]) * np.sign(torque) for ln in theirs]
+    for a, b in zip(ours, theirs, strict=True):
+        assert abs(b["rolling_torque"]) == pytest.approx(abs(a["rolling_torque"]), rel=1e-12)
+    assert signs[0] == 1 and -1 in signs
+
+
+@pytest.mark.parametrize("convention", CONVENTIONS)
+def test_rolling_limit_objectivity_and_dissipation(convention):
+    plain = path_a()
+    a = run_path(plain, (RI, RJ), ROLLING, convention)
+    b = run_path(spinning(plain), (RI, RJ), ROLLING, convention)
+    scale = max(ln["fn"] for ln in a) * REFF
+    for x, y in zip(a, b, strict=True):
+        assert abs(x["rolling_torque"]) <= ROLLING.mur * x["fn"] * REFF * (1 + 1e-12)
+        assert x["rolling_torque"] == pytest.approx(y["rolling_torque"], abs=1e-12 * scale)
+        assert x["rolling_sliding"] == y["rolling_sliding"]
+    if convention == "project":
+        plain_friction = run_path(plain, (RI, RJ), LAW, "project")
+        pairs = list(zip(a, plain_friction, strict=True))
+        assert all(x["dissipation"] >= y["dissipation"] >= 0.0 for x, y in pairs)
+        assert sum(x["dissipation"] - y["dissipation"] for x, y in pairs) > 0.0  # rolling
+
+
+def test_cli_rolling_prints_the_numbers_of_run_path(tmp_path, capsys):
+    path = tmp_path / "path.csv"
+    path.write_text(_csv(path_a()[10:30]))
+    assert main(["contact", "path", str(path), *LAW_ARGS, "--rolling", "2e5,0.05"]) == 0
+    lines = [json.loads(t) for t in capsys.readouterr().out.splitlines()]
+    for line in lines:
+        line.pop("state")
+    assert lines == run_path(read_path(path.read_text()), (RI, RJ), ROLLING, "project")
+
+
+@pytest.mark.parametrize("value", ["2e5", "0,0.05", "2e5,0", "1e-3,0.05", "2e5,500", "a,b"])
+def test_cli_bad_rolling_is_one_line_exit_2(tmp_path, capsys, value):
+    path = tmp_path / "path.csv"
+    path.write_text(GOOD)
+    err = _one_line_error(capsys, ["contact", "path", str(path), *LAW_ARGS, "--rolling", value])
+    assert "--rolling" in err

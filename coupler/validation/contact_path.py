@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from coupler.lammps.runtime import open_lammps, render_template, run_command_list, run_commands
-from coupler.micro.contact import tangential
+from coupler.micro.contact import rolling, tangential
 from coupler.micro.contact.path import DT, PathState, apart, lammps_line
 
 _STYLE_LOCAL, _TYPE_ARRAY = 2, 2
@@ -71,21 +71,31 @@ def _read(lmp, s: PathState, ri: float, rj: float, law) -> dict:
     rows = lmp.numpy.extract_compute("pl", _STYLE_LOCAL, _TYPE_ARRAY)
     pairs = lmp.numpy.extract_compute("pp", _STYLE_LOCAL, _TYPE_ARRAY)
     touch, delta, nx = tangential.lammps_geometry(s.x[0], s.x[1], ri, rj)
+    lammps_values = {
+        "force_i": [float(f[0, 0]), float(f[0, 1])],
+        "torque_i": float(torque[0, 2]),
+        "torque_j": float(torque[1, 2]),
+    }
     if rows is None or len(np.atleast_2d(rows)) == 0 or not touch:
-        line = apart()
-        line.update(force_i=[float(f[0, 0]), float(f[0, 1])], torque_i=float(torque[0, 2]),
-                    torque_j=float(torque[1, 2]))  # fmt: skip
-        return line
+        return {**apart(law), **lammps_values}
     fs = np.array(np.atleast_2d(rows)[0, :2], dtype=float)
     if int(np.atleast_2d(pairs)[0, 0]) != 1:  # the row's I is j: its force on i is -fs
         fs = -fs
+    fs = (float(fs[0]), float(fs[1]))
     fn = law.kn * delta
-    cap = law.mu * fn
-    sliding = bool(np.hypot(fs[0], fs[1]) >= cap * (1.0 - SLIDING_TOLERANCE))
-    line = lammps_line(fn, nx, (float(fs[0]), float(fs[1])), ri, rj, delta, law.kt, sliding)
-    line.update(force_i=[float(f[0, 0]), float(f[0, 1])], torque_i=float(torque[0, 2]),
-                torque_j=float(torque[1, 2]))  # fmt: skip
+    line = lammps_line(fn, nx, fs, ri, rj, delta, law.kt, _at_cap(fs, law.mu * fn))
+    line.update(lammps_values)
+    if law.rolling:  # LAMMPS's torque less that of the tangential force
+        reff = rolling.effective_radius(ri, rj)
+        tr = line["torque_i"] - tangential.lammps_torques(nx, fs, ri, rj, delta)[0]
+        rolls = _at_cap((tr, 0.0), law.mur * fn * reff)
+        line.update(rolling_torque=tr, rolling_history=-tr / (reff * law.kr), rolling_sliding=rolls)
     return line
+
+
+def _at_cap(force, cap: float) -> bool:
+    """Whether LAMMPS's cap acted, as far as its result tells (:data:`SLIDING_TOLERANCE`)."""
+    return bool(np.hypot(force[0], force[1]) >= cap * (1.0 - SLIDING_TOLERANCE))
 
 
 #: the largest deviation of the LAMMPS convention from LAMMPS that counts as round-off,
@@ -104,7 +114,8 @@ def deviations(ours: list[dict], theirs: list[dict], radii) -> list[dict]:
     """Per line, the deviation of ``ours`` from ``theirs`` (lines of
     :func:`coupler.micro.contact.path.run_path` and :func:`lammps_path`), relative to the
     path's :func:`force_scale` F: ``force`` (the largest component of the force on i),
-    ``fn``, ``ft``, ``torque`` (the larger torque, relative to F max(r_i, r_j)), and
+    ``fn``, ``ft``, ``torque`` (the larger torque, relative to F max(r_i, r_j); with
+    rolling resistance also ``rolling_torque`` and ``same_rolling_sliding``), and
     whether ``touching`` and ``sliding`` agree.  LAMMPS does not report whether its cap
     acted (:data:`SLIDING_TOLERANCE`): a ``same_sliding`` False with no force deviation
     is a contact on the Coulomb limit to round-off."""
@@ -114,16 +125,18 @@ def deviations(ours: list[dict], theirs: list[dict], radii) -> list[dict]:
     for a, b in zip(ours, theirs, strict=True):
         df = max(abs(x - y) for x, y in zip(a["force_i"], b["force_i"], strict=True))
         dt = max(abs(a["torque_i"] - b["torque_i"]), abs(a["torque_j"] - b["torque_j"]))
-        out.append(
-            {
-                "force": df / scale,
-                "fn": abs(a["fn"] - b["fn"]) / scale,
-                "ft": abs(a["ft"] - b["ft"]) / scale,
-                "torque": dt / lever,
-                "same_touching": a["touching"] == b["touching"],
-                "same_sliding": a["sliding"] == b["sliding"],
-            }
-        )
+        row = {
+            "force": df / scale,
+            "fn": abs(a["fn"] - b["fn"]) / scale,
+            "ft": abs(a["ft"] - b["ft"]) / scale,
+            "torque": dt / lever,
+            "same_touching": a["touching"] == b["touching"],
+            "same_sliding": a["sliding"] == b["sliding"],
+        }
+        if "rolling_torque" in a and "rolling_torque" in b:
+            row["rolling_torque"] = abs(a["rolling_torque"] - b["rolling_torque"]) / lever
+            row["same_rolling_sliding"] = a["rolling_sliding"] == b["rolling_sliding"]
+        out.append(row)
     return out
 
 
@@ -132,7 +145,14 @@ def worst(rows: list[dict]) -> tuple[float, int | None]:
     where all are equal; None for no rows); a line whose ``touching`` differs counts as
     deviation 1."""
     values = [
-        max(r["force"], r["fn"], r["ft"], r["torque"], 0.0 if r["same_touching"] else 1.0)
+        max(
+            r["force"],
+            r["fn"],
+            r["ft"],
+            r["torque"],
+            r.get("rolling_torque", 0.0),
+            0.0 if r["same_touching"] else 1.0,
+        )  # fmt: skip
         for r in rows
     ]
     if not values:

@@ -43,6 +43,14 @@ def register(groups) -> None:
         help=f"friction coefficient, above 0 and at most {contact_law.MU_MAX:g}",
     )
     p.add_argument(
+        "--rolling",
+        metavar="KR,MUR",
+        default=None,
+        help="rolling resistance: stiffness KR [N/m^2] (as --kt, relative to kn) and "
+        "coefficient MUR (above 0; the rolling torque is at most MUR fn R_eff), LAMMPS's "
+        "'rolling sds KR 0 MUR' (default: none)",
+    )
+    p.add_argument(
         "--convention",
         choices=CONVENTIONS,
         default="project",
@@ -61,7 +69,7 @@ def register(groups) -> None:
 
 def run(args) -> int:
     radii = parse_radii(args.radii)
-    law = frictional_law(args.kn, args.kt, args.mu)
+    law = frictional_law(args.kn, args.kt, args.mu, args.rolling)
     states = read_path(read_text(args.path), where=args.path)
     lines = run_path(states, radii, law, args.convention)
     failure = None
@@ -85,18 +93,29 @@ def parse_radii(text: str) -> tuple[float, float]:
         raise InputError(f"--radii: {exc}") from None
 
 
-def frictional_law(kn: float, kt: float, mu: float) -> contact_law.ContactLaw:
-    """The law of ``--kn``, ``--kt``, ``--mu``: a frictional one (``mu > 0``)."""
+def frictional_law(kn: float, kt: float, mu: float, rolling: str | None = None):
+    """The :class:`ContactLaw` of ``--kn``, ``--kt``, ``--mu`` (frictional: ``mu > 0``) and
+    ``--rolling KR,MUR``."""
     check_kn(kn, source="--kn")
     if not 0.0 < mu <= contact_law.MU_MAX:
         raise InputError(
             f"--mu must be above 0 and at most {contact_law.MU_MAX:g} (a frictional contact), "
             f"got {mu!r}"
         )
+    kr, mur = 0.0, 0.0
+    if rolling is not None:
+        parts = [p.strip() for p in rolling.split(",")]
+        if len(parts) != 2 or not all(is_number(p) for p in parts):
+            raise InputError(f"--rolling needs two comma-separated numbers KR,MUR, got {rolling!r}")
+        kr, mur = (float(p) for p in parts)
+        if not (kr > 0.0 and mur > 0.0):
+            raise InputError(f"--rolling: KR and MUR must be above 0, got {rolling!r}")
     try:
-        return contact_law.ContactLaw(kn=kn, mu=mu, kt=kt)
+        return contact_law.ContactLaw(kn=kn, mu=mu, kt=kt, kr=kr, mur=mur)
     except InputError as exc:
-        raise InputError(f"--kt: {exc}" if str(exc).startswith("kt") else str(exc)) from None
+        message = str(exc)
+        flag = "--kt" if message.startswith("kt ") else "--rolling"
+        raise InputError(f"{flag}: {message}") from None
 
 
 def read_text(path: str) -> str:

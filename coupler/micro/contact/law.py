@@ -2,10 +2,11 @@
 and the LAMMPS lines that compute the same law.
 
 A law is composed of sub-models, as LAMMPS's GRANULAR package composes a contact:
-one **normal** model (today ``harmonic``: docs/theory.md (6)-(7)), and slots for a
-**tangential** model (a spring and a Coulomb slider, with one history value per
-contact in 2D) and a **rolling** model, which the frictional contacts will fill
-(:data:`TANGENTIAL`, :data:`ROLLING`, empty for now).  Each sub-model declares the
+one **normal** model (today ``harmonic``: docs/theory.md (6)-(7)), a **tangential**
+model (``linear``: a spring and a Coulomb slider, one history value per contact in 2D;
+docs/theory.md §8) and a **rolling** model (``sds``: a spring and a slider on the relative
+rolling, one history value in 2D; :mod:`~coupler.micro.contact.rolling`), the last two
+optional (:data:`TANGENTIAL`, :data:`ROLLING`).  Each sub-model declares the
 parameters it takes, the per-contact history it keeps (:attr:`ContactLaw.history_size`,
 keyed by the contact identity of :mod:`coupler.micro.contact.keys`) and its LAMMPS
 keywords; its arithmetic lives in one module of scalar inline kernels
@@ -23,7 +24,7 @@ import math
 from dataclasses import dataclass
 
 from coupler.errors import InputError
-from coupler.micro.contact import harmonic, tangential
+from coupler.micro.contact import harmonic, rolling, tangential
 from coupler.rve_model import check_kn
 
 
@@ -79,8 +80,12 @@ KT_OVER_KN = 0.5
 MU_MAX = 100.0
 #: the range of k_t / k_n accepted
 KT_RATIO = (1e-6, 1e3)
-#: rolling-resistance sub-models: the slot of the frictional contacts
-ROLLING: dict[str, SubModel] = {}
+#: rolling-resistance sub-models: the spring k_r and slider mu_r on the relative rolling
+#: ``R_eff (dth_i - dth_j)`` (LAMMPS ``rolling sds KR 0 MUR``), one history value in 2D;
+#: so far only the path driver (``twoscale contact path --rolling``) computes it
+ROLLING = {
+    "sds": SubModel("sds", "rolling", {"kr": "N/m^2", "mur": "1"}, rolling.HISTORY, rolling, "sds"),
+}
 
 
 def _check_number(value, where: str) -> float:
@@ -107,12 +112,19 @@ class ContactLaw:
         Coulomb friction coefficient [-]; 0: frictionless (no tangential sub-model).
     kt : float or None
         Tangential stiffness [2D: N/m^2]; None: ``KT_OVER_KN kn`` where ``mu > 0``.
+    kr : float
+        Rolling stiffness [2D: N/m^2]; 0: no rolling resistance.
+    mur : float
+        Rolling friction coefficient [-] (the rolling torque is at most ``mur fn R_eff``);
+        with ``kr > 0`` it must be above 0, and the law frictional.
     """
 
     kn: float
     normal: str = "harmonic"
     mu: float = 0.0
     kt: float | None = None
+    kr: float = 0.0
+    mur: float = 0.0
 
     def __post_init__(self):
         if self.normal not in NORMAL:
@@ -138,6 +150,28 @@ class ContactLaw:
             if kt < 0.0:
                 raise InputError(f"kt (tangential stiffness) must be >= 0, got {kt!r}")
         object.__setattr__(self, "kt", float(kt))
+        self._check_rolling()
+
+    def _check_rolling(self) -> None:
+        kr = _check_number(self.kr, "kr (rolling stiffness)")
+        mur = _check_number(self.mur, "mur (rolling friction coefficient)")
+        object.__setattr__(self, "kr", kr)
+        object.__setattr__(self, "mur", mur)
+        if kr == 0.0 and mur == 0.0:
+            return
+        lo, hi = KT_RATIO
+        if not lo * self.kn <= kr <= hi * self.kn:
+            raise InputError(
+                f"kr (rolling stiffness) must be between {lo:g} and {hi:g} times kn = "
+                f"{self.kn:g}, got {kr!r}"
+            )
+        if not 0.0 < mur <= MU_MAX:
+            raise InputError(
+                f"mur (rolling friction coefficient) must be above 0 and at most {MU_MAX:g}, "
+                f"got {mur!r}"
+            )
+        if not self.frictional:
+            raise InputError("rolling resistance needs a frictional law (mu > 0, kt > 0)")
 
     @classmethod
     def from_rve(cls, rve, kn: float | None = None, **friction) -> ContactLaw:
@@ -151,11 +185,18 @@ class ContactLaw:
         return "linear" if self.frictional else None
 
     @property
+    def rolling(self) -> str | None:
+        """The rolling sub-model (:data:`ROLLING`), None without rolling resistance."""
+        return "sds" if self.kr > 0.0 else None
+
+    @property
     def submodels(self) -> tuple[SubModel, ...]:
         """The sub-models, normal first."""
         out = [NORMAL[self.normal]]
         if self.frictional:
             out.append(TANGENTIAL["linear"])
+        if self.rolling:
+            out.append(ROLLING[self.rolling])
         return tuple(out)
 
     @property
@@ -172,6 +213,8 @@ class ContactLaw:
         out = {"normal": self.normal, "kn": self.kn}
         if self.frictional:
             out.update(tangential="linear", kt=self.kt, mu=self.mu)
+        if self.rolling:
+            out.update(rolling=self.rolling, kr=self.kr, mur=self.mur)
         return out
 
     # ------------------------------------------------------------- LAMMPS
@@ -184,12 +227,14 @@ class ContactLaw:
         coefficients are accepted; docs/lammps_engine.md).  Frictional:
         ``tangential linear_history KT 0.0 MU`` with ``damping mass_velocity`` at zero
         coefficient, so that the stored history is exactly ``-F_t / k_t`` (docs/friction.md,
-        "Friction with history").
+        "Friction with history").  Rolling resistance: ``rolling sds KR 0.0 MUR`` (zero
+        damping).
         """
         if self.frictional:
+            roll = f"rolling sds {self.kr!r} 0.0 {self.mur!r} " if self.rolling else ""
             return (
                 f"* * hooke {self.kn!r} 0.0 tangential linear_history {self.kt!r} 0.0 "
-                f"{self.mu!r} damping mass_velocity"
+                f"{self.mu!r} {roll}damping mass_velocity"
             )
         return f"* * hooke {self.kn!r} 0.0 tangential linear_nohistory 0.0 0.0 damping velocity"
 

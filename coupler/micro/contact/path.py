@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coupler.errors import InputError
-from coupler.micro.contact import harmonic, tangential
+from coupler.micro.contact import harmonic, rolling, tangential
 
 
 @dataclass(frozen=True)
@@ -94,9 +94,24 @@ def _line(f, torques, fn, ft, xi, sliding, touching, dissipation=None) -> dict:
     return out
 
 
-def apart(dissipation: bool = False) -> dict:
-    """The line of a state where the discs do not touch: no force, no history."""
-    return _line((0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0, False, False, 0.0 if dissipation else None)
+def _rolling_fields(torque, rho, sliding) -> dict:
+    """The rolling part of a line: the rolling torque on i [N] (on j its opposite; both
+    are in ``torque_i``, ``torque_j``), the rolling history rho [m] (the torque is
+    ``-R_eff k_r rho``) and whether its slider acted."""
+    return {
+        "rolling_torque": float(torque),
+        "rolling_history": float(rho),
+        "rolling_sliding": bool(sliding),
+    }
+
+
+def apart(law=None, dissipation: bool = False) -> dict:
+    """The line of a state where the discs do not touch: no force, no history (with the
+    rolling fields where ``law`` has rolling resistance)."""
+    out = _line((0.0, 0.0), (0.0, 0.0), 0.0, 0.0, 0.0, False, False, 0.0 if dissipation else None)
+    if law is not None and law.rolling:
+        out.update(_rolling_fields(0.0, 0.0, False))
+    return out
 
 
 def check_radii(radii) -> tuple[float, float]:
@@ -150,14 +165,16 @@ def run_path(states: list[PathState], radii, law, convention: str = "project",
     return out
 
 
-def _project_step(prev, s, ri, rj, law, xi_n, dt):
-    """One increment in the project convention: (34)-(36) from the committed history
-    ``xi_n`` (None: the pair did not touch at ``prev``)."""
+def _project_step(prev, s, ri, rj, law, memory, dt):
+    """One increment in the project convention: (34)-(36) from the committed histories
+    ``memory = (xi_n, rho_n)`` (None: the pair did not touch at ``prev``), with the rolling
+    resistance of :mod:`~coupler.micro.contact.rolling` where the law has it."""
     l = s.x[1] - s.x[0]
     dist = float(np.hypot(l[0], l[1]))
     eps = harmonic.overlap(ri + rj, dist)
     if not eps > 0.0:
-        return apart(dissipation=True), None
+        return apart(law, dissipation=True), None
+    xi_n, rho_n = (0.0, 0.0) if memory is None else memory
     n = l / dist
     t = np.array([-n[1], n[0]])
     fn = -harmonic.force(law.kn, eps)
@@ -165,38 +182,54 @@ def _project_step(prev, s, ri, rj, law, xi_n, dt):
     dth = s.theta - prev.theta
     ln = prev.x[1] - prev.x[0]
     dphi = tangential.branch_rotation(ln[0], ln[1], l[0], l[1])
-    xi_tr = (0.0 if xi_n is None else xi_n) + tangential.slip(ai, aj, dphi, dth[0], dth[1])
+    xi_tr = xi_n + tangential.slip(ai, aj, dphi, dth[0], dth[1])
     xi, sliding, _ = tangential.return_map(law.kt, law.mu, fn, xi_tr)
     ft = tangential.force(law.kt, xi)
     f = -fn * n + ft * t
     d = tangential.dissipation(law.kt, xi, xi_tr)
-    return _line(f, (ai * ft, aj * ft), fn, ft, xi, sliding, True, d), xi
+    if not law.rolling:
+        return _line(f, (ai * ft, aj * ft), fn, ft, xi, sliding, True, d), (xi, 0.0)
+    reff = rolling.effective_radius(ri, rj)
+    rho_tr = rho_n + rolling.slip(reff, dth[0], dth[1])
+    rho, rolls = rolling.return_map(law.kr, law.mur, fn, rho_tr)
+    tr = rolling.torque(reff, law.kr, rho)
+    d += tangential.dissipation(law.kr, rho, rho_tr)  # the same spring-slider's work
+    line = _line(f, (ai * ft + tr, aj * ft - tr), fn, ft, xi, sliding, True, d)
+    line.update(_rolling_fields(tr, rho, rolls))
+    return line, (xi, rho)
 
 
-def _lammps_step(prev, s, ri, rj, law, h, dt):
+def _lammps_step(prev, s, ri, rj, law, memory, dt):
     """One state as one LAMMPS step and one read by ``compute pair/local``
-    (``tangential.lammps_step``; ``coupler.validation.contact_path``): velocities
-    ``(x - x_prev) / dt`` and ``(theta - theta_prev) / dt``, the stored history ``h``
-    (None: the pair did not touch at the previous step).  The force and torques are the
-    step's; ``ft`` and ``history`` are what the read reports (the last bit can differ)."""
+    (``tangential.lammps_step``, ``rolling.lammps_step``;
+    ``coupler.validation.contact_path``): velocities ``(x - x_prev) / dt`` and
+    ``(theta - theta_prev) / dt``, the stored histories ``memory = (h, h_rolling)`` (None:
+    the pair did not touch at the previous step).  The force and torques are the step's;
+    ``ft`` and ``history`` are what the read reports (the last bit can differ)."""
     touch, delta, nx = tangential.lammps_geometry(s.x[0], s.x[1], ri, rj)
     if not touch:
-        return apart(), None
+        return apart(law), None
+    h, hr = ((0.0, 0.0), (0.0, 0.0)) if memory is None else memory
     v = (s.x - prev.x) / dt
     omega = (s.theta - prev.theta) / dt
     vr = (v[0, 0] - v[1, 0], v[0, 1] - v[1, 1])
     wr = ri * omega[0] + rj * omega[1]
     fn = law.kn * delta
-    h, fs, sliding = tangential.lammps_step(
-        (0.0, 0.0) if h is None else h, nx, vr, wr, dt, law.kt, law.mu, fn
-    )
+    h, fs, sliding = tangential.lammps_step(h, nx, vr, wr, dt, law.kt, law.mu, fn)
     line = lammps_line(fn, nx, fs, ri, rj, delta, law.kt, sliding)
+    if law.rolling:
+        reff = rolling.effective_radius(ri, rj)
+        w_rel = omega[0] - omega[1]
+        hr, fr, rolls = rolling.lammps_step(hr, nx, w_rel, reff, dt, law.kr, law.mur, fn)
+        tr = rolling.lammps_torque(nx, fr, reff)
+        line.update(torque_i=line["torque_i"] + tr, torque_j=line["torque_j"] - tr)
+        line.update(_rolling_fields(tr, -tr / (reff * law.kr), rolls))
     # what compute pair/local reports after the step (and leaves in LAMMPS's history):
     # one computation without update on the stored history (tangential.lammps_step)
     h, fs, _ = tangential.lammps_step(h, nx, vr, wr, dt, law.kt, law.mu, fn, update=False)
     ft = fs[0] * nx[1] - fs[1] * nx[0]
     line.update(ft=ft, history=ft / law.kt)
-    return line, h
+    return line, (h, hr)
 
 
 def lammps_line(fn, nx, fs, ri, rj, delta, kt, sliding) -> dict:

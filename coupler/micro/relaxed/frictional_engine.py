@@ -180,6 +180,8 @@ class RelaxedFrictionalEngine(RelaxedStateEngine):
     def __init__(self, rve: RVE, law, threads: int | None = None):
         if not law.frictional:
             raise InputError("the frictional engine needs a frictional law (mu > 0, kt > 0)")
+        if law.rolling:
+            raise InputError("the frictional engine has no rolling resistance (kr > 0)")
         self.rve, self.law = rve, law
         self.threads = R.default_threads() if threads is None else int(threads)
         self._frictionless = R.RelaxedNativeEngine(rve, threads=1)
