@@ -1,5 +1,6 @@
 """Rolling resistance: a spring k_r with a slider mu_r on the relative rolling of two discs,
-written once (LAMMPS's ``rolling sds KR 0 MUR``; docs/friction.md, "Rolling resistance").
+written once (LAMMPS's ``rolling sds KR 0 MUR``; docs/friction.md, "The contact law along
+a path").
 
 One 2D contact c = (i, j, n) with the effective radius ``R_eff = r_i r_j / (r_i + r_j)``
 over an increment from the committed state to the trial: the rolling displacement
