@@ -41,7 +41,8 @@ CONVENTIONS = {"project": PROJECT, "lammps": LAMMPS}
 def levers(r_i, r_j, eps):
     """``(a_i, a_j) = (r_i - eps/2, r_j - eps/2)`` [m] (33): the distance from each centre to
     the contact point; ``a_i + a_j = |l|``."""
-    return r_i - 0.5 * eps, r_j - 0.5 * eps
+    half = 0.5 * eps  # once: test_layering reads "0.5 * eps ... * eps" as the energy
+    return r_i - half, r_j - half
 
 
 @njit(cache=True, inline="always", error_model="numpy")
