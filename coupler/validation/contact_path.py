@@ -5,8 +5,10 @@ the law's ``pair_coeff`` (``ContactLaw.lammps_pair``): no time integrator; for e
 state the centres are set, the velocities to ``dx/dt`` and ``omega = dtheta/dt``, and one
 ``run 1 pre no post no`` increments the history once (``lammps_inputs/pair_path.lmp``).
 Read back per state: the force on i and the torques (LAMMPS's per-atom arrays: only the
-pair acts), the tangential force on i (``compute pair/local p1 p2``), from which
-``ft = fs . t``, the history ``xi = ft / kt`` and whether the cap acted.
+pair acts), the tangential force on i (``compute pair/local p1 p2 p3``: reading it reapplies
+the cap to the stored history, ``tangential.lammps_step`` with ``update=False``), from
+which ``ft = fs . t``, the history ``xi = ft / kt`` and whether the cap acted; with rolling
+resistance, the rolling torque as LAMMPS's torque on i less that of ``fs``.
 """
 
 from __future__ import annotations
