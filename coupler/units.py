@@ -14,6 +14,7 @@ SECOND = "s"
 RADIAN = "rad"
 ONE = "1"  #: dimensionless: F, e_k, load factors, counts, indices
 NEWTON_PER_METRE = "N/m"  #: 2D force per unit thickness (contact, nodal, footing forces)
+JOULE_PER_METRE = "J/m"  #: 2D work per unit thickness (a contact's dissipated work)
 KG_PER_M3 = "kg/m^3"
 M_PER_S2 = "m/s^2"
 

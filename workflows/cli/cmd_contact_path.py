@@ -9,7 +9,7 @@ from coupler.errors import InputError, TwoscaleError
 from coupler.micro.contact import law as contact_law
 from coupler.micro.contact.path import check_radii, read_path, run_path
 from coupler.rve_model import check_kn
-from workflows.cli.common import is_number, number, print_json
+from workflows.cli.common import is_number, number, print_json, rolling_pair
 
 CONVENTIONS = ("project", "lammps")
 
@@ -102,14 +102,7 @@ def frictional_law(kn: float, kt: float, mu: float, rolling: str | None = None):
             f"--mu must be above 0 and at most {contact_law.MU_MAX:g} (a frictional contact), "
             f"got {mu!r}"
         )
-    kr, mur = 0.0, 0.0
-    if rolling is not None:
-        parts = [p.strip() for p in rolling.split(",")]
-        if len(parts) != 2 or not all(is_number(p) for p in parts):
-            raise InputError(f"--rolling needs two comma-separated numbers KR,MUR, got {rolling!r}")
-        kr, mur = (float(p) for p in parts)
-        if not (kr > 0.0 and mur > 0.0):
-            raise InputError(f"--rolling: KR and MUR must be above 0, got {rolling!r}")
+    kr, mur = rolling_pair(rolling)
     try:
         return contact_law.ContactLaw(kn=kn, mu=mu, kt=kt, kr=kr, mur=mur)
     except InputError as exc:

@@ -212,6 +212,28 @@ def add_friction_arguments(p) -> None:
         default=None,
         help=f"tangential contact stiffness [N/m^2] with --friction (default {KT_OVER_KN:g} kn)",
     )
+    p.add_argument(
+        "--rolling",
+        metavar="KR,MUR",
+        default=None,
+        help="rolling resistance with --friction: stiffness KR [N/m^2] and coefficient MUR "
+        "(LAMMPS 'rolling sds KR 0 MUR'); the RVE engines have none yet and refuse it "
+        "(twoscale contact path computes it)",
+    )
+
+
+def rolling_pair(text: str | None, flag: str = "--rolling") -> tuple[float, float]:
+    """``KR,MUR`` of ``--rolling`` as two numbers above 0 ((0, 0) for None); one-line
+    InputErrors."""
+    if text is None:
+        return 0.0, 0.0
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 2 or not all(is_number(p) for p in parts):
+        raise InputError(f"{flag} needs two comma-separated numbers KR,MUR, got {text!r}")
+    kr, mur = (float(p) for p in parts)
+    if not (kr > 0.0 and mur > 0.0):
+        raise InputError(f"{flag}: KR and MUR must be above 0, got {text!r}")
+    return kr, mur
 
 
 def friction_table(args) -> dict:
@@ -222,6 +244,8 @@ def friction_table(args) -> dict:
         out["contact.mu"] = args.friction
     if getattr(args, "kt", None) is not None:
         out["contact.kt"] = args.kt
+    if getattr(args, "rolling", None) is not None:
+        out["contact.kr"], out["contact.mur"] = rolling_pair(args.rolling)
     return out
 
 
@@ -231,11 +255,14 @@ def read_law(args, rve, kinematics: str):
     from coupler.micro.contact import ContactLaw
 
     mu, kt = getattr(args, "friction", None), getattr(args, "kt", None)
+    kr, mur = rolling_pair(getattr(args, "rolling", None))
     if mu is None:
         if kt is not None:
             raise InputError("--kt: a tangential stiffness needs --friction MU")
+        if kr:
+            raise InputError("--rolling: rolling resistance needs --friction MU")
         return None
-    law = ContactLaw(rve.kn, mu=mu, kt=kt)
+    law = ContactLaw(rve.kn, mu=mu, kt=kt, kr=kr, mur=mur)
     if law.frictional and kinematics != "relaxed":
         raise InputError(
             "--friction: needs --kinematics relaxed (under the affine map the discs neither "

@@ -44,6 +44,13 @@ workflows/run/state_steps.py) micro_state/<field>: the committed state of every 
 ``contacts@counts`` (ne, 4): coupler/micro/state.stack_states; every field the state
 has, whatever its name).
 
+Frictional runs add, at each step with committed states, for the Gauss points the scene
+draws (the slope: Fig. 7's four points), networks/e<element>_g<gauss>/<field> (attrs
+element, gauss): per contact i, j, image (C, 2), normal_force (C,) [N/m] (kn eps,
+compression > 0), tangential_force (C,) [N/m] (kt xi along t, docs/theory.md (36)),
+force (C, 2) [N/m] (on i from j), sliding (C,), dissipation (C,) [J/m] (the slider's work
+in the step, >= 0); per disc rotation (N,) [rad] (workflows.output.writer.contact_records).
+
 Every dataset carries its unit as the attribute ``units`` (docs/theory.md, Units;
 "1" for dimensionless data and counts; a body's motion: "m,m,rad" per component).
 
@@ -59,10 +66,12 @@ import numpy as np
 from coupler.atomic_files import write_h5
 from coupler.rve import read_rve_group, write_rve_group
 from coupler.units import (
+    JOULE_PER_METRE,
     METRE,
     NEWTON_PER_METRE,
     ONE,
     PA,
+    RADIAN,
     SECOND,
     create_dataset,
 )
@@ -168,13 +177,39 @@ def _write_step(g, step) -> None:
         create_dataset(g, f"{body}_load", np.asarray(Q, dtype=float), STEP_UNITS["body_load"])
 
 
-def write_results(path, run):
-    """Write ``results.h5`` (layout in the module docstring) atomically."""
-    write_h5(path, lambda f: _fill_results(f, run), track_order=True)
+#: the unit of each per-contact field (workflows.output.writer.contact_records)
+NETWORK_UNITS = {
+    "i": ONE,
+    "j": ONE,
+    "image": ONE,
+    "normal_force": NEWTON_PER_METRE,
+    "tangential_force": NEWTON_PER_METRE,
+    "force": NEWTON_PER_METRE,
+    "sliding": ONE,
+    "dissipation": JOULE_PER_METRE,
+    "rotation": RADIAN,
+}
+
+
+def write_results(path, run, networks=None):
+    """Write ``results.h5`` (layout in the module docstring) atomically; ``networks``:
+    the per-contact records of drawn Gauss points, ``{step index: [(element, gauss,
+    record)]}`` (:func:`workflows.output.writer.contact_records`)."""
+    write_h5(path, lambda f: _fill_results(f, run, networks or {}), track_order=True)
     return path
 
 
-def _fill_results(f, run) -> None:
+def _write_networks(g, rows) -> None:
+    net = g.create_group("networks")
+    for element, gauss, record in rows:
+        point = net.create_group(f"e{element}_g{gauss}")
+        point.attrs["element"] = element
+        point.attrs["gauss"] = gauss
+        for name, value in record.items():
+            create_dataset(point, name, np.asarray(value), NETWORK_UNITS[name])
+
+
+def _fill_results(f, run, networks=None) -> None:
     import h5py
 
     _root_attrs(f, run)
@@ -199,7 +234,10 @@ def _fill_results(f, run) -> None:
         create_dataset(factors, name, values, ONE)
     steps = f.create_group("steps", track_order=True)
     for key, step in zip(keys, run.steps, strict=True):
-        _write_step(steps.create_group(key), step)
+        g = steps.create_group(key)
+        _write_step(g, step)
+        if networks and int(step.index) in networks:
+            _write_networks(g, networks[int(step.index)])
 
 
 def _read_step(g, bodies=("footing",)):

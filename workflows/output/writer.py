@@ -67,6 +67,12 @@ class SceneWriter:
         ``wanted(name)``); returns what the report needs of them."""
         return {}
 
+    def drawn_points(self, run) -> list[tuple[int, int]]:
+        """The (element, gauss) pairs whose contact networks the scene draws (this base:
+        none); results.h5 gets their per-contact record at every step with a committed
+        frictional state (:func:`contact_records`)."""
+        return []
+
     def summary_lines(self, summary) -> list[str]:
         """report.md lines of the scene's summary (``extras[summary_key]``)."""
         return []
@@ -297,6 +303,56 @@ def committed_networks(step, points, rve, law=None) -> list[dict]:
     return panels
 
 
+def contact_records(run, points) -> dict:
+    """The per-contact record of the Gauss points ``points`` ((element, gauss) pairs) at
+    every step of a frictional run that has committed micro states (issue 23 item 5).
+
+    Returns ``{step index: [(element, gauss, record), ...]}``, empty for a frictionless
+    run; each record holds, per contact of the committed state (rows of its contact set):
+    ``i``, ``j``, ``image`` (C, 2), ``normal_force`` (C,) kn eps [N/m] (compression > 0),
+    ``tangential_force`` (C,) kt xi [N/m] along t (docs/theory.md (36)), ``force`` (C, 2)
+    the force on i from j [N/m], ``sliding`` (C,) and ``dissipation`` (C,) the work the
+    slider dissipated in the step, kt xi (xi_tr - xi) >= 0 [J/m]; and per disc
+    ``rotation`` (N,) [rad].  Read from the states, no relaxation.
+    """
+    law = run_law(run)
+    if law is None or not points:
+        return {}
+    from coupler.micro.relaxed.frictional_engine import frictional_contact_set
+    from coupler.rve import RVE, load_rve
+
+    rve = run.rve if run.rve is not None else load_rve(run.rve_path)
+    if rve.kn != run.kn:
+        rve = RVE(rve.positions, rve.radii, rve.cell, run.kn, rve.metadata)
+    out = {}
+    for step in run.steps:
+        ms = step.micro_state
+        if ms is None or "history" not in ms:
+            continue
+        rows = []
+        for element, gauss in points:
+            state = _state_at(ms, element, gauss)
+            F = np.asarray(step.F[element, gauss], dtype=float)
+            _, cs, rotation = frictional_contact_set(rve, law, F, state)
+            C = len(cs.i)
+            dissipation = state["dissipation"] if "dissipation" in state else np.zeros(C)
+            sliding = cs.sliding if cs.sliding is not None else np.zeros(C, dtype=bool)
+            record = {
+                "i": np.asarray(cs.i, dtype=np.int64),
+                "j": np.asarray(cs.j, dtype=np.int64),
+                "image": np.asarray(cs.image, dtype=np.int64),
+                "normal_force": law.kn * np.asarray(cs.overlap, dtype=float),
+                "tangential_force": law.kt * np.asarray(state["history"], dtype=float),
+                "force": np.asarray(cs.force, dtype=float),
+                "sliding": np.asarray(sliding, dtype=bool),
+                "dissipation": np.asarray(dissipation, dtype=float).reshape(-1),
+                "rotation": np.asarray(rotation, dtype=float),
+            }
+            rows.append((int(element), int(gauss), record))
+        out[int(step.index)] = rows
+    return out
+
+
 def _state_at(micro_state: dict, element: int, gauss: int):
     """The committed MicroState of one Gauss point from a step's stacked ``micro_state``
     (ragged fields split by their ``@counts``)."""
@@ -357,7 +413,8 @@ def write_all(out_dir, run, *, engine_factory=None, progress=None, writer=None) 
     def wanted(name: str) -> bool:
         return run.outputs is None or name in run.outputs or name in ALWAYS
 
-    note(write_results(out / "results.h5", run))
+    networks = contact_records(run, writer.drawn_points(run))
+    note(write_results(out / "results.h5", run, networks=networks))
     if wanted(xdmf_names(run.kind)[0]):
         for path in write_xdmf(out, run):
             note(path)

@@ -58,7 +58,7 @@ def read_scene_file(path, schema: dict, defaults: dict, overrides: dict | None =
 
 #: the optional ``[contact]`` table of every scene type: the frictional sub-model
 #: (docs/theory.md §8, docs/friction.md); left out, or mu = 0: the frictionless law
-CONTACT_SCHEMA = {"mu": NUMBER, "kt": NUMBER}
+CONTACT_SCHEMA = {"mu": NUMBER, "kt": NUMBER, "kr": NUMBER, "mur": NUMBER}
 
 
 def contact_settings(data: dict, src: str, kn: float, kinematics: str) -> dict:
@@ -69,14 +69,20 @@ def contact_settings(data: dict, src: str, kn: float, kinematics: str) -> dict:
 
     table = data.get("contact", {})
     mu, kt = table.get("mu", 0.0), table.get("kt")
+    kr, mur = table.get("kr", 0.0), table.get("mur", 0.0)
     try:
-        law = ContactLaw(kn, mu=mu, kt=kt)
+        law = ContactLaw(kn, mu=mu, kt=kt, kr=kr, mur=mur)
     except InputError as exc:
         raise InputError(f"{src}: contact: {exc}") from None
     if not law.frictional:
         if kt is not None:
             raise InputError(f"{src}: contact.kt: a tangential stiffness needs contact.mu > 0")
         return {}
+    if law.rolling:
+        raise InputError(
+            f"{src}: contact.kr: the RVE engines have no rolling resistance yet (the contact "
+            f"law has it: twoscale contact path --rolling; docs/friction.md)"
+        )
     if kinematics != "relaxed":
         raise InputError(
             f'{src}: contact.mu: friction needs solver.kinematics = "relaxed" (under the '

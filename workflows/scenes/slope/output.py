@@ -105,6 +105,10 @@ class SlopeWriter(SceneWriter):
         ]
         return {"points": points}
 
+    def drawn_points(self, run) -> list[tuple[int, int]]:
+        """Fig. 7's four points of interest, chosen at the last step."""
+        return [(p.element, p.gauss) for p in points_of_interest(run, run.steps[-1])]
+
     def report(self, run, extras, output_time) -> str:
         return report_markdown(run, extras["points"], output_time)
 

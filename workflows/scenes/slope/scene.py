@@ -73,7 +73,7 @@ SCHEMA = {
     },
     "crosscheck": {"sample": _INT, "seed": _INT},
     "engine": {"name": _STR, "kinematics": _STR},  # old names; and the engine's options
-    "contact": {"mu": _NUMBER, "kt": _NUMBER},  # optional: friction (docs/friction.md)
+    "contact": {"mu": _NUMBER, "kt": _NUMBER, "kr": _NUMBER, "mur": _NUMBER},  # friction
     "output": {"states": "steps"},
 }
 OPEN_SECTIONS = ("engine",)
