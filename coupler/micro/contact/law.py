@@ -226,9 +226,9 @@ class ContactLaw:
         tangential force off (``tangential none`` and ``damping none`` are refused, zero
         coefficients are accepted; docs/lammps_engine.md).  Frictional:
         ``tangential linear_history KT 0.0 MU`` with ``damping mass_velocity`` at zero
-        coefficient, so that the stored history is exactly ``-F_t / k_t`` (docs/friction.md,
-        "Friction with history").  Rolling resistance: ``rolling sds KR 0.0 MUR`` (zero
-        damping).
+        coefficient, so that the stored history is exactly ``-F_t / k_t``
+        (docs/notes/friction.md, "Friction with history").  Rolling resistance:
+        ``rolling sds KR 0.0 MUR`` (zero damping).
         """
         if self.frictional:
             roll = f"rolling sds {self.kr!r} 0.0 {self.mur!r} " if self.rolling else ""
