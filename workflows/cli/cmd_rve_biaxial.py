@@ -94,7 +94,10 @@ def run(args) -> int:
             "steps": args.steps,
             "provenance": record,
         }
-        write_biaxial(out, path, meta, f"{args.engine}, {args.kinematics}")
+        label = f"{args.engine}, {args.kinematics}"
+        if law is not None:
+            label += f", μ = {law.mu:g}, k_t = {law.kt / law.kn:g} k_n"
+        write_biaxial(out, path, meta, label)
     if path.failure is not None:
         raise ConvergenceError(
             f"biaxial test stopped at {path.failure}; {len(path.F) - 1} of {args.steps} steps "
