@@ -286,7 +286,31 @@ def fire(problem: Problem, it: Iterate, target: float, max_steps: int = MAX_FIRE
 
 
 def condensed_tangent(problem: Problem, rel: FrictionalRelaxation) -> tuple[np.ndarray, ...]:
-    """A (2, 2, 2, 2) (40) and P (2, 2) (38) at the relaxed state, one LU factorisation.
+    """A (2, 2, 2, 2) (40) and P (2, 2) (38) at the relaxed state, one LU factorisation
+    (:func:`network_condensation`)."""
+    net = network_condensation(problem, rel)
+    A = net.dPdF.copy()
+    if len(net.free):
+        A -= net.dPdq[:, net.free] @ net.lu.solve(net.dgdF[net.free])
+    return A.reshape(2, 2, 2, 2), net.P
+
+
+@dataclass(frozen=True)
+class Condensation:
+    """The linearisation of the incremental problem at its relaxed state, over the network:
+    the LU factors of K_qq on the unknowns ``free`` (None where there are none), dg/dF
+    (3N, 4), dP/dq (4, 3N), dP/dF (4, 4) and P (2, 2) (38)."""
+
+    lu: object
+    free: np.ndarray
+    dgdF: np.ndarray
+    dPdq: np.ndarray
+    dPdF: np.ndarray
+    P: np.ndarray
+
+
+def network_condensation(problem: Problem, rel: FrictionalRelaxation) -> Condensation:
+    """The linearisation (40) of the relaxed state, factorised once.
 
     Over the network: the contacts between non-rattlers (a rattler's contact carries no
     force at the relaxed state, and kept it would act as if the rattler were held), the
@@ -311,11 +335,10 @@ def condensed_tangent(problem: Problem, rel: FrictionalRelaxation) -> tuple[np.n
     diag = K.diagonal().reshape(N, 3)[:, 2]
     free[:, 2] &= ~(np.abs(diag) < FREE_ROTATION * stick)
     fi = np.flatnonzero(free.ravel())
-    A = dPdF.copy()
+    lu = None
     if len(fi):
         try:
             lu = spla.splu(K[fi][:, fi].tocsc())
         except RuntimeError as exc:
             raise InadmissibleState(f"frictional tangent: singular stiffness ({exc})") from None
-        A -= dPdq[:, fi] @ lu.solve(dgdF[fi])
-    return A.reshape(2, 2, 2, 2), P
+    return Condensation(lu, fi, dgdF, dPdq, dPdF, P)
