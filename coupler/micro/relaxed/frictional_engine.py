@@ -7,7 +7,9 @@ history (relaxed/frictional.py) and returns the response and the trial state; th
 committed state is never changed.  :class:`RelaxedFrictionalEngine` wraps it in the
 engine interface with one committed state per Gauss point, initially the RVE relaxed at
 F = I by the frictionless minimiser (a frictionless equilibrium with zero tangential
-forces is a frictional one: every contact sticks).
+forces is a frictional one: every contact sticks).  With ``substeps`` S > 1 an increment
+is S return mappings along the straight path from the committed F, each from the last
+(docs/friction.md, "Sub-steps of a macro increment"), with the exact tangent of the whole.
 
 The state of a Gauss point (``MicroState``):
 
@@ -16,7 +18,8 @@ The state of a Gauss point (``MicroState``):
 * ``contacts`` (C, 4) int64: the committed contacts' identity (i, j, n) in canonical
   order, and ``history`` (C,) [m]: their tangential spring elongation xi;
 * ``rattler`` (N,) bool; ``sliding`` (C,) bool and ``dissipation`` (C,) [J/m] of the step
-  that led to it (output, not used by the next step).
+  that led to it (output, not used by the next step; with sub-steps: the last sub-step's
+  sliding flags, the dissipation summed over the sub-steps).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coupler.errors import InputError
-from coupler.micro.contact import tangential
+from coupler.micro.contact import keys, tangential
 from coupler.micro.contact.record import Contacts
 from coupler.micro.relaxed import native as R
 from coupler.micro.relaxed.frictional import (
@@ -37,6 +40,7 @@ from coupler.micro.relaxed.frictional import (
     condensed_tangent,
     relax,
 )
+from coupler.micro.relaxed.frictional_substeps import substep_rate
 from coupler.micro.state.engine import RelaxedStateEngine
 from coupler.micro.state.store import MicroState
 from coupler.rve import RVE
@@ -112,30 +116,83 @@ def committed_of(rve: RVE, state: MicroState) -> Committed:
     return Committed(F, w, th, key, xi)
 
 
+#: the most sub-steps of one macro increment (``substeps``)
+MAX_SUBSTEPS = 1000
+
+
+def check_substeps(substeps) -> int:
+    """``substeps`` as an int in 1..MAX_SUBSTEPS; a one-line InputError otherwise."""
+    ok = isinstance(substeps, int | np.integer) and not isinstance(substeps, bool)
+    if not ok or not 1 <= substeps <= MAX_SUBSTEPS:
+        raise InputError(f"substeps: must be an integer from 1 to {MAX_SUBSTEPS}, got {substeps!r}")
+    return int(substeps)
+
+
 def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
-             neighbours: R.NeighbourCache | None = None) -> FrictionalResult:  # fmt: skip
+             neighbours: R.NeighbourCache | None = None,
+             substeps: int = 1) -> FrictionalResult:  # fmt: skip
     """Solve the incremental problem from ``state`` at F; W, P (38), A (40) and the trial.
 
     A pure function of (F, state): ``neighbours`` only saves work.  W is the elastic
     energy stored in the contacts (normal and tangential springs) per unit volume.
+    ``substeps`` S > 1: the increment from the committed F_n walks
+    ``F_k = F_n + (k/S)(F - F_n)``, k = 1..S, each sub-step the return mapping from the one
+    before (uncommitted; the S-th is at F itself), and A is the exact tangent of that map
+    (41) (``relaxed.frictional_substeps``).  The trial is the last sub-step's state, its
+    ``dissipation`` summed over the sub-steps per contact of the last set, and the result's
+    ``dissipation`` the work of all sub-steps (contacts that opened on the way included).
     """
     if rve.dimension != 2:
         raise InputError("frictional contacts are two-dimensional for now (discs)")
+    S = check_substeps(substeps)
     F = as_deformation_batch(F, 2)[0]
     cache = R.NeighbourCache(rve) if neighbours is None else neighbours
-    problem = Problem(rve, law, F, committed_of(rve, state), cache)
-    rel = relax(problem)
-    it = rel.iterate
-    A = None
-    if tangent:
-        A, P = condensed_tangent(problem, rel)
-    else:
-        P = np.einsum("ca,cb->ab", it.force, it.nb.branch[it.sel]) / rve.volume
+    committed = committed_of(rve, state)
+    if S == 1:
+        problem = Problem(rve, law, F, committed, cache)
+        rel = relax(problem)
+        if tangent:
+            A, P = condensed_tangent(problem, rel)
+        else:
+            A, P = None, _stress(rve, rel.iterate)
+        trial, diss = _trial(state, law, F, rel.iterate)
+        return _result(rve, law, rel, trial, P, A, float(diss.sum()))
+    return _substepped(rve, law, F, committed, state, cache, S, tangent)
+
+
+def _substepped(rve, law, F, committed, state, cache, S: int, tangent: bool):
+    """:func:`evaluate` in S > 1 sub-steps, each from the last one's trial (uncommitted)."""
+    Fn = committed.F
+    rate, work, before = None, 0.0, None
+    for k in range(1, S + 1):
+        Fk = F if k == S else Fn + (k / S) * (F - Fn)
+        problem = Problem(rve, law, Fk, committed, cache)
+        rel = relax(problem)
+        A = None
+        if tangent:
+            rate, A, P = substep_rate(problem, rel, rate, k / S, last=k == S)
+        else:
+            P = _stress(rve, rel.iterate)
+        state, diss = _trial(state, law, Fk, rel.iterate)
+        work += float(diss.sum())
+        if before is not None:  # the work of the sub-steps before, at the contacts still on
+            diss = diss + keys.carry(*before, state["contacts"])[:, 0]
+        before = (state["contacts"], diss)
+        committed = committed_of(rve, state)
+    return _result(rve, law, rel, state.replace(dissipation=before[1]), P, A, work)
+
+
+def _stress(rve: RVE, it) -> np.ndarray:
+    """P (38) of an iterate."""
+    return np.einsum("ca,cb->ab", it.force, it.nb.branch[it.sel]) / rve.volume
+
+
+def _trial(state: MicroState, law, F, it):
+    """The trial state of an iterate at F (``state`` with its fields replaced) and the
+    per-contact dissipation of its step [J/m]."""
     nb = it.nb
     key = np.column_stack([nb.i[it.sel], nb.j[it.sel], nb.image[it.sel]]).astype(np.int64)
-    kt = law.kt
-    diss = tangential.dissipation(kt, it.xi, it.xi_trial)
-    energy = (0.5 * law.kn * float(it.eps @ it.eps) + 0.5 * kt * float(it.xi @ it.xi)) / rve.volume
+    diss = tangential.dissipation(law.kt, it.xi, it.xi_trial)
     w = it.w - it.w.mean(axis=0)
     trial = state.replace(
         fluctuation=w,
@@ -147,15 +204,21 @@ def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
         sliding=it.sliding,
         dissipation=diss,
     )
+    return trial, diss
+
+
+def _result(rve, law, rel, trial, P, A, dissipation: float) -> FrictionalResult:
+    it = rel.iterate
+    energy = 0.5 * law.kn * float(it.eps @ it.eps) + 0.5 * law.kt * float(it.xi @ it.xi)
     return FrictionalResult(
-        energy=energy,
+        energy=energy / rve.volume,
         first_piola=P,
         tangent=A,
         contacts=len(it.sel),
         state=trial,
         relaxation=rel,
         sliding=int(it.sliding.sum()),
-        dissipation=float(diss.sum()),
+        dissipation=dissipation,
     )
 
 
@@ -203,12 +266,14 @@ def frictional_contacts(result: FrictionalResult) -> Contacts:
 
 class RelaxedFrictionalEngine(RelaxedStateEngine):
     """The native engine with relaxed kinematics and frictional contacts (module docstring);
-    implements ``MicroEngine`` with per-Gauss-point state (``commit``/``discard``)."""
+    implements ``MicroEngine`` with per-Gauss-point state (``commit``/``discard``).
+    ``substeps``: the sub-steps of every macro increment (:func:`evaluate`; 1: one step)."""
 
     name = "native"
     kinematics = "relaxed"
 
-    def __init__(self, rve: RVE, law, threads: int | None = None):
+    def __init__(self, rve: RVE, law, threads: int | None = None, substeps: int = 1):
+        self.substeps = check_substeps(substeps)
         if not law.frictional:
             raise InputError("the frictional engine needs a frictional law (mu > 0, kt > 0)")
         if law.rolling:
@@ -235,7 +300,7 @@ class RelaxedFrictionalEngine(RelaxedStateEngine):
 
         def one(m):
             return evaluate(self.rve, self.law, F[m], committed[m], tangent=tangent,
-                            neighbours=caches[m])  # fmt: skip
+                            neighbours=caches[m], substeps=self.substeps)  # fmt: skip
 
         workers = min(self.threads, M)
         if workers > 1:
@@ -248,7 +313,8 @@ class RelaxedFrictionalEngine(RelaxedStateEngine):
         return out
 
     def _relax_contacts(self, F, state):
-        return evaluate(self.rve, self.law, F, state, tangent=False, neighbours=self._cache(-1))
+        return evaluate(self.rve, self.law, F, state, tangent=False, neighbours=self._cache(-1),
+                        substeps=self.substeps)  # fmt: skip
 
     def contacts(self, F) -> Contacts:
         """Per-contact data of Gauss point 0 relaxed at one F (its trial is not recorded),

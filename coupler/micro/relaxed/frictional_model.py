@@ -12,7 +12,9 @@ history of each row ``xi_n``:
 * :func:`forces` -- g alone, for the damped-dynamics fallback (:func:`fire_run`);
 * :func:`jacobian` -- the algorithmic stiffness (39) assembled as K = dg/dq (COO
   triplets), dg/dF, and P (38) with dP/dq and dP/dF, for Newton and the condensed
-  tangent (40).
+  tangent (40);
+* :func:`history_derivatives` -- the history after the return mapping differentiated in
+  the trial and in the committed state, for the tangent of a sub-stepped increment (41).
 
 **Rattlers** (particles with fewer than two contacts to non-rattlers at the iterate,
 found iteratively: :func:`rattler_mask`) have frictionless contacts: a disc held by one
@@ -398,3 +400,43 @@ def jacobian(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, sel, rattl
                         v += J[i, q] * G[q, y]
                     dPdq[2 * i + B, idx[y]] += v * LB * inv
     return rows[:nz], cols[:nz], vals[:nz], dgdF, P, dPdq, dPdF, stick
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def history_derivatives(branch, ci, cj, rsum, radii, F, w, th, Fn, wn, thn, xin, sel, rattler,
+                        kn, kt, mu):  # fmt: skip
+    """For the contacts ``sel`` (rows of the list): the history after the return mapping (35)
+    differentiated, for the tangent of a sub-stepped increment (docs/theory.md (41)).
+
+    Returns ``(X, Y, h)``: ``X`` (C, 4) = d xi / d(l0, l1, theta_i, theta_j) at the trial
+    (39); ``Y`` (C, 5) = d xi / d(l_n0, l_n1, theta_n,i, theta_n,j, xi_n), its derivative in
+    the committed state (stick: d Delta u_t / d l_n = -|l| t_n / |l_n|, a_i, a_j, 1; slip and
+    frictionless contacts: 0); ``h`` (C, 4) = d(f0, f1, tau_i, tau_j) / d xi =
+    kt (t0, t1, a_i, a_j) (0 where frictionless).  Rows a rattler touches are frictionless.
+    """
+    C = len(sel)
+    X = np.zeros((C, 4))
+    Y = np.zeros((C, 5))
+    h = np.zeros((C, 4))
+    for c in range(C):
+        r = sel[c]
+        a, b = ci[r], cj[r]
+        if kt == 0.0 or rattler[a] or rattler[b]:
+            continue
+        l0, l1, m0, m1 = _kinematics(branch[r, 0], branch[r, 1], a, b, F, w, Fn, wn)
+        dist = np.sqrt(l0 * l0 + l1 * l1)
+        eps = harmonic.overlap(rsum[r], dist)
+        dthi, dthj = th[a] - thn[a], th[b] - thn[b]
+        n0, n1, ai, aj, dphi, _, _, sliding, sign, _, _ = _law(
+            l0, l1, m0, m1, dist, eps, radii[a], radii[b], dthi, dthj, xin[r], kn, kt, mu
+        )
+        h[c, 0], h[c, 1], h[c, 2], h[c, 3] = -kt * n1, kt * n0, kt * ai, kt * aj
+        if sliding:  # xi = sign mu kn eps / kt: the trial's overlap only
+            g = -sign * mu * kn / kt
+            X[c, 0], X[c, 1] = g * n0, g * n1
+            continue
+        q = dphi - 0.5 * (dthi + dthj)
+        X[c, 0], X[c, 1], X[c, 2], X[c, 3] = -n1 + q * n0, n0 + q * n1, -ai, -aj
+        s = (ai + aj) / (m0 * m0 + m1 * m1)  # d dphi / d l_n = -t_n / |l_n|
+        Y[c, 0], Y[c, 1], Y[c, 2], Y[c, 3], Y[c, 4] = s * m1, -s * m0, ai, aj, 1.0
+    return X, Y, h
