@@ -12,13 +12,13 @@ from coupler.micro import make_engine
 from coupler.micro.contact import ContactLaw
 from coupler.micro.relaxed import frictional as RF
 from coupler.micro.relaxed.frictional_engine import (
-    MAX_SUBSTEPS,
     RelaxedFrictionalEngine,
     committed_of,
     evaluate,
     frictional_state,
 )
 from coupler.micro.relaxed.native import NeighbourCache
+from coupler.micro.relaxed.substeps import MAX_SUBSTEPS, substep_deformations
 from coupler.rve import example_rve_path, load_rve
 
 SHEAR = np.array([[0.0, 1.0], [0.0, 0.0]])
@@ -37,10 +37,8 @@ def start():
 def _walk(rve, law, F, state, S, cache):
     """The sub-steps one by one: S one-step evaluations, each from the last one's trial
     (the last with its one-step tangent); returns the last result and the work of all."""
-    Fn = np.asarray(state["deformation"])
     work = 0.0
-    for k in range(1, S + 1):
-        Fk = F if k == S else Fn + (k / S) * (F - Fn)
+    for k, Fk in enumerate(substep_deformations(state["deformation"], F, S), start=1):
         r = evaluate(rve, law, Fk, state, tangent=k == S, neighbours=cache)
         work += r.dissipation
         state = r.state

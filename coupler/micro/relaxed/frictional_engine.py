@@ -41,6 +41,7 @@ from coupler.micro.relaxed.frictional import (
     relax,
 )
 from coupler.micro.relaxed.frictional_substeps import substep_rate
+from coupler.micro.relaxed.substeps import check_substeps, substep_deformations
 from coupler.micro.state.engine import RelaxedStateEngine
 from coupler.micro.state.store import MicroState
 from coupler.rve import RVE
@@ -116,18 +117,6 @@ def committed_of(rve: RVE, state: MicroState) -> Committed:
     return Committed(F, w, th, key, xi)
 
 
-#: the most sub-steps of one macro increment (``substeps``)
-MAX_SUBSTEPS = 1000
-
-
-def check_substeps(substeps) -> int:
-    """``substeps`` as an int in 1..MAX_SUBSTEPS; a one-line InputError otherwise."""
-    ok = isinstance(substeps, int | np.integer) and not isinstance(substeps, bool)
-    if not ok or not 1 <= substeps <= MAX_SUBSTEPS:
-        raise InputError(f"substeps: must be an integer from 1 to {MAX_SUBSTEPS}, got {substeps!r}")
-    return int(substeps)
-
-
 def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
              neighbours: R.NeighbourCache | None = None,
              substeps: int = 1) -> FrictionalResult:  # fmt: skip
@@ -162,10 +151,8 @@ def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
 
 def _substepped(rve, law, F, committed, state, cache, S: int, tangent: bool):
     """:func:`evaluate` in S > 1 sub-steps, each from the last one's trial (uncommitted)."""
-    Fn = committed.F
     rate, work, before = None, 0.0, None
-    for k in range(1, S + 1):
-        Fk = F if k == S else Fn + (k / S) * (F - Fn)
+    for k, Fk in enumerate(substep_deformations(committed.F, F, S), start=1):
         problem = Problem(rve, law, Fk, committed, cache)
         rel = relax(problem)
         A = None
