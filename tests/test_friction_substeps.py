@@ -4,6 +4,8 @@ bit, S sub-steps are S return mappings each from the one before, the evaluation 
 pure function of (F, committed state), the response converges as the sub-step shrinks,
 and the tangent is the exact derivative of the sub-stepped map."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -20,6 +22,7 @@ from coupler.micro.relaxed.frictional_engine import (
 from coupler.micro.relaxed.native import NeighbourCache
 from coupler.micro.relaxed.substeps import MAX_SUBSTEPS, substep_deformations
 from coupler.rve import example_rve_path, load_rve
+from workflows.cli import main
 
 SHEAR = np.array([[0.0, 1.0], [0.0, 0.0]])
 MIXED = np.array([[-0.6, 0.3], [0.2, 0.1]]) / np.linalg.norm([-0.6, 0.3, 0.2, 0.1])
@@ -186,3 +189,84 @@ def test_bad_substeps_are_refused_in_one_line(start, bad):
     assert "\n" not in str(exc.value)
     with pytest.raises(InputError):
         RelaxedFrictionalEngine(rve, law, substeps=bad)
+
+
+# ------------------------------------------------------------------ wiring
+
+
+def test_rve_eval_substeps_answers_as_the_library(start, capsys):
+    rve, state, _ = start
+    argv = ["rve", "eval", "example", "--kinematics", "relaxed", "--friction", "0.3",
+            "--F", "1,0.01,0,1", "--substeps", "4"]  # fmt: skip
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    r = evaluate(rve, ContactLaw(rve.kn, mu=0.3), np.eye(2) + 1e-2 * SHEAR, state, substeps=4)
+    assert out["substeps"] == 4 and out["sliding"] == r.sliding
+    assert out["P"] == r.first_piola.tolist() and out["A"] == r.tangent.reshape(2, 2, 2, 2).tolist()
+
+
+def _exit_code(argv) -> int:
+    """``twoscale ARGV``'s exit code (an argparse error exits at once)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--substeps", "4"], "--substeps: sub-steps of a macro increment need --friction MU"),
+        (["--friction", "0.3", "--substeps", "0"], "--substeps: must be an integer from 1 to"),
+        (["--friction", "0.3", "--substeps", "1001"], "from 1 to 1000, got 1001"),
+        (["--friction", "0.3", "--substeps", "2.5"], "'2.5' is not an integer"),
+    ],
+)
+def test_rve_eval_refuses_bad_substeps_in_one_line(capsys, argv, message):
+    base = ["rve", "eval", "example", "--kinematics", "relaxed", "--F", "1,0,0,1"]
+    assert _exit_code([*base, *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.strip().count("\n") == 0
+
+
+@pytest.mark.parametrize(
+    "command, argv, message",
+    [
+        ("run", ["biaxial", "--substeps", "2"], "contact.substeps: sub-steps of a macro "
+         "increment need contact.mu > 0"),
+        ("run", ["biaxial", "--friction", "0.3", "--kinematics", "relaxed", "--substeps", "0"],
+         "contact.substeps: must be an integer from 1 to 1000, got 0"),
+        ("run", ["biaxial", "--friction", "0.3", "--kinematics", "relaxed",
+                 "--set", "contact.substeps=2.0"], "contact.substeps: must be an integer"),
+        ("slope", ["--friction", "0.3", "--kinematics", "relaxed", "--substeps", "1001"],
+         "contact.substeps: must be an integer from 1 to 1000, got 1001"),
+        ("slope", ["--substeps", "3"], "contact.substeps: sub-steps of a macro increment"),
+    ],
+)  # fmt: skip
+def test_scene_commands_refuse_bad_substeps_in_one_line(capsys, command, argv, message):
+    assert _exit_code([command, *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.strip().count("\n") == 0
+
+
+def test_a_scene_file_substeps_reach_the_frictional_engine(tmp_path):
+    from workflows.run.runner import engine_kwargs, settings_rve
+    from workflows.scenes import registry as scenes
+
+    path = tmp_path / "b.toml"
+    path.write_text('scene = "biaxial"\n[solver]\nkinematics = "relaxed"\n'
+                    "[contact]\nmu = 0.3\nsubsteps = 3\n")  # fmt: skip
+    kind, where = scenes.resolve(str(path))
+    settings = scenes.load(kind, where, {}).settings
+    assert settings.substeps == 3 and settings.friction["mu"] == 0.3
+    rve = settings_rve(settings)
+    with make_engine(settings.engine, rve, **engine_kwargs(settings, rve)) as engine:
+        assert isinstance(engine, RelaxedFrictionalEngine) and engine.substeps == 3
+    plain = scenes.load(kind, where, {"contact.substeps": 1}).settings
+    assert plain.substeps == 1 and "substeps" not in engine_kwargs(plain, rve)
+
+
+def test_make_engine_refuses_substeps_without_friction(start):
+    rve, _, _ = start
+    with pytest.raises(InputError, match="need a frictional contact law"):
+        make_engine("native", rve, kinematics="relaxed", substeps=2)

@@ -26,7 +26,7 @@ KINEMATICS = ("affine", "relaxed")
 
 
 def make_engine(
-    name: str, rve: RVE, *, kinematics: str = "affine", law=None, **options
+    name: str, rve: RVE, *, kinematics: str = "affine", law=None, substeps: int = 1, **options
 ) -> MicroEngine:
     """Create the engine called ``name`` (see :mod:`coupler.micro.registry`) for ``rve``.
 
@@ -35,7 +35,9 @@ def make_engine(
     ``law`` a :class:`~coupler.micro.contact.law.ContactLaw` (default: the RVE's, the
     frictionless harmonic spring); a frictional one (docs/theory.md §8) needs relaxed
     kinematics and an engine with friction (:attr:`EngineSpec.frictional`), and a
-    frictionless one is the RVE's own law (its kn must be the RVE's).  ``options`` are
+    frictionless one is the RVE's own law (its kn must be the RVE's).  ``substeps``: the
+    return mappings of one macro increment with a frictional law (docs/friction.md,
+    "Sub-steps of a macro increment"; 1: one).  ``options`` are
     the engine's own (:attr:`EngineSpec.options`); an unknown one is a one-line
     InputError.  LAMMPS is imported only when a LAMMPS engine is made.
     """
@@ -48,6 +50,11 @@ def make_engine(
     if law is not None and law.kn != rve.kn:
         raise ValueError(f"the contact law's kn {law.kn!r} is not the RVE's {rve.kn!r}")
     if law is None or not law.frictional:
+        if substeps != 1:
+            raise InputError(
+                "substeps: sub-steps of a macro increment need a frictional contact law "
+                "(mu > 0): the frictionless law keeps no history"
+            )
         return spec.load()(rve, **options)
     if kinematics != "relaxed":
         raise InputError(
@@ -60,7 +67,7 @@ def make_engine(
             f"engine {name!r} ({kinematics}) has no frictional contacts; "
             f"{', '.join(frictional) or 'no engine'} has"
         )
-    return spec.load(frictional=True)(rve, law, **options)
+    return spec.load(frictional=True)(rve, law, substeps=substeps, **options)
 
 
 __all__ = [

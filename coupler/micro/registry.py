@@ -34,7 +34,8 @@ class EngineSpec:
         The engine that cross-checks this one (the same law computed independently).
     frictional : str or None
         ``"module:Class"`` of the engine for a frictional contact law (docs/theory.md §8),
-        made as ``Class(rve, law, **options)``; None: the engine has no friction.
+        made as ``Class(rve, law, substeps=S, **options)`` (S: the sub-steps of a macro
+        increment, docs/friction.md); None: the engine has no friction.
     """
 
     name: str

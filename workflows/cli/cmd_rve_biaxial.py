@@ -17,6 +17,7 @@ from workflows.cli.common import (
     print_json,
     read_law,
     read_rve_argument,
+    read_substeps,
     rve_file_argument,
     writable_dir,
 )
@@ -71,7 +72,10 @@ def run(args) -> int:
     if rve.dimension != 2:
         raise InputError(f"{args.rve}: a {rve.dimension}D RVE; the biaxial test needs a 2D one")
     law = read_law(args, rve, args.kinematics)
-    with make_engine(args.engine, rve, kinematics=args.kinematics, law=law) as engine:
+    substeps = read_substeps(args, law)
+    with make_engine(
+        args.engine, rve, kinematics=args.kinematics, law=law, substeps=substeps
+    ) as engine:
         confining = args.confining
         if confining is None:
             P0 = engine.evaluate(np.eye(2), tangent=False).first_piola[0]
@@ -94,6 +98,8 @@ def run(args) -> int:
             "steps": args.steps,
             "provenance": record,
         }
+        if substeps > 1:
+            meta["substeps"] = substeps
         write_biaxial(out, path, meta, f"{args.engine}, {args.kinematics}")
     if path.failure is not None:
         raise ConvergenceError(

@@ -18,6 +18,7 @@ from workflows.cli.common import (
     read_deformations,
     read_law,
     read_rve_argument,
+    read_substeps,
 )
 
 #: the most sub-steps of ``--steps``
@@ -72,12 +73,15 @@ def run(args) -> int:
         raise InputError("--steps: sub-steps need --kinematics relaxed (affine F is path free)")
     rve = read_rve_argument(args)
     law = read_law(args, rve, args.kinematics)
+    substeps = read_substeps(args, law)
     if args.F_file is not None:
         F, rows, refused = read_deformations(args.F_file, rve.dimension)
     else:
         F, rows, refused = parse_deformation(args.F, rve.dimension)[None], None, {}
     lines = {}
-    with make_engine(args.engine, rve, kinematics=args.kinematics, law=law) as engine:
+    with make_engine(
+        args.engine, rve, kinematics=args.kinematics, law=law, substeps=substeps
+    ) as engine:
         for m, res, k in _evaluate(engine, F, rows, args, refused):
             out = {
                 "engine": engine.name,
@@ -97,6 +101,8 @@ def run(args) -> int:
                 out["units"]["dissipation"] = PA  # work per unit volume over the path
             if args.steps > 1:
                 out["steps"] = args.steps
+            if substeps > 1:
+                out["substeps"] = substeps
             where = non_finite(out)
             if where is not None:  # refused as an F the engine cannot evaluate, not printed
                 message = f"the {engine.name} engine's answer at this F is not finite ({where})"

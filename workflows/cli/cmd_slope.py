@@ -120,6 +120,8 @@ def print_sbatch(args) -> int:
         options += ["--friction", repr(args.friction)]
     if args.kt is not None:
         options += ["--kt", repr(args.kt)]
+    if args.substeps is not None:
+        options += ["--substeps", str(args.substeps)]
     if args.rve is not None:
         rve = args.rve if args.rve in ("default", "example") else str(Path(args.rve).absolute())
         options += ["--rve", rve]

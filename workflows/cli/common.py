@@ -194,8 +194,10 @@ def add_engine_argument(p, default: str = "native") -> None:
 
 
 def add_friction_arguments(p) -> None:
-    """``--friction MU`` and ``--kt KT``: the frictional contact law (docs/friction.md)."""
+    """``--friction MU``, ``--kt KT`` and ``--substeps S``: the frictional contact law and the
+    return mappings of one macro increment (docs/friction.md)."""
     from coupler.micro.contact.law import KT_OVER_KN
+    from coupler.micro.relaxed.substeps import MAX_SUBSTEPS
 
     p.add_argument(
         "--friction",
@@ -212,16 +214,27 @@ def add_friction_arguments(p) -> None:
         default=None,
         help=f"tangential contact stiffness [N/m^2] with --friction (default {KT_OVER_KN:g} kn)",
     )
+    p.add_argument(
+        "--substeps",
+        metavar="S",
+        type=integer,
+        default=None,
+        help="with friction: solve each macro increment in S return mappings of the RVE "
+        f"along the straight path, each from the last (1 to {MAX_SUBSTEPS}; default 1; "
+        "docs/friction.md, 'Sub-steps of a macro increment')",
+    )
 
 
 def friction_table(args) -> dict:
-    """``--friction``/``--kt`` as the scene's ``[contact]`` keys (``contact.mu``,
-    ``contact.kt``), for the scene commands."""
+    """``--friction``/``--kt``/``--substeps`` as the scene's ``[contact]`` keys
+    (``contact.mu``, ``contact.kt``, ``contact.substeps``), for the scene commands."""
     out = {}
     if getattr(args, "friction", None) is not None:
         out["contact.mu"] = args.friction
     if getattr(args, "kt", None) is not None:
         out["contact.kt"] = args.kt
+    if getattr(args, "substeps", None) is not None:
+        out["contact.substeps"] = args.substeps
     return out
 
 
@@ -242,6 +255,23 @@ def read_law(args, rve, kinematics: str):
             "slide nor turn)"
         )
     return law if law.frictional else None
+
+
+def read_substeps(args, law) -> int:
+    """``--substeps`` (default 1) for the frictional law ``law`` of :func:`read_law`; one-line
+    InputErrors (out of range, or without --friction)."""
+    from coupler.micro.relaxed.substeps import check_substeps
+
+    S = getattr(args, "substeps", None)
+    if S is None:
+        return 1
+    try:
+        check_substeps(S)
+    except InputError as exc:
+        raise InputError(f"--{exc}") from None
+    if law is None:
+        raise InputError("--substeps: sub-steps of a macro increment need --friction MU")
+    return S
 
 
 RVE_HELP = (

@@ -86,12 +86,15 @@ def settings_rve(settings: RunSettings) -> RVE:
 
 def engine_kwargs(settings: RunSettings, rve: RVE, options=None) -> dict:
     """``make_engine``'s keywords for the run: the engine's options, the kinematics where
-    not affine, the frictional contact law where the scene has one (``[contact]``)."""
+    not affine, the frictional contact law where the scene has one (``[contact]``) and its
+    sub-steps where more than one."""
     kwargs = dict(options or {})
     if settings.kinematics != "affine":  # the default: left out
         kwargs["kinematics"] = settings.kinematics
     if settings.friction:
         kwargs["law"] = ContactLaw.from_rve(rve, **settings.friction)
+    if settings.substeps != 1:
+        kwargs["substeps"] = settings.substeps
     return kwargs
 
 

@@ -57,17 +57,25 @@ def read_scene_file(path, schema: dict, defaults: dict, overrides: dict | None =
 
 
 #: the optional ``[contact]`` table of every scene type: the frictional sub-model
-#: (docs/theory.md §8, docs/friction.md); left out, or mu = 0: the frictionless law
-CONTACT_SCHEMA = {"mu": NUMBER, "kt": NUMBER}
+#: (docs/theory.md §8, docs/friction.md); left out, or mu = 0: the frictionless law;
+#: ``substeps``: the RVE's return mappings per macro increment (default 1)
+CONTACT_SCHEMA = {"mu": NUMBER, "kt": NUMBER, "substeps": INTEGER}
 
 
 def contact_settings(data: dict, src: str, kn: float, kinematics: str) -> dict:
     """The run's friction (``RunSettings.friction``) from the optional ``[contact]`` table:
     ``{}`` for the frictionless law, else ``{"mu": ..., "kt": ...}``; one-line InputErrors
-    (the law's checks, friction without relaxed kinematics, kt without mu)."""
+    (the law's checks, friction without relaxed kinematics, kt or substeps without mu, a
+    substeps out of range)."""
     from coupler.micro.contact import ContactLaw
+    from coupler.micro.relaxed.substeps import check_substeps
 
     table = data.get("contact", {})
+    if "substeps" in table:
+        try:
+            check_substeps(table["substeps"])
+        except InputError as exc:
+            raise InputError(f"{src}: contact.{exc}") from None
     mu, kt = table.get("mu", 0.0), table.get("kt")
     try:
         law = ContactLaw(kn, mu=mu, kt=kt)
@@ -76,6 +84,11 @@ def contact_settings(data: dict, src: str, kn: float, kinematics: str) -> dict:
     if not law.frictional:
         if kt is not None:
             raise InputError(f"{src}: contact.kt: a tangential stiffness needs contact.mu > 0")
+        if "substeps" in table:
+            raise InputError(
+                f"{src}: contact.substeps: sub-steps of a macro increment need contact.mu > 0 "
+                f"(--friction MU)"
+            )
         return {}
     if kinematics != "relaxed":
         raise InputError(
@@ -83,6 +96,11 @@ def contact_settings(data: dict, src: str, kn: float, kinematics: str) -> dict:
             f"affine map the discs neither slide nor turn)"
         )
     return {"mu": law.mu, "kt": law.kt}
+
+
+def contact_substeps(data: dict) -> int:
+    """``contact.substeps`` of a scene checked by :func:`contact_settings` (default 1)."""
+    return int(data.get("contact", {}).get("substeps", 1))
 
 
 def merge_tables(data: dict, raw: dict, schema: dict, where: str, open_sections=()) -> None:

@@ -35,6 +35,9 @@ class RunSettings:
     friction : dict
         The frictional sub-model's parameters (``mu``, ``kt``; a scene's ``[contact]``
         table, docs/friction.md): empty for the frictionless harmonic law.
+    substeps : int
+        With friction: the RVE's return mappings per macro increment (``contact.substeps``,
+        docs/friction.md "Sub-steps of a macro increment"); 1: one step.
     newton : NewtonSettings
     crosscheck_sample, crosscheck_seed : int
         Gauss points re-evaluated by the partner engine after each step (0: none)
@@ -63,6 +66,7 @@ class RunSettings:
     engine_options: dict = field(default_factory=dict)
     kinematics: str = "affine"
     friction: dict = field(default_factory=dict)
+    substeps: int = 1
     newton: NewtonSettings = field(default_factory=NewtonSettings)
     crosscheck_sample: int = 0
     crosscheck_seed: int = 0

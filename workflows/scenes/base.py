@@ -43,7 +43,11 @@ class SolverScene:
     @property
     def settings(self):
         """What the generic run loop needs (:class:`workflows.run.settings.RunSettings`)."""
-        from workflows.run.scene_file import contact_settings, limit_load_tolerance
+        from workflows.run.scene_file import (
+            contact_settings,
+            contact_substeps,
+            limit_load_tolerance,
+        )
         from workflows.run.settings import RunSettings
 
         return RunSettings(
@@ -55,6 +59,7 @@ class SolverScene:
             friction=contact_settings(
                 self.data, self.source, float(self["material.kn"]), self["solver.kinematics"]
             ),
+            substeps=contact_substeps(self.data),
             newton=self.newton,
             limit_load_tolerance=limit_load_tolerance(self.data, self.source),
             data=self.data,

@@ -32,6 +32,7 @@ from workflows.run import state_steps
 from workflows.run.scene_file import (
     check_size,
     contact_settings,
+    contact_substeps,
     limit_load_tolerance,
     merge_tables,
     override_tables,
@@ -73,7 +74,7 @@ SCHEMA = {
     },
     "crosscheck": {"sample": _INT, "seed": _INT},
     "engine": {"name": _STR, "kinematics": _STR},  # old names; and the engine's options
-    "contact": {"mu": _NUMBER, "kt": _NUMBER},  # optional: friction (docs/friction.md)
+    "contact": {"mu": _NUMBER, "kt": _NUMBER, "substeps": _INT},  # optional: friction
     "output": {"states": "steps"},
 }
 OPEN_SECTIONS = ("engine",)
@@ -143,6 +144,7 @@ class Scene:
             engine_options=self.engine_options,
             kinematics=self["solver.kinematics"],
             friction=self.friction,
+            substeps=contact_substeps(self.data),
             newton=self.newton,
             crosscheck_sample=int(self["crosscheck.sample"]),
             crosscheck_seed=int(self["crosscheck.seed"]),
