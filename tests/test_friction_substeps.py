@@ -270,3 +270,39 @@ def test_make_engine_refuses_substeps_without_friction(start):
     rve, _, _ = start
     with pytest.raises(InputError, match="need a frictional contact law"):
         make_engine("native", rve, kinematics="relaxed", substeps=2)
+
+
+def test_the_predictor_rate_equals_central_differences_of_the_predictor(start):
+    """The unknowns held at the predictor (the pinned translation, particles off the
+    network) move with the state before, turned by the rotation of F_k F_{k-1}^-1."""
+    from coupler.micro.relaxed.frictional_substeps import Rate, _predictor_rate
+
+    rve, state, cache = start
+    law = ContactLaw(rve.kn, mu=0.3)
+    rng = np.random.default_rng(5)
+    N, rref = rve.n_particles, float(np.mean(rve.radii))
+    Fn = np.array([[1.01, 0.02], [-0.03, 0.98]])
+    F0 = Fn + np.array([[0.2, 0.5], [-0.4, 0.1]])  # a large increment: a real rotation
+    w0, th0 = 1e-3 * rng.standard_normal((N, 2)), rng.standard_normal(N)
+    q = rng.standard_normal((3 * N, 4))
+    before = Rate(q, np.zeros((0, 4)), np.zeros((0, 4), dtype=np.int64), 2 / 5)
+    c = committed_of(rve, state)
+
+    def predicted(F):
+        d = (F - F0).ravel()
+        qd = (q @ d).reshape(N, 3)
+        Fb = Fn + before.weight * (F - Fn)
+        prev = RF.Committed(Fb, w0 + qd[:, :2], th0 + qd[:, 2] / rref, c.key, c.xi)
+        w, th = RF.predictor(Fn + (3 / 5) * (F - Fn), prev)
+        return np.column_stack([w, rref * th]).ravel()
+
+    Fb0 = Fn + before.weight * (F0 - Fn)
+    problem = RF.Problem(rve, law, Fn + (3 / 5) * (F0 - Fn),
+                         RF.Committed(Fb0, w0, th0, c.key, c.xi), cache)  # fmt: skip
+    rate = _predictor_rate(problem, before, 3 / 5)
+    h = 1e-6
+    fd = np.column_stack([
+        (predicted(F0 + h * E) - predicted(F0 - h * E)) / (2 * h)
+        for E in np.eye(4).reshape(4, 2, 2)
+    ])  # fmt: skip
+    assert np.abs(rate - fd).max() <= 1e-7 * np.abs(fd).max()

@@ -299,7 +299,8 @@ def condensed_tangent(problem: Problem, rel: FrictionalRelaxation) -> tuple[np.n
 class Condensation:
     """The linearisation of the incremental problem at its relaxed state, over the network:
     the LU factors of K_qq on the unknowns ``free`` (None where there are none), dg/dF
-    (3N, 4), dP/dq (4, 3N), dP/dF (4, 4) and P (2, 2) (38)."""
+    (3N, 4), dP/dq (4, 3N), dP/dF (4, 4), P (2, 2) (38) and the particle whose translation
+    is pinned (-1: none)."""
 
     lu: object
     free: np.ndarray
@@ -307,6 +308,7 @@ class Condensation:
     dPdq: np.ndarray
     dPdF: np.ndarray
     P: np.ndarray
+    pinned: int = -1
 
 
 def network_condensation(problem: Problem, rel: FrictionalRelaxation) -> Condensation:
@@ -330,8 +332,9 @@ def network_condensation(problem: Problem, rel: FrictionalRelaxation) -> Condens
     count = np.bincount(i[net], minlength=N) + np.bincount(j[net], minlength=N)
     free = np.zeros((N, 3), dtype=bool)
     free[count > 0] = True
-    if (count > 0).any():
-        free[int(np.argmax(count)), :2] = False
+    pinned = int(np.argmax(count)) if (count > 0).any() else -1
+    if pinned >= 0:
+        free[pinned, :2] = False
     diag = K.diagonal().reshape(N, 3)[:, 2]
     free[:, 2] &= ~(np.abs(diag) < FREE_ROTATION * stick)
     fi = np.flatnonzero(free.ravel())
@@ -341,4 +344,4 @@ def network_condensation(problem: Problem, rel: FrictionalRelaxation) -> Condens
             lu = spla.splu(K[fi][:, fi].tocsc())
         except RuntimeError as exc:
             raise InadmissibleState(f"frictional tangent: singular stiffness ({exc})") from None
-    return Condensation(lu, fi, dgdF, dPdq, dPdF, P)
+    return Condensation(lu, fi, dgdF, dPdq, dPdF, P, pinned)

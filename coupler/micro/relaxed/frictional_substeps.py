@@ -12,12 +12,17 @@ history xi_{k-1} (35).  With ``s_k = (q_k, xi_k)`` and the weights ``dF_k/dF = (
 
 One LU factorisation per sub-step (the one of (40)); the derivatives in the previous state
 are rank one per contact (``frictional_model.history_derivatives``).  At S = 1 this is
-(40).  Unknowns held out of a sub-step's condensation (the pinned translation, rattlers,
-rotations whose contacts all slide) get a zero rate: a translation of all particles
-changes no branch, and a rotation enters only through Delta theta, so its rate is a gauge
-that the next sub-step's free rotation takes up.  Not followed: a particle without a
-network contact in one sub-step (its predictor position, turned with the increment) that
-touches in the next.
+(40).  Unknowns outside a sub-step's condensation (the pinned translation, particles off
+the network, the rotations of rattlers and of discs whose contacts all slide) get the rate
+of the predictor that they start from (the state before, turned with the increment); the
+network's translations are solved relative to the pinned particle, and the trial's mean
+translation is removed as in the trial.  A rotation held out enters the next sub-step only
+through Delta theta, so its rate is a gauge that the next free rotation takes up.  Not
+followed: where a particle off the network sits (a rattler pushed out of its contacts, a
+disc that lost them) depends on the relaxation's path, not on an equilibrium; where such a
+particle joins the network in a later sub-step, A is not the exact derivative (measured:
+1.4e-4 of |A| on the 700-disc RVE at shear 1e-3 in 4 sub-steps, one such particle;
+docs/friction.md).
 """
 
 from __future__ import annotations
@@ -80,10 +85,15 @@ def substep_rate(problem: Problem, rel: FrictionalRelaxation, before: Rate | Non
         Z = np.einsum("cm,cmk->ck", Y[:, :2], dm) + np.einsum("cm,cmk->ck", Y[:, 2:4], dthn)
         Z += Y[:, 4:5] * keys.carry(before.key, before.xi, key)
     net = network_condensation(problem, rel)
-    Q = np.zeros((3 * problem.N, 4))
+    Q = _predictor_rate(problem, before, weight).reshape(-1, 3, 4)
     if len(net.free):
         rhs = weight * net.dgdF + _residual_rate(h, Z, a, b, problem.N, rref)
-        Q[net.free] = -net.lu.solve(rhs[net.free])
+        solved = np.zeros_like(Q)
+        solved.reshape(-1, 4)[net.free] = -net.lu.solve(rhs[net.free])
+        solved[:, :2] += Q[net.pinned, :2]  # relative to the pinned particle's predictor
+        Q.reshape(-1, 4)[net.free] = solved.reshape(-1, 4)[net.free]
+    Q[:, :2] -= Q[:, :2].mean(axis=0)  # the trial's w has zero mean
+    Q = Q.reshape(-1, 4)
     dl, dth = _branch_rate(Q, weight, a, b, L, rref)
     Xi = np.einsum("cm,cmk->ck", X[:, :2], dl) + np.einsum("cm,cmk->ck", X[:, 2:], dth) + Z
     A = None
@@ -91,6 +101,34 @@ def substep_rate(problem: Problem, rel: FrictionalRelaxation, before: Rate | Non
         p = (h[:, :2, None] * L[:, None, :]).reshape(-1, 4) / problem.rve.volume
         A = (weight * net.dPdF + net.dPdq @ Q + p.T @ Z).reshape(2, 2, 2, 2)
     return Rate(Q, Xi, key, weight), A, net.P
+
+
+def _predictor_rate(problem: Problem, before: Rate | None, weight: float) -> np.ndarray:
+    """The rate (3N, 4) of the predictor (``frictional.predictor``): the state before (w,
+    theta) turned by the rotation alpha of M = F_k F_{k-1}^-1, alpha = atan2(M_10 - M_01,
+    M_00 + M_11); dM = (dF_k - M dF_{k-1}) F_{k-1}^-1.  It is the rate of the unknowns held
+    at the predictor (the pinned translation, particles without contacts)."""
+    c = problem.c
+    N = problem.N
+    inv = np.linalg.inv(c.F)
+    M = problem.F @ inv
+    before_weight = 0.0 if before is None else before.weight
+    E = np.eye(4).reshape(4, 2, 2)  # dF/dF_kL, flat kL
+    dM = np.einsum("xab,bc->xac", weight * E - before_weight * np.einsum("ab,xbc->xac", M, E), inv)
+    cs, sn = M[0, 0] + M[1, 1], M[1, 0] - M[0, 1]
+    alpha = np.arctan2(sn, cs)
+    dalpha = (cs * (dM[:, 1, 0] - dM[:, 0, 1]) - sn * (dM[:, 0, 0] + dM[:, 1, 1])) / (cs**2 + sn**2)
+    co, si = np.cos(alpha), np.sin(alpha)
+    R = np.array([[co, -si], [si, co]])
+    dR = dalpha[:, None, None] * np.array([[-si, -co], [co, -si]])
+    out = np.zeros((N, 3, 4))
+    if before is not None:
+        Qb = before.q.reshape(N, 3, 4)
+        out[:, :2] = np.einsum("pbx,ab->pax", Qb[:, :2], R)
+        out[:, 2] = Qb[:, 2]
+    out[:, :2] += np.einsum("pb,xab->pax", c.w, dR)
+    out[:, 2] += problem.rref * dalpha
+    return out.reshape(3 * N, 4)
 
 
 def _residual_rate(h, Z, a, b, N, rref):
