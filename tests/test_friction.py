@@ -6,7 +6,7 @@ dissipation, purity, and mu = 0 as the frictionless law."""
 import numpy as np
 import pytest
 
-from coupler.errors import InputError
+from coupler.errors import InadmissibleState, InputError
 from coupler.micro import make_engine
 from coupler.micro.contact import ContactLaw, tangential
 from coupler.micro.relaxed import frictional as RF
@@ -232,3 +232,33 @@ def test_engine_batches_commits_and_discards_per_gauss_point(start):
     # the next step starts from the committed history
     assert len(e.store.committed(0)["history"]) == len(e.store.committed(0)["contacts"])
     assert np.any(e.store.committed(0)["history"] != 0.0)
+
+
+def test_relaxation_below_the_round_off_of_its_force_sums_converges_at_that_floor(start):
+    """A residual that double precision cannot lower (the tolerance below the round-off of
+    the force sums, as on strongly compressed RVEs: J = 1e-3 of the example RVE stalls at
+    2.7e-12 of kn mean(eps) with friction) ends at the round-off floor, as the frictionless
+    relaxation does (``relaxed.newton.stall_floor``).  Failed before: 60 Newton
+    iterations, then "did not converge"."""
+    rve, state = start
+    law = ContactLaw(rve.kn, mu=0.3)
+    problem = RF.Problem(rve, law, np.eye(2) + 1e-3 * D, committed_of(rve, state),
+                         NeighbourCache(rve))  # fmt: skip
+    at_floor = RF.relax(problem, tol=1e-20)
+    assert 0.0 < at_floor.floor < 1e-11 * at_floor.force_scale
+    assert at_floor.residual * at_floor.force_scale <= at_floor.floor
+    assert at_floor.iterations < RF.MAX_ITERATIONS
+    plain = RF.relax(problem)
+    assert plain.floor == 0.0 and plain.residual <= 1e-12
+    w = np.abs(plain.iterate.w).max()
+    assert np.abs(at_floor.iterate.w - plain.iterate.w).max() <= 1e-12 * w
+
+
+def test_a_residual_above_the_round_off_floor_still_fails_in_one_line(start):
+    """The floor accepts round-off only: mu = 1e-6 leaves torques of order mu kn eps
+    (rotations whose contacts all slide; docs/extremes.md, "With friction")."""
+    rve, state = start
+    law = ContactLaw(rve.kn, mu=1e-6)
+    with pytest.raises(InadmissibleState, match="did not converge in 60 Newton") as info:
+        evaluate(rve, law, np.eye(2) + 1e-4 * D, state, tangent=False)
+    assert "\n" not in str(info.value)

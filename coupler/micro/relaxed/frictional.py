@@ -19,7 +19,10 @@ their tangential history), :func:`relax` solves g(q) = 0 (37) for q = (w, theta)
   network instability: contacts switching between stick and slip at every iterate), to
   ``FIRE_TARGET`` of the force scale; Newton finishes.
 * **Stop** when ``max |g| <= tol kn mean(eps)`` (eps of the predictor), forces and
-  torques / r_ref alike.
+  torques / r_ref alike; or, where Newton no longer halves the residual and it is below
+  the round-off floor of the force sums (:func:`roundoff_floor`, the frictionless
+  relaxation's ``relaxed.newton.stall_floor``), at that floor: on dense or strongly
+  compressed RVEs ``tol`` is below what double precision resolves.
 
 The tangent (40) condenses the final Jacobian with one LU factorisation
 (:func:`condensed_tangent`).
@@ -37,6 +40,7 @@ from coupler.errors import InadmissibleState
 from coupler.micro.contact import keys
 from coupler.micro.relaxed.fire import ALPHA_START, DT_START
 from coupler.micro.relaxed.frictional_model import fire_run, jacobian, rattler_mask, residual
+from coupler.micro.relaxed.newton import ROUNDOFF_FLOOR, STALL_FLOOR
 
 RESIDUAL_TOLERANCE = 1e-12
 MAX_ITERATIONS = 60
@@ -101,6 +105,7 @@ class FrictionalRelaxation:
     residual: float  # max |g| / force scale
     force_scale: float
     free: np.ndarray  # the unknowns (flat indices into 3N)
+    floor: float = 0.0  # the round-off floor [N/m] where it ended there, else 0
 
 
 class Problem:
@@ -189,20 +194,23 @@ def relax(problem: Problem, tol: float = RESIDUAL_TOLERANCE) -> FrictionalRelaxa
     fire_steps = iterations = 0
     fired = False
     shift = [SHIFT]
+    floor = 0.0
     while True:
         if it.res <= target:
             break
+        h = history
+        stalled = len(h) > STALL_WINDOW and min(h[-STALL_WINDOW:]) > 0.5 * h[-STALL_WINDOW - 1]
+        if stalled or iterations >= MAX_ITERATIONS:
+            floor = roundoff_floor(problem, it)
+            if it.res <= floor:
+                break
+            floor = 0.0
         if iterations >= MAX_ITERATIONS:
             raise InadmissibleState(
                 f"frictional relaxation did not converge in {MAX_ITERATIONS} Newton "
                 f"iterations: force residual {it.res / scale:.2e} of kn*mean(overlap)"
             )
-        h = history
-        if (
-            not fired
-            and len(h) > STALL_WINDOW
-            and min(h[-STALL_WINDOW:]) > 0.5 * h[-STALL_WINDOW - 1]
-        ):
+        if not fired and stalled:
             it, steps = fire(problem, it, FIRE_TARGET * scale)
             fire_steps += steps
             fired = True
@@ -214,7 +222,20 @@ def relax(problem: Problem, tol: float = RESIDUAL_TOLERANCE) -> FrictionalRelaxa
         history.append(it.res)
     free = problem.free_dofs(it)
     return FrictionalRelaxation(it, iterations, fire_steps, it.res / scale if scale else 0.0,
-                                scale, free)  # fmt: skip
+                                scale, free, floor)  # fmt: skip
+
+
+def roundoff_floor(problem: Problem, it: Iterate) -> float:
+    """The residual [N/m] below which a relaxation that Newton no longer improves counts as
+    converged: ``ROUNDOFF_FLOOR`` ulps of ``kn (r_i + r_j)_max`` (one normal force's
+    round-off; the tangential forces are at most ``mu`` times as large and their torques
+    are divided by r_ref) times ``max(STALL_FLOOR, z_max / 2)``, z_max the most contacts
+    on one particle, as ``relaxed.newton.stall_floor``."""
+    i, j = it.nb.i[it.sel], it.nb.j[it.sel]
+    pair = i != j
+    z = np.bincount(i[pair], minlength=problem.N) + np.bincount(j[pair], minlength=problem.N)
+    factor = max(STALL_FLOOR, 0.5 * float(z.max(initial=0)))
+    return factor * ROUNDOFF_FLOOR * float(np.finfo(float).eps) * problem.law.kn * it.nb.rsum_max
 
 
 def _newton_step(problem: Problem, it: Iterate, step_max: float, shift: list) -> Iterate:
