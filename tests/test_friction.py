@@ -262,3 +262,20 @@ def test_a_residual_above_the_round_off_floor_still_fails_in_one_line(start):
     with pytest.raises(InadmissibleState, match="did not converge in 60 Newton") as info:
         evaluate(rve, law, np.eye(2) + 1e-4 * D, state, tangent=False)
     assert "\n" not in str(info.value)
+
+
+BEYOND_PRECISION = [
+    (1e308 * np.eye(2), "too large"),
+    (np.array([[1.0, 1e18], [0.0, 1.0]]), "ill-conditioned"),
+]
+
+
+@pytest.mark.parametrize("F, what", BEYOND_PRECISION)
+def test_evaluate_refuses_F_beyond_double_precision_as_the_engines_do(start, F, what):
+    """``evaluate`` applies the engines' limits of F (``engine.deformation_batch``) itself, as
+    the frictionless ``relaxed.native.evaluate`` does.  Before: 1e308 I was answered (no
+    contacts, P = 0) and the shear by 1e18 refused by the contact search instead."""
+    rve, state = start
+    with pytest.raises(InadmissibleState) as info:
+        evaluate(rve, ContactLaw(rve.kn, mu=0.3), F, state)
+    assert str(info.value).startswith("F[0] is too ") and what in str(info.value)

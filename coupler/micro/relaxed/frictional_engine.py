@@ -29,6 +29,7 @@ import numpy as np
 from coupler.errors import InputError
 from coupler.micro.contact import tangential
 from coupler.micro.contact.record import Contacts
+from coupler.micro.engine import deformation_batch
 from coupler.micro.relaxed import native as R
 from coupler.micro.relaxed.frictional import (
     Committed,
@@ -40,7 +41,6 @@ from coupler.micro.relaxed.frictional import (
 from coupler.micro.state.engine import RelaxedStateEngine
 from coupler.micro.state.store import MicroState
 from coupler.rve import RVE
-from coupler.tensors import as_deformation_batch
 
 
 @dataclass(frozen=True)
@@ -121,7 +121,7 @@ def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
     """
     if rve.dimension != 2:
         raise InputError("frictional contacts are two-dimensional for now (discs)")
-    F = as_deformation_batch(F, 2)[0]
+    F = deformation_batch(F, rve)[0]  # the engines' limits of F, before any work
     cache = R.NeighbourCache(rve) if neighbours is None else neighbours
     problem = Problem(rve, law, F, committed_of(rve, state), cache)
     rel = relax(problem)
