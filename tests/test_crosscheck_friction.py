@@ -59,9 +59,9 @@ def test_two_discs_setup_writes_no_history_and_one_step_writes_dt_v_tr():
     delta = ri + rj - np.linalg.norm(xi - xj)
     n = (xi - xj) / np.linalg.norm(xi - xj)
     h, fs, sliding = tangential.lammps_step(
-        np.zeros(2), xi - xj, (vi - vj) * dt, (ri * om[0] + rj * om[1]) * dt, law.kt, law.mu,
-        law.kn * delta,
-    )  # fmt: skip
+        np.zeros(2), n, vi - vj, ri * om[0] + rj * om[1], dt, law.kt, law.mu, law.kn * delta
+    )
+    h, fs = np.asarray(h), np.asarray(fs)
     assert not sliding and np.all(h != 0.0)
     np.testing.assert_allclose(ft1[0], fs, rtol=1e-12)
     np.testing.assert_allclose(fn1[0], law.kn * delta * n, rtol=1e-12)
@@ -99,7 +99,8 @@ def test_injection_velocities_meet_every_row_with_self_images_and_the_sign_of_xi
     for k in range(20):
         a, b = I[k], J[k]
         w_sum = radii[a] * phi[a] + radii[b] * phi[b]
-        h, _, _ = tangential.lammps_step(np.zeros(2), dx[k], u[a] - u[b], w_sum, 1.0, 1e9, 1.0)
+        nx = dx[k] / np.linalg.norm(dx[k])
+        h, _, _ = tangential.lammps_step(np.zeros(2), nx, u[a] - u[b], w_sum, 1.0, 1.0, 1e9, 1.0)
         np.testing.assert_allclose(h, xi[k] * s[k], rtol=0, atol=1e-12 * abs(xi).max())
     # two self-image contacts of one particle see one rotation: different histories cannot
     # both be written, and the residual says so
