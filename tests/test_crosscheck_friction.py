@@ -166,3 +166,43 @@ def test_cli_friction_refuses_bad_options_in_one_line(capsys, argv):
     assert main(["rve", "crosscheck", "example", *argv]) == 2
     err = capsys.readouterr().err
     assert err.strip().count("\n") == 0
+
+
+def test_pairs_that_change_over_the_injecting_step_count_only_within_round_off():
+    """A contact at eps = 0 that the coordinates' round trip opens or closes carries no
+    force beyond round-off either way: it does not stop the check; a pair that changes with
+    a force above the bound does, naming it in one line."""
+    I, J = np.array([0, 1, 2]), np.array([1, 2, 3])
+    fn = np.array([[1.0, 0.0], [0.0, 2.0], [3.0, 0.0]])
+    tiny = np.array([[6e-12, 0.0]])
+    before = (I, J, fn)
+    assert X.pair_changes(before, before, 1e-10) == ""
+    turned = (J[::-1], I[::-1], fn[::-1])  # the neighbour list's order and orientation
+    assert X.pair_changes(before, turned, 1e-10) == ""
+    grazing = (np.r_[I, 5], np.r_[J, 4], np.r_[fn, tiny])
+    assert X.pair_changes(before, grazing, 1e-10) == ""
+    assert X.pair_changes(grazing, before, 1e-10) == ""
+    why = X.pair_changes(before, (I[:2], J[:2], fn[:2]), 1e-10)
+    assert why.startswith("1 pair(s) left, normal force up to 3.00e+00 N/m") and "\n" not in why
+    assert "appeared" in X.pair_changes(before, (np.r_[I, 5], np.r_[J, 4], np.r_[fn, fn[:1]]), 0.5)
+
+
+@pytest.mark.lammps
+def test_default_rve_state_with_a_grazing_rattler_contact_is_checked():
+    """The default RVE (700 discs) after shear 1e-3 at mu 0.3 (the extremes battery, "With
+    friction"): a rattler's contact at eps = 0 (2.6e-19 m) touches in LAMMPS only after the
+    injecting step's coordinate round trip.  Failed before: "LAMMPS's touching pairs
+    changed over the injecting step"."""
+    from coupler.micro.relaxed import native as R
+    from coupler.micro.relaxed.frictional_engine import evaluate, frictional_state
+    from coupler.rve import default_rve_path, load_rve
+
+    rve = load_rve(default_rve_path())
+    law = ContactLaw.from_rve(rve, mu=0.3)
+    start = frictional_state(rve, R.evaluate(rve, np.eye(2), R.initial_state(rve)).state)
+    F = np.array([[1.0, 1e-3], [0.0, 1.0]])
+    state = evaluate(rve, law, F, start, tangent=False).state
+    row = X.check_state(rve, law, F, state)
+    assert row.passed(1e-10), X.format_table([row])
+    assert row.sliding[0] == row.sliding[1] > 100
+    assert abs(row.contacts[0] - row.contacts[1]) <= 2 and row.unmatched < 1e-11

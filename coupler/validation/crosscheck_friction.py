@@ -275,6 +275,36 @@ def _canonical(rve, I, J, dx, wp, Fp):
     return keys.rows(i, j, image), sign
 
 
+def pair_changes(before, after, bound: float) -> str:
+    """Why LAMMPS's touching pairs ``after`` the injecting step are not those ``before`` it
+    (the setup pass), or "" where they are, up to pairs whose normal force is within
+    ``bound`` [N/m] (the overlap's round-off, ``kn LAMMPS_OVERLAP_ULPS eps_mach x_max``): a
+    contact at eps = 0 (a rattler's) that the coordinates' round trip of a setup opens or
+    closes.  ``before``, ``after``: ``(I, J, normal)`` of :func:`_pairs`.  Such a pair
+    carries no force beyond round-off either way, and the comparison counts it
+    (:attr:`FrictionRow.unmatched`)."""
+    ids = [_pair_ids(I, J) for I, J, _ in (before, after)]
+    out = []
+    for (_, _, fn), mine, other, what in (
+        (before, ids[0], ids[1], "left"),
+        (after, ids[1], ids[0], "appeared"),
+    ):
+        lone = ~np.isin(mine, other)
+        force = np.linalg.norm(np.asarray(fn, dtype=float).reshape(-1, 2)[lone], axis=1)
+        if np.any(force > bound):
+            out.append(
+                f"{int(lone.sum())} pair(s) {what}, normal force up to {force.max():.2e} N/m "
+                f"(round-off bound {bound:.2e})"
+            )
+    return "; ".join(out)
+
+
+def _pair_ids(I, J) -> np.ndarray:
+    """One integer per unordered pair of atom indices."""
+    I, J = np.asarray(I, dtype=np.int64), np.asarray(J, dtype=np.int64)
+    return np.minimum(I, J) * (1 << 32) + np.maximum(I, J)
+
+
 class Injected:
     """A fresh LAMMPS instance holding a frictional state: the RVE at ``x = F X + w`` in the
     box of F, its history written by one step (module docstring).  :meth:`read` reads what
@@ -315,6 +345,8 @@ class Injected:
         self.boxes, self.Fp = boxes, Fp
         self.Q, self.h = boxes.rotation[0], boxes.h[0]
         self.cell_map_inverse = boxes.cell_map_inverse[0].astype(float)
+        self.extent = float(np.abs(self.h).sum(axis=1).max())  # the box's largest coordinate
+        self.x_max = self.extent + 4.0 * float(rve.radii.max())
         box.set_bins(float(plain[0]))
         run_command_list(box.lmp, box.box_commands(self.h))
         lmp, ptr = box.lmp, box.pointers
@@ -324,7 +356,7 @@ class Injected:
         for name in ("v", "omega"):
             lmp.numpy.extract_atom(name)[:n] = 0.0
         box.run()  # setup pass, zero history
-        I, J, _, ft0, dx = _pairs(lmp)
+        I, J, fn0, ft0, dx = _pairs(lmp)
         self.x_setup = _per_atom(lmp, n)[0]
         rkey, _ = _canonical(rve, I, J, dx, wp, Fp[0])
         at = keys.find(np.asarray(key, dtype=np.int64), rkey)
@@ -335,9 +367,11 @@ class Injected:
             lmp.numpy.extract_atom("v")[:n, :2] = u[ids] / TIMESTEP
             lmp.numpy.extract_atom("omega")[:n, 2] = phi[ids] / TIMESTEP
         run_command_list(lmp, load_template("rve_friction_inject").render_commands())
-        I1, J1 = _pairs(lmp)[:2]
-        if not (np.array_equal(I1, I) and np.array_equal(J1, J)):
-            raise LammpsError("LAMMPS's touching pairs changed over the injecting step")
+        I1, J1, fn1 = _pairs(lmp)[:3]
+        bound = self.law.kn * LAMMPS_OVERLAP_ULPS * EPS * self.x_max
+        why = pair_changes((I, J, fn0), (I1, J1, fn1), bound)
+        if why:
+            raise LammpsError(f"LAMMPS's touching pairs changed over the injecting step: {why}")
         for name in ("v", "omega"):
             lmp.numpy.extract_atom(name)[:n] = 0.0
         self.setup_tangential = float(np.abs(ft0).max(initial=0.0))
@@ -359,7 +393,6 @@ class Injected:
         rkey, sign = _canonical(rve, I, J, dx, self.fluctuations() @ Q, self.Fp[0])
         P = self.box.virial_first_piola(self.Fp, self.box.pressure()[None], self.boxes)[0]
         fn = np.linalg.norm(fnl, axis=1)
-        extent = float(np.abs(self.h).sum(axis=1).max())
         return LammpsState(
             key=rkey,
             normal=sign[:, None] * (fnl @ Q.T),
@@ -369,8 +402,8 @@ class Injected:
             first_piola=P,
             at_cap=(np.linalg.norm(ftl, axis=1) >= (1.0 - CAP_MARGIN) * law.mu * fn) & (fn > 0),
             setup_tangential=self.setup_tangential,
-            moved=float(np.abs(x - self.x_setup).max(initial=0.0)) / (EPS * extent),
-            x_max=extent + 4.0 * float(rve.radii.max()),
+            moved=float(np.abs(x - self.x_setup).max(initial=0.0)) / (EPS * self.extent),
+            x_max=self.x_max,
             injection_residual=self.injection_residual,
         )
 
