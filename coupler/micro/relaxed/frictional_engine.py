@@ -65,6 +65,16 @@ class FrictionalResult:
         return int(self.state["rattler"].sum())
 
 
+def check_law(law) -> None:
+    """Refuse, in one line, a law this engine does not compute: a frictionless one (mu = 0
+    is the frictionless relaxed engine's, which ``make_engine`` gives for it: the same
+    numbers bit for bit) and rolling resistance (kr > 0; the path driver has it)."""
+    if not law.frictional:
+        raise InputError("the frictional engine needs a frictional law (mu > 0, kt > 0)")
+    if law.rolling:
+        raise InputError("the frictional engine has no rolling resistance (kr > 0)")
+
+
 def frictional_state(rve: RVE, state: MicroState) -> MicroState:
     """A relaxed (frictionless) state as the start of a frictional one: zero rotations,
     the deformation I, its contacts with zero history."""
@@ -121,6 +131,7 @@ def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
     """
     if rve.dimension != 2:
         raise InputError("frictional contacts are two-dimensional for now (discs)")
+    check_law(law)
     F = deformation_batch(F, rve)[0]  # the engines' limits of F, before any work
     cache = R.NeighbourCache(rve) if neighbours is None else neighbours
     problem = Problem(rve, law, F, committed_of(rve, state), cache)
@@ -209,10 +220,7 @@ class RelaxedFrictionalEngine(RelaxedStateEngine):
     kinematics = "relaxed"
 
     def __init__(self, rve: RVE, law, threads: int | None = None):
-        if not law.frictional:
-            raise InputError("the frictional engine needs a frictional law (mu > 0, kt > 0)")
-        if law.rolling:
-            raise InputError("the frictional engine has no rolling resistance (kr > 0)")
+        check_law(law)
         self.rve, self.law = rve, law
         self.threads = R.default_threads() if threads is None else int(threads)
         self._frictionless = R.RelaxedNativeEngine(rve, threads=1)
