@@ -2,6 +2,7 @@
 
     python benchmarks/extremes_table.py [--large 4] [--engines native,lammps] [--only LABEL]
     python benchmarks/extremes_table.py --kinematics relaxed [--large 0] [--only lattice]
+    python benchmarks/extremes_table.py --friction [--large 0] [--engines native] [--only LABEL]
 
 Cases and checks: :mod:`coupler.validation.extremes`.  The base RVE is the
 70-disc example RVE; ``--large k`` adds the default 700-disc RVE tiled k x k
@@ -11,6 +12,9 @@ on the same cases; its last row is the default RVE under shear 0.1 x 0.95 I.  A 
 check across a kink of E reads "not differentiable: ...".  With ``lammps`` in
 ``--engines`` (the default) each row is also relaxed by the LAMMPS relaxed engine from
 the native row's start, and compared with it (coupler/validation/extremes_relaxed_lammps.py).
+``--friction``: the native frictional relaxed engine and the two-disc contact law
+(coupler/validation/extremes_friction.py); rows of the default RVE unless ``--large 0``;
+with ``lammps`` in ``--engines`` each converged row is cross-checked in LAMMPS at its state.
 """
 
 from __future__ import annotations
@@ -43,7 +47,10 @@ def main(argv=None) -> int:
     p.add_argument("--engines", default="native,lammps")
     p.add_argument("--kinematics", choices=("affine", "relaxed"), default="affine")
     p.add_argument("--only", default="", help="only the cases whose label contains this")
+    p.add_argument("--friction", action="store_true", help="the frictional battery")
     args = p.parse_args(argv)
+    if args.friction:
+        return friction_table(args.large > 0, args.only, "lammps" in args.engines.split(","))
     if args.kinematics == "relaxed":
         return relaxed_table(args.large, args.only, "lammps" in args.engines.split(","))
     engines = tuple(args.engines.split(","))
@@ -113,6 +120,44 @@ def relaxed_table(large_k: int, only: str = "", lammps: bool = True) -> int:
             print("| " + " | ".join([case.label, *cells, *lmp]) + " |", flush=True)
     finally:
         battery.close()
+    return 0
+
+
+def _friction_cells(r) -> list[str]:
+    """The cells of a frictional row after its label (a refusal or failure spans them)."""
+    t = f"{r.seconds:.1f}"
+    if r.refusal:
+        return [f"{r.outcome}: {r.refusal}", "", "", "", "", "", "", t]
+    if r.kind == "path":
+        outcome, its, res, fd = f"path: {r.contacts} touching, {r.sliding} sliding", "–", "–", "–"
+    else:
+        ok = "yes" if r.finite else "**no**"
+        outcome = f"{r.contacts} ({r.sliding}; {r.rattlers}; {ok})"
+        its, res = f"{r.iterations} + {r.fire_steps}", f"{r.residual:.0e}"
+        fd = f"{r.tangent_fd:.1e}"
+        if r.set_changes:
+            fd += f" (set changes at {r.set_changes} of 8)"
+    obj = f"{r.objectivity:.1e}"
+    if r.kind != "path":
+        obj = f"P {obj}, A {r.objectivity_tangent:.1e}"
+        obj += " (stick/slip set differs)" if r.turned_set_differs else ""
+    return [outcome, its, res, obj, fd, r.lammps or "–", r.notes, t]
+
+
+def friction_table(default_rows: bool = True, only: str = "", lammps: bool = True) -> int:
+    """The frictional rows (module docstring)."""
+    from coupler.validation.extremes_friction import friction_cases, run
+
+    default = load_rve(default_rve_path()) if default_rows else None
+    cases = [c for c in friction_cases(load_rve(example_rve_path()), default) if only in c.label]
+    print(
+        "| case | contacts (sliding; rattlers; finite) | Newton its + FIRE steps | residual "
+        "| objectivity | A vs FD | LAMMPS at the native state | notes | s |"
+    )
+    print("|---" * 9 + "|")
+    for case in cases:
+        cells = _friction_cells(run(case, lammps))
+        print("| " + " | ".join([case.label, *cells]) + " |", flush=True)
     return 0
 
 
