@@ -156,8 +156,9 @@ def friction_table(default_rows: bool = True, only: str = "", lammps: bool = Tru
     )
     print("|---" * 9 + "|")
     for case in cases:
-        cells = _friction_cells(run(case, lammps))
-        print("| " + " | ".join([case.label, *cells]) + " |", flush=True)
+        cells = [case.label, *_friction_cells(run(case, lammps))]
+        cells = [c.replace("|", "\\|") for c in cells]  # a "|" in a cell, escaped
+        print("| " + " | ".join(cells) + " |", flush=True)
     return 0
 
 

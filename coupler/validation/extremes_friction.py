@@ -605,6 +605,9 @@ def friction_cases(base: RVE, default: RVE | None = None) -> list:
                     shear(g),
                 )
             )
+        label = f"default RVE ({default.n_particles} discs), mu = 0.3, shear 1e-2 in 10 increments"
+        steps = tuple(shear(1e-3 * k) for k in range(1, 10))
+        cases.append(FrictionCase(label, default, {"mu": 0.3}, shear(1e-2), steps))
     cases.append(
         PathCase(
             "two discs along a path, no rolling (contact path)", {"mu": 0.4, "kt": 0.5 * PATH_KN}
@@ -631,8 +634,9 @@ def reversal_cases(base: RVE) -> list[FrictionCase]:
         up = [shear(h * k) for k in range(1, n + 1)]
         down = [shear(h * k) for k in range(n - 1, -1, -1)]
         label = f"load reversal: shear {n} x {h:g} and back to I, mu = {mu:g}"
-        out.append(FrictionCase(label, base, {"mu": mu}, down[-1], tuple(up + down[:-1]),
-                                kind="reversal"))  # fmt: skip
+        out.append(
+            FrictionCase(label, base, {"mu": mu}, down[-1], tuple(up + down[:-1]), kind="reversal")
+        )
     return out
 
 
