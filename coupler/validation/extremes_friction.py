@@ -529,7 +529,7 @@ def _path_law_note(law: ContactLaw, ours, theirs, n: int) -> str:
     scale = force_scale(ours, theirs)
     conv = max(abs(a["ft"] - b["ft"]) for a, b in zip(ours, theirs, strict=True)) / scale
     out = [
-        f"{n} states; max |f_t| / (mu f_n) {cap:.6g}",
+        f"{n} increments; max |f_t| / (mu f_n) {cap:.6g}",
         f"min D {min(ln['dissipation'] for ln in ours):.1e} J/m",
         f"project vs LAMMPS convention (f_t) {conv:.1e}",
     ]
