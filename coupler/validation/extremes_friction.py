@@ -547,8 +547,19 @@ def _path_law_note(law: ContactLaw, ours, theirs, n: int) -> str:
 def friction_cases(base: RVE, default: RVE | None = None) -> list:
     """The battery (module docstring) on ``base`` (the example RVE), plus rows of the
     ``default`` RVE if given; path rows last."""
-    kn = base.kn
-    step = shear(INCREMENT)
+    cases = law_cases(base) + increment_cases(base) + reversal_cases(base) + limit_cases(base)
+    roll = {"mu": 0.3, "kr": 0.5 * base.kn, "mur": 0.1}
+    label = "rolling resistance kr = 0.5 kn, mu_r = 0.1 (native RVE engine)"
+    cases.append(FrictionCase(label, base, roll, shear(INCREMENT)))
+    if default is not None:
+        cases += default_cases(default)
+    return cases + path_cases()
+
+
+def law_cases(base: RVE) -> list[FrictionCase]:
+    """mu from 0 to 10 and above the law's maximum, kt/kn from 1e-3 to 10 and above its
+    range, each under one increment of shear ``INCREMENT``."""
+    kn, step = base.kn, shear(INCREMENT)
     cases = [
         FrictionCase("mu = 0 (frictionless), shear 1e-3", base, {"mu": 0.0}, step, kind="bitwise")
     ]
@@ -559,67 +570,50 @@ def friction_cases(base: RVE, default: RVE | None = None) -> list:
         FrictionCase(f"mu = {above:g} (above the law's maximum)", base, {"mu": above}, step)
     )
     for ratio in (1e-3, 1e-2, 0.1, 1.0, 10.0):
-        cases.append(
-            FrictionCase(
-                f"kt/kn = {ratio:g}, mu = 0.3, shear 1e-3",
-                base,
-                {"mu": 0.3, "kt": ratio * kn},
-                step,
-            )
-        )
-    cases.append(
-        FrictionCase(
-            "kt/kn = 1e4 (above the law's range), mu = 0.3", base, {"mu": 0.3, "kt": 1e4 * kn}, step
-        )
-    )
-    for g in (1e-6, 1e-4, 1e-2, 1e-1):
-        cases.append(
-            FrictionCase(f"mu = 0.3, shear {g:g} in one increment", base, {"mu": 0.3}, shear(g))
-        )
+        law = {"mu": 0.3, "kt": ratio * kn}
+        cases.append(FrictionCase(f"kt/kn = {ratio:g}, mu = 0.3, shear 1e-3", base, law, step))
+    law = {"mu": 0.3, "kt": 1e4 * kn}
+    cases.append(FrictionCase("kt/kn = 1e4 (above the law's range), mu = 0.3", base, law, step))
+    return cases
+
+
+def increment_cases(base: RVE) -> list[FrictionCase]:
+    """Increments of shear from 1e-6 to 1e-1 in one step, and 1e-1 in 10 committed steps."""
+    cases = [
+        FrictionCase(f"mu = 0.3, shear {g:g} in one increment", base, {"mu": 0.3}, shear(g))
+        for g in (1e-6, 1e-4, 1e-2, 1e-1)
+    ]
     for mu in (0.01, 10.0):
-        cases.append(
-            FrictionCase(f"mu = {mu:g}, shear 0.1 in one increment", base, {"mu": mu}, shear(0.1))
-        )
+        label = f"mu = {mu:g}, shear 0.1 in one increment"
+        cases.append(FrictionCase(label, base, {"mu": mu}, shear(0.1)))
     path = tuple(shear(0.01 * k) for k in range(1, 10))
-    cases.append(
-        FrictionCase(
-            "mu = 0.3, shear 0.1 in 10 committed increments", base, {"mu": 0.3}, shear(0.1), path
-        )
-    )
-    cases += reversal_cases(base) + limit_cases(base)
-    cases.append(
-        FrictionCase(
-            "rolling resistance kr = 0.5 kn, mu_r = 0.1 (native RVE engine)",
-            base,
-            {"mu": 0.3, "kr": 0.5 * kn, "mur": 0.1},
-            step,
-        )
-    )
-    if default is not None:
-        for g in (1e-4, 1e-3, 1e-2):
-            cases.append(
-                FrictionCase(
-                    f"default RVE ({default.n_particles} discs), mu = 0.3, shear {g:g}",
-                    default,
-                    {"mu": 0.3},
-                    shear(g),
-                )
-            )
-        label = f"default RVE ({default.n_particles} discs), mu = 0.3, shear 1e-2 in 10 increments"
-        steps = tuple(shear(1e-3 * k) for k in range(1, 10))
-        cases.append(FrictionCase(label, default, {"mu": 0.3}, shear(1e-2), steps))
-    cases.append(
-        PathCase(
-            "two discs along a path, no rolling (contact path)", {"mu": 0.4, "kt": 0.5 * PATH_KN}
-        )
-    )
-    cases.append(
+    label = "mu = 0.3, shear 0.1 in 10 committed increments"
+    return cases + [FrictionCase(label, base, {"mu": 0.3}, shear(0.1), path)]
+
+
+def default_cases(default: RVE) -> list[FrictionCase]:
+    """The default RVE at mu 0.3: shear 1e-4, 1e-3, 1e-2 in one increment, 1e-2 in 10."""
+    name = f"default RVE ({default.n_particles} discs), mu = 0.3"
+    cases = [
+        FrictionCase(f"{name}, shear {g:g}", default, {"mu": 0.3}, shear(g))
+        for g in (1e-4, 1e-3, 1e-2)
+    ]
+    steps = tuple(shear(1e-3 * k) for k in range(1, 10))
+    label = f"{name}, shear 1e-2 in 10 increments"
+    return cases + [FrictionCase(label, default, {"mu": 0.3}, shear(1e-2), steps)]
+
+
+def path_cases() -> list[PathCase]:
+    """The two-disc path without and with rolling resistance."""
+    law = {"mu": 0.4, "kt": 0.5 * PATH_KN}
+    rolling = {**law, "kr": 0.2 * PATH_KN, "mur": 0.05}
+    return [
+        PathCase("two discs along a path, no rolling (contact path)", law),
         PathCase(
             "two discs along a path, rolling kr = 0.2 kn, mu_r = 0.05 (contact path --rolling)",
-            {"mu": 0.4, "kt": 0.5 * PATH_KN, "kr": 0.2 * PATH_KN, "mur": 0.05},
-        )
-    )
-    return cases
+            rolling,
+        ),
+    ]
 
 
 #: the load reversals: (mu, increments of shear up, each increment), as many back to F = I,
