@@ -6,7 +6,7 @@ dissipation, purity, and mu = 0 as the frictionless law."""
 import numpy as np
 import pytest
 
-from coupler.errors import InputError
+from coupler.errors import InadmissibleState, InputError
 from coupler.micro import make_engine
 from coupler.micro.contact import ContactLaw, tangential
 from coupler.micro.relaxed import frictional as RF
@@ -232,3 +232,69 @@ def test_engine_batches_commits_and_discards_per_gauss_point(start):
     # the next step starts from the committed history
     assert len(e.store.committed(0)["history"]) == len(e.store.committed(0)["contacts"])
     assert np.any(e.store.committed(0)["history"] != 0.0)
+
+
+def test_relaxation_below_the_round_off_of_its_force_sums_converges_at_that_floor(start):
+    """A residual that double precision cannot lower (the tolerance below the round-off of
+    the force sums, as on strongly compressed RVEs: J = 1e-3 of the example RVE stalls at
+    2.7e-12 of kn mean(eps) with friction) ends at the round-off floor, as the frictionless
+    relaxation does (``relaxed.newton.stall_floor``).  Failed before: 60 Newton
+    iterations, then "did not converge"."""
+    rve, state = start
+    law = ContactLaw(rve.kn, mu=0.3)
+    problem = RF.Problem(rve, law, np.eye(2) + 1e-3 * D, committed_of(rve, state),
+                         NeighbourCache(rve))  # fmt: skip
+    at_floor = RF.relax(problem, tol=1e-20)
+    assert 0.0 < at_floor.floor < 1e-11 * at_floor.force_scale
+    assert at_floor.residual * at_floor.force_scale <= at_floor.floor
+    assert at_floor.iterations < RF.MAX_ITERATIONS
+    plain = RF.relax(problem)
+    assert plain.floor == 0.0 and plain.residual <= 1e-12
+    w = np.abs(plain.iterate.w).max()
+    assert np.abs(at_floor.iterate.w - plain.iterate.w).max() <= 1e-12 * w
+
+
+def test_a_residual_above_the_round_off_floor_still_fails_in_one_line(start):
+    """The floor accepts round-off only: mu = 1e-6 leaves torques of order mu kn eps
+    (rotations whose contacts all slide; docs/extremes.md, "With friction")."""
+    rve, state = start
+    law = ContactLaw(rve.kn, mu=1e-6)
+    with pytest.raises(InadmissibleState, match="did not converge in 60 Newton") as info:
+        evaluate(rve, law, np.eye(2) + 1e-4 * D, state, tangent=False)
+    assert "\n" not in str(info.value)
+
+
+BEYOND_PRECISION = [
+    (1e308 * np.eye(2), "too large"),
+    (np.array([[1.0, 1e18], [0.0, 1.0]]), "ill-conditioned"),
+]
+
+
+@pytest.mark.parametrize("F, what", BEYOND_PRECISION)
+def test_evaluate_refuses_F_beyond_double_precision_as_the_engines_do(start, F, what):
+    """``evaluate`` applies the engines' limits of F (``engine.deformation_batch``) itself, as
+    the frictionless ``relaxed.native.evaluate`` does.  Before: 1e308 I was answered (no
+    contacts, P = 0) and the shear by 1e18 refused by the contact search instead."""
+    rve, state = start
+    with pytest.raises(InadmissibleState) as info:
+        evaluate(rve, ContactLaw(rve.kn, mu=0.3), F, state)
+    assert str(info.value).startswith("F[0] is too ") and what in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "law, what",
+    [
+        ({"mu": 0.0, "kt": 0.5}, "needs a frictional law"),
+        ({"mu": 0.3, "kr": 0.5, "mur": 0.1}, "no rolling resistance"),
+    ],
+)
+def test_evaluate_refuses_a_law_the_engine_does_not_compute_in_one_line(start, law, what):
+    """As the engine class: before, ``evaluate`` ignored rolling resistance (the answer of
+    the law without it) and solved mu = 0 with kt > 0 by its own Newton (P 2e-16 off the
+    frictionless engine's, not bit for bit)."""
+    rve, state = start
+    law = ContactLaw(rve.kn, **{k: v * rve.kn if k in ("kt", "kr") else v for k, v in law.items()})
+    with pytest.raises(InputError, match=what):
+        evaluate(rve, law, np.eye(2) + 1e-4 * D, state)
+    with pytest.raises(InputError, match=what):
+        RelaxedFrictionalEngine(rve, law)

@@ -32,6 +32,7 @@ import numpy as np
 from coupler.errors import InputError
 from coupler.micro.contact import keys, tangential
 from coupler.micro.contact.record import Contacts
+from coupler.micro.engine import deformation_batch
 from coupler.micro.relaxed import native as R
 from coupler.micro.relaxed.frictional import (
     Committed,
@@ -45,7 +46,6 @@ from coupler.micro.relaxed.substeps import check_substeps, substep_deformations
 from coupler.micro.state.engine import RelaxedStateEngine
 from coupler.micro.state.store import MicroState
 from coupler.rve import RVE
-from coupler.tensors import as_deformation_batch
 
 
 @dataclass(frozen=True)
@@ -68,6 +68,16 @@ class FrictionalResult:
     @property
     def rattlers(self) -> int:
         return int(self.state["rattler"].sum())
+
+
+def check_law(law) -> None:
+    """Refuse, in one line, a law this engine does not compute: a frictionless one (mu = 0
+    is the frictionless relaxed engine's, which ``make_engine`` gives for it: the same
+    numbers bit for bit) and rolling resistance (kr > 0; the path driver has it)."""
+    if not law.frictional:
+        raise InputError("the frictional engine needs a frictional law (mu > 0, kt > 0)")
+    if law.rolling:
+        raise InputError("the frictional engine has no rolling resistance (kr > 0)")
 
 
 def frictional_state(rve: RVE, state: MicroState) -> MicroState:
@@ -133,8 +143,9 @@ def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
     """
     if rve.dimension != 2:
         raise InputError("frictional contacts are two-dimensional for now (discs)")
+    check_law(law)
     S = check_substeps(substeps)
-    F = as_deformation_batch(F, 2)[0]
+    F = deformation_batch(F, rve)[0]  # the engines' limits of F, before any work
     cache = R.NeighbourCache(rve) if neighbours is None else neighbours
     committed = committed_of(rve, state)
     if S == 1:
@@ -261,10 +272,7 @@ class RelaxedFrictionalEngine(RelaxedStateEngine):
 
     def __init__(self, rve: RVE, law, threads: int | None = None, substeps: int = 1):
         self.substeps = check_substeps(substeps)
-        if not law.frictional:
-            raise InputError("the frictional engine needs a frictional law (mu > 0, kt > 0)")
-        if law.rolling:
-            raise InputError("the frictional engine has no rolling resistance (kr > 0)")
+        check_law(law)
         self.rve, self.law = rve, law
         self.threads = R.default_threads() if threads is None else int(threads)
         self._frictionless = R.RelaxedNativeEngine(rve, threads=1)
