@@ -84,6 +84,17 @@ def _record(micro_s, lammps_ratio, mpi_speedup=1.9):
             {"engine": e, "particles": 700, "increment": 1e-4, "ms_per_gp": {"median": ms}}
             for e, ms in (("native", 3.0), ("lammps", 40.0))
         ],
+        "friction": [
+            {
+                "engine": "native",
+                "contact": c,
+                "particles": 700,
+                "increment": 1e-4,
+                "directions": 16,
+                "ms_per_gp": {"median": ms},
+            }
+            for c, ms in (("frictionless", 50.0), ("frictional mu=0.5", 8.0))
+        ],
     }
 
 
@@ -142,6 +153,72 @@ def test_relaxed_targets_read_the_700_disc_rows_and_report_them():
     assert table[-1] == "- lammps, 700 discs: relaxation did not converge in 200 Newton iterations"
 
 
+def test_the_frictional_target_reads_the_700_disc_frictional_row_at_1e_4():
+    rec = _record(1.0, 1.0)
+    checks = {c["target"]: c for c in _checks(rec)}
+    assert checks["native_frictional_ms_per_gp"]["measured"] == 8.0  # not the frictionless
+    assert checks["native_frictional_ms_per_gp"]["met"] is True
+    rec["friction"][1]["ms_per_gp"] = None  # every evaluation failed
+    assert {c["target"]: c for c in _checks(rec)}["native_frictional_ms_per_gp"]["met"] is None
+    del rec["friction"]
+    assert {c["target"]: c for c in _checks(rec)}["native_frictional_ms_per_gp"]["met"] is None
+
+
+def test_the_quick_suite_has_contact_rows_with_sane_fields():
+    """The quick suite's frictional jobs (the target's row among them), and one job's rows as
+    its fresh process makes them, on the example RVE: contact key, kinds that add up,
+    ordered quantiles, Newton iterations, the table and its LAMMPS note (no timing asserts)."""
+    from coupler.rve import example_rve_path
+    from workflows.benchsuite.friction import KINDS, LAMMPS_WHAT, native_rows
+    from workflows.benchsuite.report import _friction
+    from workflows.benchsuite.suite import FRICTION_MU, QUICK, friction_jobs
+
+    jobs = friction_jobs(QUICK)
+    assert ("native", FRICTION_MU, 700) in {j[:3] for j in jobs}  # the target's row
+    assert {(e, mu) for e, mu, *_ in jobs} == {
+        ("native", FRICTION_MU), ("native", 0.0), ("lammps", FRICTION_MU)
+    }  # fmt: skip
+    assert all(1e-4 in incs for *_, incs, _ in jobs)
+    rows = native_rows(str(example_rve_path()), 0.5, None, (1e-4, 1e-3), 3, 1)
+    rows += native_rows(str(example_rve_path()), 0.0, None, (1e-4,), 3, 1)
+    assert [(r["contact"], r["increment"]) for r in rows] == [
+        ("frictional mu=0.5", 1e-4), ("frictional mu=0.5", 1e-3), ("frictionless", 1e-4)
+    ]  # fmt: skip
+    for r in rows:
+        assert r["engine"] == "native" and r["kinematics"] == "relaxed"
+        assert r["particles"] == 70 and r["evaluations"] == 3 and not r["failed"]
+        assert sum(r["by_kind"][k]["count"] for k in KINDS) == 3
+        d = r["ms_per_gp"]
+        assert 0 < d["min"] <= d["q1"] <= d["median"] <= d["q3"] <= d["max"]
+        assert len(r["newton"]) == 3 and all(k >= 1 for k in r["newton"])
+        assert r["first_call_s"] > 0 and r["start_s"] > 0
+    assert rows[2]["by_kind"]["sliding"]["count"] == 0  # frictionless: nothing slides
+    assert json.loads(json.dumps(rows)) == rows
+    lammps = {"engine": "lammps", "kinematics": "fixed state", "contact": "frictional mu=0.5",
+              "what": LAMMPS_WHAT, "particles": 70, "increment": 1e-4, "evaluations": 2,
+              "ms_per_gp": {"min": 20, "q1": 20, "median": 21, "q3": 22, "max": 22}}  # fmt: skip
+    table = _friction([*rows, lammps])
+    assert table[2].startswith("| native | frictional mu=0.5 | 70 | 0.0001 | 3 |")
+    assert table[5] == (
+        "| lammps | frictional mu=0.5 | 70 | 0.0001 | 2 | 21 | 20 / 20 / 22 / 22 | "
+        "– | – | – | – | – | – |"
+    )
+    assert "not a relaxed engine" in table[-1]
+
+
+@pytest.mark.lammps
+def test_the_lammps_friction_row_times_the_fixed_state_cross_check():
+    from coupler.rve import example_rve_path
+    from workflows.benchsuite.friction import lammps_row
+
+    row = lammps_row(str(example_rve_path()), 0.5, None, 1e-4, 2)
+    assert row["engine"] == "lammps" and row["kinematics"] == "fixed state"
+    assert "not a relaxed engine" in row["what"] and row["contact"] == "frictional mu=0.5"
+    assert row["evaluations"] == 2 and row["first_call_s"] > 0
+    assert 0 < row["ms_per_gp"]["min"] <= row["ms_per_gp"]["max"]
+    assert row["contacts"] == [157, 157]
+
+
 @pytest.mark.lammps
 def test_fresh_relaxed_row_measures_both_engines_from_a_committed_state():
     from coupler.rve import example_rve_path
@@ -180,10 +257,16 @@ def test_bench_quick_writes_json_and_markdown(tmp_path):
         "mpi_speedup_lammps_slope",
         "native_relaxed_ms_per_gp",
         "lammps_relaxed_ms_per_gp",
+        "native_frictional_ms_per_gp",
     }
     assert {(r["engine"], r["kinematics"], r["particles"]) for r in rec["relaxed"]} == {
         (e, "relaxed", n) for e in ("native", "lammps") for n in (70, 700)
     }
+    assert {(r["engine"], r["contact"], r["particles"]) for r in rec["friction"]} == {
+        *(("native", c, n) for c in ("frictional mu=0.5", "frictionless") for n in (70, 700)),
+        ("lammps", "frictional mu=0.5", 70),
+    }
+    assert all(r["ms_per_gp"] is not None for r in rec["friction"] if r["increment"] == 1e-4)
     assert rec["mpi"]["available"] is False  # --quick: no LAMMPS slope, no 1 vs 2 ranks
     assert rec["mpi_relaxed"]["available"] is False
     assert {r["first"] for r in rec["order"]} == {"lammps", "native"}

@@ -3,7 +3,9 @@
 ``cost``: per-Gauss-point cost of one engine on recorded batches, with the
 cost of the first call (engine start, numba JIT or cache load, LAMMPS
 start-up) reported apart.  ``relaxed``: one relaxed evaluation per Gauss point
-from a committed state (``relaxed.py``).  ``order``: LAMMPS before and after a native
+from a committed state (``relaxed.py``).  ``friction``: the frictional relaxed RVE, the
+frictionless one on the same protocol, or LAMMPS's fixed-state cross-check
+(``friction.py``).  ``order``: LAMMPS before and after a native
 evaluation in one process, for either load order (issue 10: numba's OpenMP
 pool shares LAMMPS's runtime once LAMMPS is loaded first).
 
@@ -102,6 +104,19 @@ def relaxed(args) -> dict:
     return summary_row(args.engine, args.rve, args.increment, args.directions, args.trials)
 
 
+def friction(args) -> dict:
+    """Frictional (or frictionless, ``--mu 0``) relaxed rows of the native engine, or the
+    LAMMPS fixed-state cross-check row (``friction.py``): ``{"rows": [...]}``."""
+    from workflows.benchsuite import friction as FR
+
+    increments = [float(x) for x in args.increments.split(",")]
+    if args.engine == "lammps":
+        rows = [FR.lammps_row(args.rve, args.mu, args.kt, h, args.directions) for h in increments]
+    else:
+        rows = FR.native_rows(args.rve, args.mu, args.kt, increments, args.directions, args.trials)
+    return {"rows": rows}
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(prog="python -m workflows.benchsuite.fresh")
     sub = p.add_subparsers(dest="mode", required=True)
@@ -119,8 +134,16 @@ def main(argv=None) -> None:
     r.add_argument("--increment", type=float, default=1e-4)
     r.add_argument("--directions", type=int, default=4)
     r.add_argument("--trials", type=int, default=2)
+    f = sub.add_parser("friction")
+    f.add_argument("--engine", choices=("native", "lammps"), required=True)
+    f.add_argument("--rve", required=True)
+    f.add_argument("--mu", type=float, default=0.5)
+    f.add_argument("--kt", type=float, default=None)
+    f.add_argument("--increments", default="1e-4,1e-3,1e-2")
+    f.add_argument("--directions", type=int, default=16)
+    f.add_argument("--trials", type=int, default=1)
     args = p.parse_args(argv)
-    mode = {"cost": cost, "order": order, "relaxed": relaxed}[args.mode]
+    mode = {"cost": cost, "order": order, "relaxed": relaxed, "friction": friction}[args.mode]
     print(json.dumps(mode(args)))
 
 

@@ -123,6 +123,7 @@ def summary_row(engine: str, rve_path: str, increment: float, n_directions: int,
     return {
         "engine": engine,
         "kinematics": "relaxed",
+        "contact": "frictionless",
         "particles": rows[0]["particles"],
         "increment": increment,
         "directions": n_directions,

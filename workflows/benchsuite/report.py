@@ -140,6 +140,52 @@ def _relaxed(rows) -> list[str]:
     return lines + ([""] + notes if notes else [])
 
 
+def _spread(values) -> str:
+    """``median (max)`` of a list of counts, ``–`` for none."""
+    if not values:
+        return "–"
+    v = sorted(values)
+    return f"{v[len(v) // 2]} ({v[-1]})"
+
+
+def _kind(b: dict) -> str:
+    return "0" if not b["count"] else f"{b['count']}: {b['ms']['median']:.3g}"
+
+
+_KINDS = ("sticking", "sliding", "rearranging")  # benchsuite/friction.py KINDS
+
+
+def _friction(rows) -> list[str]:
+    """Frictional contacts (benchsuite/friction.py): ms per Gauss point, by kind."""
+    lines = [
+        "| engine | contact | discs | increment | evaluations | ms per GP (median) | "
+        "min / q1 / q3 / max | sticking | sliding | rearranging | Newton iterations | "
+        "FIRE steps | failed |",
+        "|---|---|---:|---:|---:|---:|---:|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        d = r["ms_per_gp"]
+        median = "–" if d is None else f"{d['median']:.3g}"
+        spread = "–" if d is None else " / ".join(f"{d[k]:.3g}" for k in ("min", "q1", "q3", "max"))
+        by = r.get("by_kind")
+        kinds = ["–"] * 3 if by is None else [_kind(by[k]) for k in _KINDS]
+        lines.append(
+            f"| {r['engine']} | {r['contact']} | {r['particles']} | {r['increment']:g} | "
+            f"{r['evaluations']} | {median} | {spread} | "
+            f"{' | '.join(kinds)} | {_spread(r.get('newton'))} | {_spread(r.get('fire_steps'))} | "
+            f"{len(r.get('failed', [])) or '–'} |"
+        )
+    notes = [
+        f"- {r['engine']}, {r['particles']} discs, {r['increment']:g}: {m}"
+        for r in rows
+        for m in r.get("failed", [])
+    ]
+    notes += sorted(
+        {f"- {r['engine']} ({r['kinematics']}): {r['what']}" for r in rows if "what" in r}
+    )
+    return lines + ([""] + notes if notes else [])
+
+
 def _mpi(row: dict) -> list[str]:
     """1 vs R ranks of the slope (workflows/benchsuite/mpi.py)."""
     if not row.get("available"):
@@ -205,6 +251,16 @@ def bench_markdown(record: dict, command: str) -> str:
         "plus the increment in unit directions; best of the trials per direction.",
         "",
         *_relaxed(record.get("relaxed", [])),
+        "",
+        "## Frictional contacts (one evaluation with the tangent per Gauss point)",
+        "",
+        "From the RVE relaxed at F = I (zero history) to I plus the increment in unit "
+        "directions, the neighbour list kept; one time per evaluation. By kind (count: median "
+        "ms): sticking (the committed contact set, nothing slides; frictionless: the set held), "
+        "sliding (the same set, contacts slide), rearranging (the set changed or FIRE ran). "
+        "Newton iterations and FIRE steps: median (max).",
+        "",
+        *_friction(record.get("friction", [])),
         "",
         "## RVE generation",
         "",

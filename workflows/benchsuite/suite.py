@@ -12,7 +12,10 @@ What it measures, in this order:
 5. the LAMMPS engine over a bare loop of the same LAMMPS work;
 6. without ``--quick``, the LAMMPS slope on 1 and on 2 MPI ranks (``mpi.py``);
 7. relaxed kinematics, both engines: one relaxation with A_rel per Gauss point from a
-   committed state (``relaxed.py``), rows with ``"kinematics": "relaxed"``.
+   committed state (``relaxed.py``), rows with ``"kinematics": "relaxed"``;
+8. frictional contacts (``friction.py``): the native frictional relaxed RVE and the
+   frictionless one on the same protocol (rows with a ``contact`` key), and LAMMPS's
+   fixed-state cross-check of frictional states (not a relaxed engine).
 
 Targets (:data:`TARGETS`) are checked on the record and reported, never
 asserted: a benchmark informs, the tests decide correctness.
@@ -62,6 +65,12 @@ TARGETS = {
         50.0,
         "LAMMPS relaxed RVE, 700 discs: the same [ms per GP, median over directions]",
     ),
+    "native_frictional_ms_per_gp": (
+        10.0,
+        "native frictional relaxed RVE (mu 0.5), 700 discs: one evaluation with the tangent "
+        "from the state relaxed at I over a strain increment of 1e-4 [ms per GP, median over "
+        "directions]",
+    ),
 }
 AT_LEAST = {"mpi_speedup_lammps_slope"}
 """Targets met at or above their limit (the others at or below)."""
@@ -88,6 +97,10 @@ QUICK = {
     "relaxed_sizes": (70, 700),
     "relaxed_directions": 2,
     "relaxed_trials": 1,
+    # (discs, increments, directions): frictional and frictionless; LAMMPS's cross-check
+    "friction": ((70, (1e-4, 1e-3, 1e-2), 16), (700, (1e-4,), 2)),
+    "friction_lammps": ((70, 1e-4, 4),),
+    "friction_trials": 1,
 }
 FULL = {
     "order_repeats": 3,
@@ -101,7 +114,14 @@ FULL = {
     # (5 of 16 go through FIRE natively, 7 in LAMMPS; docs/relaxed.md "Measured")
     "relaxed_directions": 16,
     "relaxed_trials": 2,
+    "friction": ((70, (1e-4, 1e-3, 1e-2), 16), (700, (1e-4, 1e-3, 1e-2), 16)),
+    "friction_lammps": ((70, 1e-4, 16), (700, 1e-4, 16)),
+    # one trial: a 700-disc evaluation at 1e-2 takes seconds, the spread over directions
+    # is far wider than a trial's noise
+    "friction_trials": 1,
 }
+#: the friction coefficient of the frictional rows (k_t: the law's default, 0.5 kn)
+FRICTION_MU = 0.5
 
 
 def _slope(engine: str, steps: int, progress) -> tuple[dict, object]:
@@ -198,6 +218,45 @@ def _relaxed_rows(paths, cfg, progress) -> list[dict]:
     return rows
 
 
+def friction_jobs(cfg) -> list[tuple]:
+    """The fresh processes of the frictional rows: ``(engine, mu, discs, increments,
+    directions)``, native with and without friction, then LAMMPS's cross-check."""
+    jobs = [
+        ("native", mu, n, incs, k) for n, incs, k in cfg["friction"] for mu in (FRICTION_MU, 0.0)
+    ]
+    jobs += [("lammps", FRICTION_MU, n, (h,), k) for n, h, k in cfg["friction_lammps"]]
+    return jobs
+
+
+def _friction_rows(paths, cfg, progress) -> list[dict]:
+    """Frictional contacts, each job in a fresh process (``friction.py``)."""
+    rows = []
+    for engine, mu, n, incs, k in friction_jobs(cfg):
+        out = run_fresh(
+            "friction",
+            "--engine",
+            engine,
+            "--rve",
+            paths[n],
+            "--mu",
+            repr(mu),
+            "--increments",
+            ",".join(map(repr, incs)),
+            "--directions",
+            str(k),
+            "--trials",
+            str(cfg["friction_trials"]),
+        )
+        for r in out["rows"]:
+            rows.append(r)
+            ms = "–" if r["ms_per_gp"] is None else f"{r['ms_per_gp']['median']:.1f}"
+            progress(
+                f"{engine} {r['contact']}, {n} discs, increment {r['increment']:g}: "
+                f"{ms} ms per Gauss point (median)"
+            )
+    return rows
+
+
 def _order_rows(path, batches, cfg, tmp: Path, progress) -> list[dict]:
     last = list(batches.values())[-1]
     file = save_batches(tmp / "order.npz", {"last": subsample(last, cfg["order_gp"])})
@@ -281,6 +340,21 @@ def _checks(record: dict) -> list[dict]:
             None if rel is None else rel["ms_per_gp"]["median"],
             "not measured" if rel is None else f"increment {rel['increment']:g}",
         )
+    fr = next(
+        (
+            r
+            for r in record.get("friction", [])
+            if r["engine"] == "native" and r["contact"] != "frictionless"
+            and r["particles"] == 700 and r["increment"] == 1e-4
+        ),
+        None,
+    )  # fmt: skip
+    ms = None if fr is None or fr["ms_per_gp"] is None else fr["ms_per_gp"]["median"]
+    add(
+        "native_frictional_ms_per_gp",
+        ms,
+        "not measured" if fr is None else f"{fr['contact']}, {fr['directions']} directions",
+    )
     mpi = record.get("mpi", {})
     if mpi.get("available"):
         add("mpi_speedup_lammps_slope", mpi["speedup_total"], f"{mpi['footing_steps']} steps")
@@ -313,6 +387,7 @@ def run_suite(*, quick: bool, progress: Callable[[str], None] = print) -> dict:
         record["micro"] = _micro_rows(paths, batches, cfg, tmp, progress)
         record["order"] = _order_rows(paths[700], batches, cfg, tmp, progress)
         record["relaxed"] = _relaxed_rows(paths, cfg, progress)
+        record["friction"] = _friction_rows(paths, cfg, progress)
         last = list(batches.values())[-1]
         record["overhead"] = []
         for n in (cfg["sizes"][0],) if quick else (70, 700, 2800):
