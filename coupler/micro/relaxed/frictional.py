@@ -55,6 +55,15 @@ SHIFT_FACTOR = 100.0
 SHIFT_TRIES = 2
 LINE_SEARCH = 12
 ARMIJO = 1e-4
+#: SuperLU's options for K, structurally symmetric (a contact couples its two particles both
+#: ways): minimum degree on K^T + K, diagonal pivots preferred (as relaxed/ldl.py orders
+#: K_ww).  Its default (COLAMD, partial pivoting) filled 2.6x as much at 700 discs and took
+#: 2.3x as long (docs/notes/friction_speed.md)
+LU_OPTIONS = {
+    "permc_spec": "MMD_AT_PLUS_A",
+    "diag_pivot_thresh": 0.01,
+    "options": {"SymmetricMode": True},
+}
 
 
 @dataclass(frozen=True)
@@ -239,7 +248,7 @@ def _newton_step(problem: Problem, it: Iterate, step_max: float, shift: list) ->
         Kf = Kff + sp.diags(reg[fi] + shift[0] * kn, format="csc")
         p = np.zeros(3 * N)
         try:
-            p[fi] = spla.splu(Kf.tocsc()).solve(-g[fi])
+            p[fi] = _factorise(Kf).solve(-g[fi])
         except RuntimeError as exc:
             raise InadmissibleState(f"frictional relaxation: singular Jacobian ({exc})") from None
         pw = p.reshape(N, 3)
@@ -254,6 +263,11 @@ def _newton_step(problem: Problem, it: Iterate, step_max: float, shift: list) ->
             t *= 0.5
         shift[0] *= SHIFT_FACTOR
     return new  # the smallest step; the stall rule hands over to FIRE
+
+
+def _factorise(K):
+    """Sparse LU of K (:data:`LU_OPTIONS`); a RuntimeError where it is singular."""
+    return spla.splu(K.tocsc(), **LU_OPTIONS)
 
 
 def fire(problem: Problem, it: Iterate, target: float, max_steps: int = MAX_FIRE_STEPS):
@@ -314,7 +328,7 @@ def condensed_tangent(problem: Problem, rel: FrictionalRelaxation) -> tuple[np.n
     A = dPdF.copy()
     if len(fi):
         try:
-            lu = spla.splu(K[fi][:, fi].tocsc())
+            lu = _factorise(K[fi][:, fi])
         except RuntimeError as exc:
             raise InadmissibleState(f"frictional tangent: singular stiffness ({exc})") from None
         A -= dPdq[:, fi] @ lu.solve(dgdF[fi])
