@@ -155,7 +155,7 @@ class Problem:
             self.c.F, self.c.w, self.c.theta, self._history(nb), it.sel, it.rattler,
             law.kn, law.kt, law.mu, self.rref, self.rve.volume,
         )  # fmt: skip
-        K = sp.csc_matrix((vals, (rows, cols)), shape=(3 * self.N, 3 * self.N))
+        K = sp.coo_matrix((vals, (rows, cols)), shape=(3 * self.N, 3 * self.N))
         return K, dgdF, P, dPdq, dPdF, stick
 
     def free_dofs(self, it: Iterate) -> np.ndarray:
@@ -241,11 +241,10 @@ def _newton_step(problem: Problem, it: Iterate, step_max: float, shift: list) ->
     st = np.repeat(stick, 3)
     free_rot = rot & (np.abs(diag) < FREE_ROTATION * st)
     reg[free_rot] = st[free_rot]
-    Kff = K[fi][:, fi]
     g = it.g.ravel()
     phi0 = 0.5 * float(g[fi] @ g[fi])
     for _ in range(SHIFT_TRIES):
-        Kf = Kff + sp.diags(reg[fi] + shift[0] * kn, format="csc")
+        Kf = _block(K, fi, reg[fi] + shift[0] * kn)
         p = np.zeros(3 * N)
         try:
             p[fi] = _factorise(Kf).solve(-g[fi])
@@ -263,6 +262,20 @@ def _newton_step(problem: Problem, it: Iterate, step_max: float, shift: list) ->
             t *= 0.5
         shift[0] *= SHIFT_FACTOR
     return new  # the smallest step; the stall rule hands over to FIRE
+
+
+def _block(K: sp.coo_matrix, fi: np.ndarray, add: np.ndarray | None = None) -> sp.csc_matrix:
+    """``K[fi][:, fi] + diag(add)`` in CSC from K's triplets: one conversion (duplicates
+    summed there), instead of a conversion of the whole K, two slices and a sum."""
+    loc = np.full(K.shape[0], -1, dtype=np.int64)
+    loc[fi] = np.arange(len(fi))
+    r, c = loc[K.row], loc[K.col]
+    keep = (r >= 0) & (c >= 0)
+    r, c, v = r[keep], c[keep], K.data[keep]
+    if add is not None:
+        d = np.arange(len(fi))
+        r, c, v = np.concatenate([r, d]), np.concatenate([c, d]), np.concatenate([v, add])
+    return sp.csc_matrix((v, (r, c)), shape=(len(fi), len(fi)))
 
 
 def _factorise(K):
@@ -328,7 +341,7 @@ def condensed_tangent(problem: Problem, rel: FrictionalRelaxation) -> tuple[np.n
     A = dPdF.copy()
     if len(fi):
         try:
-            lu = _factorise(K[fi][:, fi])
+            lu = _factorise(_block(K, fi))
         except RuntimeError as exc:
             raise InadmissibleState(f"frictional tangent: singular stiffness ({exc})") from None
         A -= dPdq[:, fi] @ lu.solve(dgdF[fi])
