@@ -214,7 +214,7 @@ def test_the_lammps_friction_row_times_the_fixed_state_cross_check():
     row = lammps_row(str(example_rve_path()), 0.5, None, 1e-4, 2)
     assert row["engine"] == "lammps" and row["kinematics"] == "fixed state"
     assert "not a relaxed engine" in row["what"] and row["contact"] == "frictional mu=0.5"
-    assert row["evaluations"] == 2 and row["first_call_s"] > 0
+    assert row["evaluations"] == 2 and row["first_call_s"] > 0 and not row["failed"]
     assert 0 < row["ms_per_gp"]["min"] <= row["ms_per_gp"]["max"]
     assert row["contacts"] == [157, 157]
 

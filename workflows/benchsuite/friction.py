@@ -201,7 +201,10 @@ def native_rows(rve_path: str, mu: float, kt, increments, n_directions: int, rep
 def lammps_row(rve_path: str, mu: float, kt, increment: float, n_directions: int) -> dict:
     """The LAMMPS row: :func:`~coupler.validation.crosscheck_friction.lammps_at` per native
     trial state of the protocol at ``increment`` (module docstring); the first call (LAMMPS
-    loaded, its first instance) apart, untimed in the distribution."""
+    loaded, its first instance) apart, untimed in the distribution.  A state the cross-check
+    refuses (e.g. a pair at eps ~ 0 that LAMMPS's step turns from touching to not) is
+    counted in ``failed`` with its message, not timed."""
+    from coupler.errors import LammpsError
     from coupler.rve import load_rve
     from coupler.validation.crosscheck_friction import lammps_at
 
@@ -217,13 +220,20 @@ def lammps_row(rve_path: str, mu: float, kt, increment: float, n_directions: int
         return lammps_at(rve, law, F, st["fluctuation"], st["contacts"], st["history"])
 
     t = time.perf_counter()
-    if states:
-        check(states[0])  # LAMMPS loaded, its first instance: apart
+    for e in states[:1]:  # LAMMPS loaded, its first instance: apart
+        try:
+            check(e)
+        except LammpsError:
+            pass
     first = time.perf_counter() - t
-    ms = []
+    ms, failed = [], []
     for e in states:
         t = time.perf_counter()
-        check(e)
+        try:
+            check(e)
+        except LammpsError as exc:
+            failed.append(f"direction {e['direction']}: {exc}")
+            continue
         ms.append(1e3 * (time.perf_counter() - t))
     return {
         "engine": "lammps",
@@ -233,9 +243,10 @@ def lammps_row(rve_path: str, mu: float, kt, increment: float, n_directions: int
         "particles": rve.n_particles,
         "increment": increment,
         "directions": n_directions,
-        "evaluations": len(ms),
+        "evaluations": len(states),
         "first_call_s": first,
         "ms_per_gp": distribution(ms),
         "contacts": [int(e["contacts"]) for e in states],
         "sliding": [int(e["sliding"]) for e in states],
+        "failed": failed,
     }
