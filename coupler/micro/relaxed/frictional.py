@@ -59,6 +59,15 @@ SHIFT_FACTOR = 100.0
 SHIFT_TRIES = 2
 LINE_SEARCH = 12
 ARMIJO = 1e-4
+#: SuperLU's options for K, structurally symmetric (a contact couples its two particles both
+#: ways): minimum degree on K^T + K, diagonal pivots preferred (as relaxed/ldl.py orders
+#: K_ww).  Its default (COLAMD, partial pivoting) filled 2.6x as much at 700 discs and took
+#: 2.3x as long (docs/notes/friction_speed.md)
+LU_OPTIONS = {
+    "permc_spec": "MMD_AT_PLUS_A",
+    "diag_pivot_thresh": 0.01,
+    "options": {"SymmetricMode": True},
+}
 
 
 @dataclass(frozen=True)
@@ -151,7 +160,7 @@ class Problem:
             self.c.F, self.c.w, self.c.theta, self._history(nb), it.sel, it.rattler,
             law.kn, law.kt, law.mu, self.rref, self.rve.volume,
         )  # fmt: skip
-        K = sp.csc_matrix((vals, (rows, cols)), shape=(3 * self.N, 3 * self.N))
+        K = sp.coo_matrix((vals, (rows, cols)), shape=(3 * self.N, 3 * self.N))
         return K, dgdF, P, dPdq, dPdF, stick
 
     def free_dofs(self, it: Iterate) -> np.ndarray:
@@ -253,14 +262,13 @@ def _newton_step(problem: Problem, it: Iterate, step_max: float, shift: list) ->
     st = np.repeat(stick, 3)
     free_rot = rot & (np.abs(diag) < FREE_ROTATION * st)
     reg[free_rot] = st[free_rot]
-    Kff = K[fi][:, fi]
     g = it.g.ravel()
     phi0 = 0.5 * float(g[fi] @ g[fi])
     for _ in range(SHIFT_TRIES):
-        Kf = Kff + sp.diags(reg[fi] + shift[0] * kn, format="csc")
+        Kf = _block(K, fi, reg[fi] + shift[0] * kn)
         p = np.zeros(3 * N)
         try:
-            p[fi] = spla.splu(Kf.tocsc()).solve(-g[fi])
+            p[fi] = _factorise(Kf).solve(-g[fi])
         except RuntimeError as exc:
             raise InadmissibleState(f"frictional relaxation: singular Jacobian ({exc})") from None
         pw = p.reshape(N, 3)
@@ -275,6 +283,25 @@ def _newton_step(problem: Problem, it: Iterate, step_max: float, shift: list) ->
             t *= 0.5
         shift[0] *= SHIFT_FACTOR
     return new  # the smallest step; the stall rule hands over to FIRE
+
+
+def _block(K: sp.coo_matrix, fi: np.ndarray, add: np.ndarray | None = None) -> sp.csc_matrix:
+    """``K[fi][:, fi] + diag(add)`` in CSC from K's triplets: one conversion (duplicates
+    summed there), instead of a conversion of the whole K, two slices and a sum."""
+    loc = np.full(K.shape[0], -1, dtype=np.int64)
+    loc[fi] = np.arange(len(fi))
+    r, c = loc[K.row], loc[K.col]
+    keep = (r >= 0) & (c >= 0)
+    r, c, v = r[keep], c[keep], K.data[keep]
+    if add is not None:
+        d = np.arange(len(fi))
+        r, c, v = np.concatenate([r, d]), np.concatenate([c, d]), np.concatenate([v, add])
+    return sp.csc_matrix((v, (r, c)), shape=(len(fi), len(fi)))
+
+
+def _factorise(K):
+    """Sparse LU of K (:data:`LU_OPTIONS`); a RuntimeError where it is singular."""
+    return spla.splu(K.tocsc(), **LU_OPTIONS)
 
 
 def fire(problem: Problem, it: Iterate, target: float, max_steps: int = MAX_FIRE_STEPS):
@@ -362,7 +389,7 @@ def network_condensation(problem: Problem, rel: FrictionalRelaxation) -> Condens
     lu = None
     if len(fi):
         try:
-            lu = spla.splu(K[fi][:, fi].tocsc())
+            lu = _factorise(_block(K, fi))
         except RuntimeError as exc:
             raise InadmissibleState(f"frictional tangent: singular stiffness ({exc})") from None
     return Condensation(lu, fi, dgdF, dPdq, dPdF, P, pinned)
