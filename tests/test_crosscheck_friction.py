@@ -10,8 +10,9 @@ import json
 import numpy as np
 import pytest
 
+from coupler.lammps.limits import LAMMPS_OVERLAP_ULPS
 from coupler.lammps.runtime import open_lammps, render_template, run_command_list, run_commands
-from coupler.micro.contact import ContactLaw, tangential
+from coupler.micro.contact import ContactLaw, keys, tangential
 from coupler.validation import crosscheck_friction as X
 from workflows.cli import main
 
@@ -204,5 +205,19 @@ def test_default_rve_state_with_a_grazing_rattler_contact_is_checked():
     state = evaluate(rve, law, F, start, tangent=False).state
     row = X.check_state(rve, law, F, state)
     assert row.passed(1e-10), X.format_table([row])
-    assert row.sliding[0] == row.sliding[1] > 100
+    assert row.sliding[0] > 100 and abs(row.sliding[0] - row.sliding[1]) <= 2
+    # where native sliding and LAMMPS's cap disagree, the contact sits on the Coulomb cone
+    # to round-off: LAMMPS reads its cap from its own overlap, f_t is on the cone either way
+    nat = X.native_at(rve, law, F, state)
+    lam = X.lammps_at(rve, law, F, state["fluctuation"], nat.key, nat.xi)
+    at = keys.find(nat.key, lam.key)  # per LAMMPS pair, its native contact (-1: none)
+    flags = np.asarray(state["sliding"], bool)[keys.find(state["contacts"], nat.key)]
+    differ = [c for m, c in enumerate(at) if c >= 0 and flags[c] != lam.at_cap[m]]
+    assert len(differ) <= 2
+    fn = np.linalg.norm(nat.normal, axis=1)
+    ft = np.linalg.norm(nat.tangential, axis=1)
+    bound = law.kn * LAMMPS_OVERLAP_ULPS * np.finfo(float).eps * np.abs(rve.cell).max() * 2
+    for c in differ:
+        on_cone = abs(ft[c] - law.mu * fn[c]) <= 1e-9 * law.mu * fn[c] + law.mu * bound
+        assert on_cone, (c, ft[c], law.mu * fn[c])
     assert abs(row.contacts[0] - row.contacts[1]) <= 2 and row.unmatched < 1e-11
