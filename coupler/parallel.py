@@ -72,6 +72,15 @@ def cores() -> int:
         return os.cpu_count() or 1
 
 
+def gauss_point_threads() -> int:
+    """Threads an engine shares a batch's Gauss points on when none are asked for: the
+    cores this process may use, capped by numba's thread count (:func:`set_numba_threads`
+    sets it per MPI rank, so ranks x threads <= cores on a node)."""
+    import numba
+
+    return max(1, min(cores(), numba.get_num_threads()))
+
+
 def threads_per_rank(comm) -> int:
     """Threads each rank may use so that ranks x threads <= cores on every node (>= 1)."""
     from mpi4py import MPI
@@ -241,6 +250,7 @@ __all__ = [
     "launched_size",
     "quiet_wait",
     "rank",
+    "gauss_point_threads",
     "set_numba_threads",
     "share_outcome",
     "size",

@@ -1,13 +1,16 @@
 """The LAMMPS slope does the README main job's work and no more: one LAMMPS instance
-for the run, two LAMMPS commands per Gauss-point evaluation (the box, ``run 0 post
-no``), one batched call per Newton iteration and nothing from the run loop's per-step
-work (cross-check, commit, rebalance, bookkeeping) on the run's engine.
+per pool thread for the run (``threads``, coupler/micro/pool.py), two LAMMPS commands
+per Gauss-point evaluation (the box, ``run 0 post no``), one batched call per Newton
+iteration and nothing from the run loop's per-step work (cross-check, commit,
+rebalance, bookkeeping) on the run's engine.
 
 The counts, not a timing, guard the main job's cost: a hook, a template line or a
 per-step call that adds LAMMPS work fails here on any machine (the main job at
 117222c issued 76062 commands for 38001 Gauss-point evaluations in
 ``twoscale slope --steps 2``, the same as at 23c5073).
 """
+
+import threading
 
 import numpy as np
 import pytest
@@ -16,6 +19,7 @@ from macro_small import SMALL_MESH_TOML
 from coupler.lammps.instance import RveInBox
 from coupler.micro import make_engine
 from coupler.micro.affine import lammps as lammps_engine
+from coupler.parallel import gauss_point_threads
 from coupler.rve import example_rve_path, load_rve
 from workflows.scenes.slope.run import run_slope
 from workflows.scenes.slope.scene import load_scene
@@ -34,9 +38,11 @@ def _counted_run(tmp_path, monkeypatch):
     lammps = pytest.importorskip("lammps")
     log = {"commands": 0, "starts": 0, "in_evaluate": 0, "gauss_points": 0, "batches": []}
     command = lammps.lammps.command
+    lock = threading.Lock()  # the pool's threads count too
 
     def counted_command(self, cmd):
-        log["commands"] += 1
+        with lock:
+            log["commands"] += 1
         return command(self, cmd)
 
     start = RveInBox.start
@@ -78,7 +84,7 @@ def _commands_of_one_start() -> int:
 
     lammps.lammps.command = counted_command
     try:
-        with make_engine("lammps", load_rve(example_rve_path())) as engine:
+        with make_engine("lammps", load_rve(example_rve_path()), threads=1) as engine:
             engine.evaluate(np.eye(2)[None], tangent=False)
     finally:
         lammps.lammps.command = command
@@ -92,10 +98,13 @@ def test_the_lammps_slope_issues_two_commands_per_gauss_point_and_starts_once(
     one_start = _commands_of_one_start()
     run, log = _counted_run(tmp_path, monkeypatch)
     assert run.failure is None and len(run.steps) == 3
-    # one instance for the whole run: no restart per step, per batch or per hook
-    assert log["starts"] == 1
-    # every command inside an evaluation is a Gauss point's own
-    assert log["in_evaluate"] == COMMANDS_PER_GAUSS_POINT * log["gauss_points"]
+    # one instance per pool thread for the whole run: no restart per step, batch or hook
+    threads = gauss_point_threads()
+    assert log["starts"] == threads
+    # every command inside an evaluation is a Gauss point's own, but the setup of the
+    # pool's helpers, made on the first batch
+    helpers = (threads - 1) * one_start
+    assert log["in_evaluate"] == COMMANDS_PER_GAUSS_POINT * log["gauss_points"] + helpers
     # outside the evaluations only the one setup: nothing per step (the cross-check's
     # partner is the native engine; commit and rebalance do not reach LAMMPS)
     setup = log["commands"] - log["in_evaluate"]

@@ -118,6 +118,8 @@ register(
             "log": "LAMMPS log file (default: none)",
             "debug": "keep LAMMPS's screen output",
             "comm": "an mpi4py communicator of size 1 (default: COMM_SELF)",
+            "threads": "LAMMPS instances sharing a batch, one thread each (default: the cores "
+            "this process may use; 1: one instance)",
         },
         partner="native",
     )

@@ -29,12 +29,18 @@ neighbour list).  In (c) the reference branch vector is ``L = F'^-1 l``;
 :meth:`contacts` instead
 rebuilds ``L = X_j - X_i + H n`` exactly as the native engine does, from the
 image n that LAMMPS's branch vector implies.
+
+With ``threads > 1`` a batch is shared by that many LAMMPS instances in one process,
+one thread each (:mod:`coupler.micro.pool`): LAMMPS's library calls and the compiled
+loops release the GIL, and since an evaluation is a pure function of F the pooled
+response is bitwise the one instance's.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from coupler.errors import InputError
 from coupler.lammps.box import LammpsBoxes
 from coupler.lammps.instance import RveInBox
 from coupler.lammps.runtime import run_command_list
@@ -46,6 +52,7 @@ from coupler.micro.affine.lammps_kernels import (
 from coupler.micro.contact import ContactLaw, harmonic
 from coupler.micro.engine import ContactSet, MicroResponse, deformation_batch
 from coupler.micro.geometry.candidates import branch_vectors, current_branch_vectors
+from coupler.micro.pool import InstancePool, check_threads
 from coupler.rve import RVE
 from coupler.tensors import rotate_first_piola, rotate_tangent
 
@@ -89,6 +96,10 @@ class LammpsEngine:
     neigh_one : int
         ``neigh_modify one``: most neighbours per atom at the start; raised from
         each batch's F as needed (``coupler/lammps/limits.py``).
+    threads : int, optional
+        LAMMPS instances (one thread each) sharing a batch's Gauss points (default:
+        ``parallel.gauss_point_threads()``, the cores this process may use, per MPI rank);
+        1 is one instance.  The response is bitwise the same for any number.
     """
 
     name = "lammps"
@@ -105,7 +116,9 @@ class LammpsEngine:
         debug: bool = False,
         log: str | None = None,
         neigh_one: int = 2000,
+        threads: int | None = None,
     ):
+        threads = check_threads(threads, "lammps engine")
         self.rve = rve
         #: the contact law (docs/theory.md (6)-(7)), rendered into rve_setup.lmp
         self.law = ContactLaw.from_rve(rve)
@@ -123,11 +136,25 @@ class LammpsEngine:
             rve.positions,
             np.ascontiguousarray(self.box.reference_fractional),
         )
+        #: the communicator this engine made and frees (a pool's helper: its own duplicate)
+        self._own_comm = None
+        self.threads = _pool_size(threads)
+        #: the helpers sharing a batch with this instance (None: one instance)
+        self.pool = None
+        if self.threads > 1:
+            self.pool = InstancePool(
+                self, lambda: _helper(rve, debug, neigh_one), self.threads, "_evaluate_here"
+            )
 
     # -- lifecycle --------------------------------------------------------
     def close(self) -> None:
-        """Close the LAMMPS instance (idempotent); a later evaluation starts a fresh one."""
+        """Close the LAMMPS instances (idempotent); a later evaluation starts fresh ones."""
+        if self.pool is not None:
+            self.pool.close()
         self.box.close()
+        comm, self._own_comm = self._own_comm, None
+        if comm is not None:
+            comm.Free()
 
     def __enter__(self):
         return self
@@ -220,7 +247,23 @@ class LammpsEngine:
         return self.box.prepare(deformation_batch(F, self.rve))
 
     def evaluate(self, F, *, tangent: bool = True) -> MicroResponse:
-        """W, P, optional A and contact count for a batch of F (docs/theory.md (8)-(11))."""
+        """W, P, optional A and contact count for a batch of F (docs/theory.md (8)-(11)).
+
+        Shared by the pool's instances where there is one (:attr:`threads`)."""
+        if self.pool is None:
+            return self._evaluate_here(F, tangent=tangent)
+        F = deformation_batch(F, self.rve)
+        if len(F) < 2:
+            return self._evaluate_here(F, tangent=tangent)
+        self._prepare(F)  # the whole batch's refusals, naming F's index in it
+        response = self.pool.evaluate(F, tangent=tangent)
+        for helper in self.pool.helpers:
+            self.debug_records.extend(helper.debug_records)
+            helper.debug_records.clear()
+        return response
+
+    def _evaluate_here(self, F, *, tangent: bool = True) -> MicroResponse:
+        """:meth:`evaluate` on this engine's own instance."""
         d = self.rve.dimension
         F, boxes, Fp, plain = self._prepare(F)
         M = len(F)
@@ -349,3 +392,36 @@ class LammpsEngine:
             (F, *self._rule),
             band,
         )
+
+
+def _pool_size(threads: int | None) -> int:
+    """Instances of a pool: ``threads``, default ``parallel.gauss_point_threads()``; more
+    than one needs MPI_THREAD_MULTIPLE (each instance calls MPI from its own thread)."""
+    from mpi4py import MPI
+
+    from coupler.parallel import gauss_point_threads
+
+    size = gauss_point_threads() if threads is None else threads
+    if size > 1 and MPI.Query_thread() < MPI.THREAD_MULTIPLE:
+        if threads is not None:
+            raise InputError(
+                f"lammps engine: threads={threads} needs MPI_THREAD_MULTIPLE; this MPI "
+                "was initialised with less (use threads = 1)"
+            )
+        return 1
+    return size
+
+
+def _helper(rve: RVE, debug: bool, neigh_one: int) -> LammpsEngine:
+    """A single-instance engine of a pool, on its own duplicate of ``MPI.COMM_SELF``
+    (MPI forbids concurrent collectives of several threads on one communicator)."""
+    from mpi4py import MPI
+
+    comm = MPI.COMM_SELF.Dup()
+    try:
+        helper = LammpsEngine(rve, comm=comm, debug=debug, neigh_one=neigh_one, threads=1)
+    except BaseException:
+        comm.Free()
+        raise
+    helper._own_comm = comm
+    return helper

@@ -243,7 +243,7 @@ def contact_sums_2d(ii, jj, ids, x, radii, Fp_inverse, tangent, P, A, rule, band
     return W, count
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def place_affine_at(fractional, cell_map_inverse, h, n, x_address, id_address):
     """:func:`place_affine` on LAMMPS's own arrays, given their addresses."""
     place_affine(
@@ -251,7 +251,7 @@ def place_affine_at(fractional, cell_map_inverse, h, n, x_address, id_address):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def neighbour_contact_sums(
     fn,
     handle,

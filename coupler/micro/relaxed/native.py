@@ -93,9 +93,9 @@ def default_threads() -> int:
     """Threads of a relaxed batch when none are asked for: the usable cores, capped by
     numba's thread count (``parallel.set_numba_threads`` sets it per MPI rank, so two
     ranks on two cores relax on one thread each instead of four threads on two cores)."""
-    import numba
+    from coupler.parallel import gauss_point_threads
 
-    return max(1, min(usable_cores(), numba.get_num_threads()))
+    return gauss_point_threads()
 
 
 def initial_state(rve: RVE) -> MicroState:
