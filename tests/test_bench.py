@@ -95,6 +95,7 @@ def _record(micro_s, lammps_ratio, mpi_speedup=1.9):
             }
             for c, ms in (("frictionless", 50.0), ("frictional mu=0.5", 8.0))
         ],
+        "pool": {"speedup": 1.9, "gauss_points": 1520, "threads": 2, "cores_got": 1.95},
     }
 
 
@@ -120,6 +121,39 @@ def test_the_mpi_speedup_is_met_at_or_above_its_limit():
     quick["mpi"] = {"available": False, "note": "not measured"}
     checks = {c["target"]: c for c in _checks(quick)}
     assert checks["mpi_speedup_lammps_slope"]["met"] is None
+
+
+def test_the_pool_speedup_is_met_at_or_above_its_limit_and_absent_is_not_measured():
+    def check(speedup):
+        record = _record(1.0, 1.0)
+        record["pool"]["speedup"] = speedup
+        return {c["target"]: c for c in _checks(record)}["lammps_pool_speedup"]
+
+    assert check(1.8)["met"] is True and check(1.5)["met"] is False
+    assert "2 instances, cores got 1.95" in check(1.8)["where"]
+    old = _record(1.0, 1.0)
+    del old["pool"]  # a bench.json from before the pool row
+    assert {c["target"]: c for c in _checks(old)}["lammps_pool_speedup"]["met"] is None
+
+
+@pytest.mark.lammps
+def test_the_pool_row_times_one_instance_against_a_pool_with_equal_bits():
+    from coupler.rve import example_rve_path, load_rve
+    from workflows.benchsuite.pool import pool_row
+    from workflows.benchsuite.report import _pool
+
+    rng = np.random.default_rng(5)
+    F = np.eye(2) + 0.02 * rng.standard_normal((6, 2, 2))
+    row = pool_row(load_rve(example_rve_path()), F, trials=1, threads=3)
+    assert row["threads"] == 3 and row["gauss_points"] == 6 and row["particles"] == 70
+    assert row["bitwise_equal"] is True and row["speedup"] > 0 and row["cores_got"] > 0
+    assert row["reference_speedup"] > 0 and row["efficiency"] > 0
+    split = row["threads_time"]
+    if split is not None:  # Linux: the scheduler's statistics
+        assert 0 <= split["blocked"] <= 1 and split["on_core"] > 0
+    assert 0 < row["us_per_gp_pool"]["best"] <= row["us_per_gp_pool"]["worst"]
+    table = _pool(row)
+    assert table[2].startswith("| 70 | 6 | 3 |") and "| yes |" in table[2]
 
 
 def test_relaxed_targets_read_the_700_disc_rows_and_report_them():
@@ -258,7 +292,9 @@ def test_bench_quick_writes_json_and_markdown(tmp_path):
         "native_relaxed_ms_per_gp",
         "lammps_relaxed_ms_per_gp",
         "native_frictional_ms_per_gp",
+        "lammps_pool_speedup",
     }
+    assert rec["pool"]["bitwise_equal"] is True and rec["pool"]["threads"] >= 2
     assert {(r["engine"], r["kinematics"], r["particles"]) for r in rec["relaxed"]} == {
         (e, "relaxed", n) for e in ("native", "lammps") for n in (70, 700)
     }

@@ -5,9 +5,10 @@ cost of the first call (engine start, numba JIT or cache load, LAMMPS
 start-up) reported apart.  ``relaxed``: one relaxed evaluation per Gauss point
 from a committed state (``relaxed.py``).  ``friction``: the frictional relaxed RVE, the
 frictionless one on the same protocol, or LAMMPS's fixed-state cross-check
-(``friction.py``).  ``order``: LAMMPS before and after a native
-evaluation in one process, for either load order (issue 10: numba's OpenMP
-pool shares LAMMPS's runtime once LAMMPS is loaded first).
+(``friction.py``).  ``pool``: one LAMMPS instance against a pool of N (``pool.py``).
+``order``: LAMMPS before and after a native evaluation in one process, for either
+load order (issue 10: numba's OpenMP pool shares LAMMPS's runtime once LAMMPS is
+loaded first).
 
 Each prints one JSON object on stdout; :func:`run_fresh` starts one and
 returns it.
@@ -37,11 +38,11 @@ def run_fresh(*args: str, timeout: float = 1800.0) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def _engine(name: str, rve_path: str):
+def _engine(name: str, rve_path: str, **options):
     from coupler.micro import make_engine
     from coupler.rve import load_rve
 
-    return make_engine(name, load_rve(rve_path))
+    return make_engine(name, load_rve(rve_path), **options)
 
 
 def per_gp(engine, F: np.ndarray, tangent: bool, trials: int) -> dict:
@@ -79,9 +80,9 @@ def order(args) -> dict:
         native = _engine("native", args.rve)
         native.evaluate(F, tangent=True)  # the pool is launched before LAMMPS loads
         out["native_before"] = per_gp(native, F, True, args.trials)
-        lammps = _engine("lammps", args.rve)
+        lammps = _engine("lammps", args.rve, threads=1)
     else:
-        lammps = _engine("lammps", args.rve)
+        lammps = _engine("lammps", args.rve, threads=1)
     out["lammps_before"] = per_gp(lammps, F, True, args.trials)
     if args.first == "lammps":
         native = _engine("native", args.rve)
@@ -117,6 +118,15 @@ def friction(args) -> dict:
     return {"rows": rows}
 
 
+def pool(args) -> dict:
+    """One LAMMPS instance against a pool on the batch's last F set (``pool.py``)."""
+    from coupler.rve import load_rve
+    from workflows.benchsuite.pool import pool_row
+
+    F = list(load_batches(args.batches).values())[-1]
+    return pool_row(load_rve(args.rve), F, args.trials, args.threads)
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(prog="python -m workflows.benchsuite.fresh")
     sub = p.add_subparsers(dest="mode", required=True)
@@ -124,7 +134,9 @@ def main(argv=None) -> None:
     c.add_argument("--engine", required=True)
     o = sub.add_parser("order")
     o.add_argument("--first", choices=("lammps", "native"), required=True)
-    for q in (c, o):
+    pl = sub.add_parser("pool")
+    pl.add_argument("--threads", type=int, default=None)
+    for q in (c, o, pl):
         q.add_argument("--rve", required=True)
         q.add_argument("--batches", required=True)
         q.add_argument("--trials", type=int, default=3)
@@ -143,7 +155,8 @@ def main(argv=None) -> None:
     f.add_argument("--directions", type=int, default=16)
     f.add_argument("--trials", type=int, default=1)
     args = p.parse_args(argv)
-    mode = {"cost": cost, "order": order, "relaxed": relaxed, "friction": friction}[args.mode]
+    mode = {"cost": cost, "order": order, "relaxed": relaxed, "friction": friction, "pool": pool}
+    mode = mode[args.mode]
     print(json.dumps(mode(args)))
 
 

@@ -41,7 +41,7 @@ def bare_loop(engine, F: np.ndarray):
 
 def overhead_row(rve, F: np.ndarray, trials: int = 15) -> dict:
     """Engine vs bare LAMMPS vs native per evaluation [us] on the batch ``F``."""
-    with make_engine("lammps", rve) as lmp_engine, make_engine("native", rve) as native:
+    with make_engine("lammps", rve, threads=1) as lmp_engine, make_engine("native", rve) as native:
         t = interleaved_times(
             {
                 "bare": bare_loop(lmp_engine, F),

@@ -186,6 +186,35 @@ def _friction(rows) -> list[str]:
     return lines + ([""] + notes if notes else [])
 
 
+def _split(split) -> str:
+    if not split:
+        return "- the pool threads' time split: not measured (no scheduler statistics)"
+    return (
+        f"- a pool thread's wall time (mean): on a core {split['on_core']:.2f}, waiting for a "
+        f"core {split['waiting_for_core']:.2f}, blocked (the GIL) {split['blocked']:.2f}"
+    )
+
+
+def _pool(row) -> list[str]:
+    """One LAMMPS instance against a pool of N in one process (workflows/benchsuite/pool.py)."""
+    if not row:
+        return ["- not measured (an older bench.json)"]
+    load = row["load_average"]
+    return [
+        "| discs | batch | instances | one [us/GP] | pool [us/GP] | speed-up | bitwise | "
+        "cores got | GIL-free reference | efficiency |",
+        "|---:|---:|---:|---:|---:|---:|:---:|---:|---:|---:|",
+        f"| {row['particles']} | {row['gauss_points']} | {row['threads']} | "
+        f"{_rng(row['us_per_gp_one'])} | {_rng(row['us_per_gp_pool'])} | "
+        f"{row['speedup']:.2f} | {'yes' if row['bitwise_equal'] else 'NO'} | "
+        f"{row['cores_got']:.2f} | {row['reference_speedup']:.2f} | {row['efficiency']:.2f} |",
+        "",
+        f"- load average before {load['before']}, after {load['after']}; the reference: "
+        "SHA-256 in 1 vs N threads (no GIL), what the machine gave in parallel then",
+        _split(row.get("threads_time")),
+    ]
+
+
 def _mpi(row: dict) -> list[str]:
     """1 vs R ranks of the slope (workflows/benchsuite/mpi.py)."""
     if not row.get("available"):
@@ -261,6 +290,10 @@ def bench_markdown(record: dict, command: str) -> str:
         "Newton iterations and FIRE steps: median (max).",
         "",
         *_friction(record.get("friction", [])),
+        "",
+        "## LAMMPS: one instance against a pool in one process (threads)",
+        "",
+        *_pool(record.get("pool")),
         "",
         "## RVE generation",
         "",

@@ -15,7 +15,9 @@ What it measures, in this order:
    committed state (``relaxed.py``), rows with ``"kinematics": "relaxed"``;
 8. frictional contacts (``friction.py``): the native frictional relaxed RVE and the
    frictionless one on the same protocol (rows with a ``contact`` key), and LAMMPS's
-   fixed-state cross-check of frictional states (not a relaxed engine).
+   fixed-state cross-check of frictional states (not a relaxed engine);
+9. one LAMMPS instance against a pool of N in one process on the slope's last
+   recorded batch (``pool.py``), fresh process.
 
 Targets (:data:`TARGETS`) are checked on the record and reported, never
 asserted: a benchmark informs, the tests decide correctness.
@@ -72,7 +74,12 @@ TARGETS = {
         "directions]",
     ),
 }
-AT_LEAST = {"mpi_speedup_lammps_slope"}
+TARGETS["lammps_pool_speedup"] = (
+    1.8,
+    "LAMMPS engine, P and A, 700 discs, the slope's last recorded batch: one instance / a pool "
+    "of one instance per core in one process (threads), best trials",
+)
+AT_LEAST = {"mpi_speedup_lammps_slope", "lammps_pool_speedup"}
 """Targets met at or above their limit (the others at or below)."""
 
 ANCHORS = [
@@ -281,6 +288,20 @@ def _order_rows(path, batches, cfg, tmp: Path, progress) -> list[dict]:
     return rows
 
 
+def _pool_row(path, batches, cfg, tmp: Path, progress) -> dict:
+    """1 vs N LAMMPS instances on the last recorded batch, fresh process (``pool.py``)."""
+    last = list(batches.values())[-1]
+    file = save_batches(
+        tmp / "pool.npz", {"last": subsample(last, _lammps_sample(700, cfg is QUICK))}
+    )
+    out = run_fresh("pool", "--rve", path, "--batches", str(file), "--trials", str(cfg["trials"]))
+    progress(
+        f"LAMMPS pool of {out['threads']}, 700 discs: {out['speedup']:.2f}x one instance "
+        f"(bitwise equal: {out['bitwise_equal']}, cores got {out['cores_got']:.2f})"
+    )
+    return out
+
+
 def _checks(record: dict) -> list[dict]:
     out = []
 
@@ -355,6 +376,15 @@ def _checks(record: dict) -> list[dict]:
         ms,
         "not measured" if fr is None else f"{fr['contact']}, {fr['directions']} directions",
     )
+    pool = record.get("pool")
+    add(
+        "lammps_pool_speedup",
+        None if pool is None else pool["speedup"],
+        "not measured" if pool is None else (
+            f"{pool['gauss_points']} GP, {pool['threads']} instances, cores got "
+            f"{pool['cores_got']:.2f}"
+        ),
+    )  # fmt: skip
     mpi = record.get("mpi", {})
     if mpi.get("available"):
         add("mpi_speedup_lammps_slope", mpi["speedup_total"], f"{mpi['footing_steps']} steps")
@@ -388,6 +418,7 @@ def run_suite(*, quick: bool, progress: Callable[[str], None] = print) -> dict:
         record["order"] = _order_rows(paths[700], batches, cfg, tmp, progress)
         record["relaxed"] = _relaxed_rows(paths, cfg, progress)
         record["friction"] = _friction_rows(paths, cfg, progress)
+        record["pool"] = _pool_row(paths[700], batches, cfg, tmp, progress)
         last = list(batches.values())[-1]
         record["overhead"] = []
         for n in (cfg["sizes"][0],) if quick else (70, 700, 2800):
