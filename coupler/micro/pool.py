@@ -1,9 +1,10 @@
 """A pool of engine instances sharing one batch's Gauss points, one thread each.
 
 An engine whose evaluation is a pure function of F (the affine LAMMPS engine,
-docs/lammps_engine.md) gives the same bits for a Gauss point whichever instance
-evaluates it, so a batch can be cut into contiguous blocks, one per instance, each
-evaluated in its own thread and the responses joined in batch order.  This pays only
+docs/lammps_engine.md), or of (F, committed state) (the relaxed LAMMPS engine), gives
+the same bits for a Gauss point whichever instance evaluates it, so a batch can be cut
+into contiguous blocks, one per instance, each evaluated in its own thread and the
+responses joined in batch order.  This pays only
 where the evaluation releases the GIL: LAMMPS library calls through ctypes do, and
 so do the engine's compiled kernels (``nogil=True``).
 
@@ -65,6 +66,33 @@ def join_responses(parts: list[MicroResponse]) -> MicroResponse:
     )
 
 
+def pool_size(threads: int | None, engine: str) -> int:
+    """Instances of a LAMMPS pool: ``threads``, default ``parallel.gauss_point_threads()``;
+    more than one needs MPI_THREAD_MULTIPLE (each instance calls MPI from its own thread):
+    refused in one line when asked for, 1 by default."""
+    from mpi4py import MPI
+
+    from coupler.parallel import gauss_point_threads
+
+    size = gauss_point_threads() if threads is None else threads
+    if size > 1 and MPI.Query_thread() < MPI.THREAD_MULTIPLE:
+        if threads is not None:
+            raise InputError(
+                f"{engine}: threads={threads} needs MPI_THREAD_MULTIPLE; this MPI was "
+                "initialised with less (use threads = 1)"
+            )
+        return 1
+    return size
+
+
+def own_self_communicator():
+    """A duplicate of ``MPI.COMM_SELF`` for one helper instance (MPI forbids concurrent
+    collectives of several threads on one communicator); the caller frees it."""
+    from mpi4py import MPI
+
+    return MPI.COMM_SELF.Dup()
+
+
 class InstancePool:
     """``size`` instances of one engine: the primary and ``size - 1`` helpers.
 
@@ -73,14 +101,15 @@ class InstancePool:
     primary : engine
         Evaluates the first block, in the calling thread.
     make_helper : callable
-        ``make_helper()``: a new single-instance engine like the primary.
+        ``make_helper()``: a new single-instance engine like the primary (with ``close()``).
     size : int
         Instances (threads) sharing a batch, >= 2.
-    evaluate : str
-        Name of the engines' single-instance batch method, ``method(F, tangent=...)``.
+    evaluate : str, optional
+        Name of the engines' single-instance batch method, ``method(F, tangent=...)``,
+        for :meth:`evaluate`.
     """
 
-    def __init__(self, primary, make_helper, size: int, evaluate: str):
+    def __init__(self, primary, make_helper, size: int, evaluate: str | None = None):
         self.primary = primary
         self.make_helper = make_helper
         self.size = int(size)
@@ -95,23 +124,22 @@ class InstancePool:
         if self._executor is None:
             self._executor = ThreadPoolExecutor(self.size - 1, thread_name_prefix="lammps-pool")
 
-    def evaluate(self, F: np.ndarray, *, tangent: bool) -> MicroResponse:
-        """The response of the checked batch F (M, d, d), blocks shared by the instances."""
-        M = len(F)
+    def map_blocks(self, M: int, block, *, renumber: bool = True) -> list:
+        """``[block(instance, a, b) for each block a:b]`` of M Gauss points, the blocks in
+        threads; the first failing block's error is raised (``renumber``: with ``F[k]``
+        read as the index in the whole batch)."""
         parts = min(self.size, M)
         bounds = block_bounds(M, parts)
         self._start()
         engines = [self.primary, *self.helpers[: parts - 1]]
         futures = [
-            self._executor.submit(
-                getattr(engines[b], self.method), F[bounds[b] : bounds[b + 1]], tangent=tangent
-            )
+            self._executor.submit(block, engines[b], int(bounds[b]), int(bounds[b + 1]))
             for b in range(1, parts)
         ]
         results: list = [None] * parts
         errors: list = [None] * parts
         try:
-            results[0] = getattr(self.primary, self.method)(F[: bounds[1]], tangent=tangent)
+            results[0] = block(self.primary, 0, int(bounds[1]))
         except Exception as exc:
             errors[0] = exc
         for b, future in enumerate(futures, start=1):
@@ -122,11 +150,19 @@ class InstancePool:
         for b, exc in enumerate(errors):
             if exc is None:
                 continue
-            renumbered = _reindexed(exc, int(bounds[b]))
+            renumbered = _reindexed(exc, int(bounds[b])) if renumber else exc
             if renumbered is exc:
                 raise exc
             raise renumbered from exc
-        return join_responses(results)
+        return results
+
+    def evaluate(self, F: np.ndarray, *, tangent: bool) -> MicroResponse:
+        """The response of the checked batch F (M, d, d), blocks shared by the instances."""
+
+        def block(engine, a, b):
+            return getattr(engine, self.method)(F[a:b], tangent=tangent)
+
+        return join_responses(self.map_blocks(len(F), block))
 
     def close(self) -> None:
         """Close the helpers and stop their threads (idempotent)."""

@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from coupler.errors import InputError
 from coupler.lammps.box import LammpsBoxes
 from coupler.lammps.instance import RveInBox
 from coupler.lammps.runtime import run_command_list
@@ -52,7 +51,7 @@ from coupler.micro.affine.lammps_kernels import (
 from coupler.micro.contact import ContactLaw, harmonic
 from coupler.micro.engine import ContactSet, MicroResponse, deformation_batch
 from coupler.micro.geometry.candidates import branch_vectors, current_branch_vectors
-from coupler.micro.pool import InstancePool, check_threads
+from coupler.micro.pool import InstancePool, check_threads, own_self_communicator, pool_size
 from coupler.rve import RVE
 from coupler.tensors import rotate_first_piola, rotate_tangent
 
@@ -138,7 +137,7 @@ class LammpsEngine:
         )
         #: the communicator this engine made and frees (a pool's helper: its own duplicate)
         self._own_comm = None
-        self.threads = _pool_size(threads)
+        self.threads = pool_size(threads, "lammps engine")
         #: the helpers sharing a batch with this instance (None: one instance)
         self.pool = None
         if self.threads > 1:
@@ -394,30 +393,9 @@ class LammpsEngine:
         )
 
 
-def _pool_size(threads: int | None) -> int:
-    """Instances of a pool: ``threads``, default ``parallel.gauss_point_threads()``; more
-    than one needs MPI_THREAD_MULTIPLE (each instance calls MPI from its own thread)."""
-    from mpi4py import MPI
-
-    from coupler.parallel import gauss_point_threads
-
-    size = gauss_point_threads() if threads is None else threads
-    if size > 1 and MPI.Query_thread() < MPI.THREAD_MULTIPLE:
-        if threads is not None:
-            raise InputError(
-                f"lammps engine: threads={threads} needs MPI_THREAD_MULTIPLE; this MPI "
-                "was initialised with less (use threads = 1)"
-            )
-        return 1
-    return size
-
-
 def _helper(rve: RVE, debug: bool, neigh_one: int) -> LammpsEngine:
-    """A single-instance engine of a pool, on its own duplicate of ``MPI.COMM_SELF``
-    (MPI forbids concurrent collectives of several threads on one communicator)."""
-    from mpi4py import MPI
-
-    comm = MPI.COMM_SELF.Dup()
+    """A single-instance engine of a pool, on its own duplicate of ``MPI.COMM_SELF``."""
+    comm = own_self_communicator()
     try:
         helper = LammpsEngine(rve, comm=comm, debug=debug, neigh_one=neigh_one, threads=1)
     except BaseException:
