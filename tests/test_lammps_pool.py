@@ -100,3 +100,36 @@ def test_a_refused_F_is_named_by_its_index_in_the_whole_batch(example):
             good = engine.evaluate(F[:3])  # the engine survives it
             assert np.all(np.isfinite(good.first_piola))
     assert "F[4]" in messages[0] and messages[1] == messages[0]
+
+
+def _same_states(a, b) -> bool:
+    x, y = a.arrays, b.arrays
+    return x.keys() == y.keys() and all(np.array_equal(x[k], y[k]) for k in x)
+
+
+def test_pooled_relaxed_lammps_is_bitwise_one_instance_and_closes(example):
+    F = np.eye(2) + 2e-3 * np.random.default_rng(8).standard_normal((5, 2, 2))
+    with (
+        make_engine("lammps", example, kinematics="relaxed", threads=1) as one,
+        make_engine("lammps", example, kinematics="relaxed", threads=3) as pool,
+    ):
+        assert one.pool is None and pool.threads == 3
+        for step in range(2):  # from the start, then from committed trials
+            G = F if step == 0 else F @ F
+            a, b = one.evaluate(G), pool.evaluate(G)
+            for x, y in [(a.energy, b.energy), (a.first_piola, b.first_piola),
+                         (a.tangent, b.tangent), (a.contacts, b.contacts)]:  # fmt: skip
+                assert np.array_equal(x, y)
+            for m in range(len(G)):
+                assert _same_states(one.store.trial(m), pool.store.trial(m))
+            assert np.array_equal(one.last_iterations, pool.last_iterations)
+            one.commit(), pool.commit()
+        helpers = list(pool.pool.helpers)
+        assert len(helpers) == 2 and all(h.box.lmp is not None for h in helpers)
+    assert all(h.box.lmp is None and h._own_comm is None for h in helpers)
+    assert pool.pool.helpers == [] and pool.lammps.box.lmp is None
+
+
+def test_relaxed_threads_option_is_validated(example):
+    with pytest.raises(InputError, match="lammps relaxed engine: threads must be a positive"):
+        make_engine("lammps", example, kinematics="relaxed", threads=0)

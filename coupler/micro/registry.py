@@ -143,6 +143,8 @@ register(
             "neigh_one": "LAMMPS neigh_modify one: most neighbours of one particle",
             "log": "LAMMPS log file (default: none)",
             "comm": "an mpi4py communicator of size 1 (default: COMM_SELF)",
+            "threads": "LAMMPS instances sharing a batch, one thread each (default: the cores "
+            "this process may use; 1: one instance)",
         },
         partner="native",
     )

@@ -9,12 +9,17 @@ Gauss point m (:func:`coupler.micro.relaxed.lammps_minimiser.evaluate`, a pure f
 in LAMMPS at F = I from its file positions.  A state committed by one engine can
 be handed to the other (``store``): both hold ``fluctuation`` (N, d) [m] in the
 frame of F and ``rattler`` (N,) bool.
+
+With ``threads > 1`` a batch's relaxations are shared by that many LAMMPS instances,
+one thread each, in contiguous blocks (:mod:`coupler.micro.pool`); each relaxation is
+a pure function of (F, w_n), so the results are bitwise the one instance's.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from coupler.micro.pool import InstancePool, check_threads, own_self_communicator, pool_size
 from coupler.micro.relaxed import lammps_minimiser as lr
 from coupler.micro.relaxed.native import RelaxedResult, initial_state
 from coupler.micro.state.engine import RelaxedStateEngine
@@ -29,8 +34,12 @@ class RelaxedLammpsEngine(RelaxedStateEngine):
     Parameters
     ----------
     rve : RVE
+    threads : int, optional
+        LAMMPS instances (one thread each) sharing a batch's Gauss points (default:
+        ``parallel.gauss_point_threads()``); 1 is one instance, Gauss point after Gauss point.
     **options
-        Passed to :class:`~coupler.micro.affine.lammps.LammpsEngine` (``comm``, ``log``, ...).
+        Passed to :class:`~coupler.micro.relaxed.lammps_instance.LammpsRelaxer` (``comm``,
+        ``log``, ``neigh_one``).
 
     Attributes
     ----------
@@ -41,9 +50,16 @@ class RelaxedLammpsEngine(RelaxedStateEngine):
     name = "lammps"
     kinematics = "relaxed"
 
-    def __init__(self, rve: RVE, **options):
+    def __init__(self, rve: RVE, threads: int | None = None, **options):
+        threads = check_threads(threads, "lammps relaxed engine")
         self.rve = rve
         self.lammps = lr.LammpsRelaxer(rve, **options)
+        self.threads = pool_size(threads, "lammps relaxed engine")
+        #: the helper instances sharing a batch (None: one instance)
+        self.pool = None
+        if self.threads > 1:
+            neigh_one = options.get("neigh_one", 2000)
+            self.pool = InstancePool(self.lammps, lambda: _Helper(rve, neigh_one), self.threads)
 
     def _relax_start(self) -> RelaxedResult:
         """The RVE relaxed in LAMMPS at F = I from its file positions."""
@@ -53,10 +69,18 @@ class RelaxedLammpsEngine(RelaxedStateEngine):
 
     def _relax_batch(self, F, committed, tangent: bool):
         """Gauss point after Gauss point in the one LAMMPS instance (a generator: each
-        trial is recorded before the next relaxation starts)."""
-        return (
-            lr.evaluate(self.lammps, F[m], committed[m], tangent=tangent) for m in range(len(F))
-        )
+        trial is recorded before the next relaxation starts); with a pool, block after
+        block in the pool's threads (a list, recorded once all are relaxed)."""
+        if self.pool is None or len(F) < 2:
+            return (
+                lr.evaluate(self.lammps, F[m], committed[m], tangent=tangent) for m in range(len(F))
+            )
+
+        def block(relaxer, a, b):
+            return [lr.evaluate(relaxer, F[m], committed[m], tangent=tangent) for m in range(a, b)]
+
+        blocks = self.pool.map_blocks(len(F), block, renumber=False)
+        return [r for rs in blocks for r in rs]
 
     def _relax_contacts(self, F, state) -> RelaxedResult:
         """Pairs, images and reference branches as the native engine names them; current
@@ -64,4 +88,25 @@ class RelaxedLammpsEngine(RelaxedStateEngine):
         return lr.evaluate(self.lammps, F, state, tangent=False)
 
     def close(self) -> None:
+        """Close the LAMMPS instances (idempotent)."""
+        if self.pool is not None:
+            self.pool.close()
         self.lammps.close()
+
+
+class _Helper(lr.LammpsRelaxer):
+    """A pool's further LAMMPS instance, on its own duplicate of ``MPI.COMM_SELF``."""
+
+    def __init__(self, rve: RVE, neigh_one: int):
+        self._own_comm = own_self_communicator()
+        try:
+            super().__init__(rve, comm=self._own_comm, neigh_one=neigh_one)
+        except BaseException:
+            self._own_comm.Free()
+            raise
+
+    def close(self) -> None:
+        super().close()
+        comm, self._own_comm = self._own_comm, None
+        if comm is not None:
+            comm.Free()
