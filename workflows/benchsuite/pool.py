@@ -12,8 +12,9 @@ reference that needs no GIL (SHA-256 of a 16 MB buffer, 1 vs N threads) just bef
 after, and the pool's ``efficiency``, its speed-up over the reference's.  And, where
 Linux keeps scheduler statistics, how each pool thread spent one pooled evaluation
 (``threads_time``: on a core, runnable but waiting for one, blocked), as fractions of
-its wall time: a thread that waits for the GIL is blocked, one that waits for a core
-(a loaded machine) is runnable, so ``blocked`` measures the GIL whatever the load.
+its wall time: a thread that waits for the GIL (or another lock, or idles at the end of
+a batch) is blocked, one that waits for a core (a loaded machine) is runnable, so
+``blocked`` is what the threads lose among themselves, whatever the load.
 """
 
 from __future__ import annotations

@@ -191,7 +191,7 @@ def _split(split) -> str:
         return "- the pool threads' time split: not measured (no scheduler statistics)"
     return (
         f"- a pool thread's wall time (mean): on a core {split['on_core']:.2f}, waiting for a "
-        f"core {split['waiting_for_core']:.2f}, blocked (the GIL) {split['blocked']:.2f}"
+        f"core {split['waiting_for_core']:.2f}, blocked (GIL, locks, idle) {split['blocked']:.2f}"
     )
 
 
