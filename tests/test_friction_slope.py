@@ -154,9 +154,9 @@ def test_results_h5_holds_the_drawn_points_contacts_with_non_negative_dissipatio
 
 
 def test_committed_states_reproduce_the_run_stress(frictional_run):
-    """Evaluation pure in (F, committed state): the last step's stored states, evaluated at
-    their F from the step before, are not needed; evaluated from themselves at their own F
-    they give the run's P (the history is at the cap or inside it: no further sliding)."""
+    """The stored states are the committed ones: evaluated at their own F from themselves (a
+    zero increment, purity in (F, committed state)), they give the run's P (the history
+    is on or inside the cone, so nothing slides further)."""
     _, run, _ = frictional_run
     last = run.steps[-1]
     law = ContactLaw(run.kn, mu=0.5)

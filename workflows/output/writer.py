@@ -265,6 +265,19 @@ def contact_networks(step, points, engine_factory, rve=None, law=None) -> tuple:
     return rve, panels
 
 
+def run_rve(run, *, load: bool = False):
+    """The run's RVE with the run's kn: the one embedded in the run (results.h5:/rve), else
+    with ``load`` the file ``run.rve_path``; None where there is none to take."""
+    from coupler.rve import RVE, load_rve
+
+    rve = run.rve
+    if rve is None and load:
+        rve = load_rve(run.rve_path)
+    if rve is None or rve.kn == run.kn:
+        return rve
+    return RVE(rve.positions, rve.radii, rve.cell, run.kn, rve.metadata)
+
+
 def run_law(run):
     """The run's frictional contact law (its scene's ``[contact]`` table), or None."""
     from coupler.micro.contact import ContactLaw
@@ -319,11 +332,8 @@ def contact_records(run, points) -> dict:
     if law is None or not points:
         return {}
     from coupler.micro.relaxed.frictional_engine import frictional_contact_set
-    from coupler.rve import RVE, load_rve
 
-    rve = run.rve if run.rve is not None else load_rve(run.rve_path)
-    if rve.kn != run.kn:
-        rve = RVE(rve.positions, rve.radii, rve.cell, run.kn, rve.metadata)
+    rve = run_rve(run, load=True)
     out = {}
     for step in run.steps:
         ms = step.micro_state

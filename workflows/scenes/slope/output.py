@@ -15,7 +15,7 @@ import numpy as np
 
 from coupler.atomic_files import save_figure, write_text
 from workflows.output.fields import von_mises_gauss
-from workflows.output.writer import ALWAYS, SceneWriter, contact_networks, run_law
+from workflows.output.writer import ALWAYS, SceneWriter, contact_networks, run_law, run_rve
 from workflows.output.xdmf import xdmf_names
 from workflows.scenes.slope import figures as figures_slope
 from workflows.scenes.slope import tables as slope_tables
@@ -50,16 +50,6 @@ def rve_panels(run, step, pois, engine_factory) -> tuple:
         panel["von_mises"] = float(vm[p.element, p.gauss])
         panel["title"] = _panel_title(p, panel["count"], vm[p.element, p.gauss], panel["F"])
     return rve, panels
-
-
-def run_rve(run):
-    """The RVE embedded in the run, with the run's kn (None where there is none)."""
-    from coupler.rve import RVE
-
-    rve = run.rve
-    if rve is None or rve.kn == run.kn:
-        return rve
-    return RVE(rve.positions, rve.radii, rve.cell, run.kn, rve.metadata)
 
 
 class SlopeWriter(SceneWriter):
