@@ -72,8 +72,9 @@ def reading(run) -> dict:
     """The numbers of the generic report (final step)."""
     st = run.steps[-1]
     vm = von_mises_gauss(st)
-    gp = np.asarray(run.gauss_points).reshape(-1, 2)
-    smin = smallest_singular_value(np.asarray(st.F).reshape(-1, 2, 2))
+    d = np.shape(st.F)[-1]
+    gp = np.asarray(run.gauss_points).reshape(-1, d)
+    smin = smallest_singular_value(np.asarray(st.F).reshape(-1, d, d))
     contacts = np.asarray(st.contacts).reshape(-1)
     devs = [s.crosscheck_deviation for s in run.steps if s.crosscheck_deviation is not None]
     return {
@@ -181,7 +182,8 @@ def steps_table(run) -> list[str]:
     names = list(dict.fromkeys(n for st in run.steps for n in st.load))
     bodies = list(dict.fromkeys(b for st in run.steps for b in st.bodies))
     head = ["step", *names, "iterations", "cuts"]
-    head += [f"{b} u_x, u_y [m], θ [°]" for b in bodies]
+    three = bool(run.steps) and np.shape(run.steps[0].displacement)[-1] == 3
+    head += [f"{b} {BODY_HEAD_3D if three else BODY_HEAD}" for b in bodies]
     head += ["max σ_vM [kPa]", "min contacts", "cross-check dev.", "wall time [s]"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---:|" * len(head)]
     for st in run.steps:
@@ -190,12 +192,24 @@ def steps_table(run) -> list[str]:
         row = [f"{st.index}{mark}", *(f"{st.load.get(n, 0.0):.4g}" for n in names)]
         row += [str(len(st.energy_norm)), str(st.cuts)]
         for b in bodies:
-            ux, uy, th = st.bodies.get(b, (np.nan,) * 3)
-            row.append(f"{ux:.4g}, {uy:.4g}, {np.degrees(th):.3g}")
+            row.append(body_cell(st.bodies.get(b), three))
         row += [f"{von_mises_gauss(st).max() / 1e3:.4g}", str(int(np.min(st.contacts))), dev]
         row.append(f"{st.wall_time:.2f}")
         lines.append("| " + " | ".join(row) + " |")
     return lines
+
+
+BODY_HEAD = "u_x, u_y [m], θ [°]"
+BODY_HEAD_3D = "u_x, u_y, u_z [m], ψ_x, ψ_y, ψ_z [°]"
+
+
+def body_cell(q, three: bool = False) -> str:
+    """A rigid body's motion in a table cell: its displacements [m], then its rotation
+    (2D: theta; 3D: the rotation vector psi) in degrees."""
+    n = 3 if three else 1
+    q = (np.nan,) * (n + 3 if three else 3) if q is None else q
+    u, rot = q[: len(q) - n], q[len(q) - n :]
+    return ", ".join([*(f"{v:.4g}" for v in u), *(f"{np.degrees(v):.3g}" for v in rot)])
 
 
 def _reading_text(run, r) -> list[str]:
@@ -203,13 +217,19 @@ def _reading_text(run, r) -> list[str]:
         f"- Final step {r['final_step']} (load factors {_factors(r['final_load'])}): largest "
         f"displacement {r['max_displacement']:.4g} m.",
         f"- Largest von Mises stress: {r['max_von_mises'] / 1e3:.4g} kPa at the Gauss point "
-        f"({r['max_von_mises_at'][0]:.3g}, {r['max_von_mises_at'][1]:.3g}) m; smallest "
+        f"({', '.join(f'{c:.3g}' for c in r['max_von_mises_at'])}) m; smallest "
         f"singular value of F: {r['min_sigma_F']:.3f}.",
         f"- Contacts: at least {r['min_contacts']} per RVE; {r['zero_contact_points']} of "
         f"{r['gauss_points']} Gauss points have lost every contact.",
         f"- Newton: {r['iterations_total']} iterations in all, {r['total_cuts']} step cuts.",
     ]
     for b, Q in r["body_loads"].items():
+        if len(Q) == 6:  # 3D: force [N] and moment [N m] about the pole
+            lines.append(
+                f"- Rigid body {b}: transmits Q = ({', '.join(f'{v:.4e}' for v in Q[:3])}) N, "
+                f"M = ({', '.join(f'{v:.4e}' for v in Q[3:])}) N m."
+            )
+            continue
         lines.append(
             f"- Rigid body {b}: transmits Q = ({Q[0]:.4e}, {Q[1]:.4e}) N/m, M = {Q[2]:.4e} N m/m."
         )
@@ -232,7 +252,7 @@ def parameters(run) -> dict:
         "scene type": run.kind,
         "engine": run.engine,
         "rve": str(run.rve_path) or "none (continuum material)",
-        "kn [N/m^2]": run.kn,
+        ("kn [N/m]" if is_3d(run) else "kn [N/m^2]"): run.kn,
         "elements": len(run.cells),
         "nodes": len(run.nodes),
         "load steps": len(run.steps),
@@ -277,6 +297,19 @@ def note_lines(run) -> list[str]:
     return [] if note is None else [f"Note: {note} (docs/scenes.md).", ""]
 
 
+def is_3d(run) -> bool:
+    """Whether the run's mesh is three-dimensional (hexahedra, nodes (n, 3))."""
+    return np.shape(run.nodes)[-1] == 3
+
+
+def units_line(run) -> str:
+    """The report's line on the units: plane strain per unit thickness, or 3D."""
+    if is_3d(run):
+        return "Three-dimensional (stresses in Pa, forces in N; docs/theory.md, Units)."
+    return ("Plane strain, per unit thickness (stresses in Pa, forces in N/m; docs/theory.md, "
+            "Units).")  # fmt: skip
+
+
 def report_markdown(run, output_time: float, title: str | None = None) -> str:
     """The text of a generic ``report.md``."""
     timings = dict(run.timings)
@@ -284,8 +317,7 @@ def report_markdown(run, output_time: float, title: str | None = None) -> str:
     title = title or f"Two-scale FE x DEM-RVE run: {run.kind}"
     lines = [
         f"# {title}", "", *status_lines(run), *note_lines(run),
-        "Plane strain, per unit thickness (stresses in Pa, forces in N/m; docs/theory.md, "
-        "Units).", "",
+        units_line(run), "",
         "## Reading", "", *_reading_text(run, reading(run)), "",
         *run_sections(run, timings, parameters(run), generic_files(run)),
     ]  # fmt: skip

@@ -218,7 +218,7 @@ def _stored_response(system: MacroSystem, z: np.ndarray, load: LoadState, stored
         np.asarray(stored["P"], dtype=np.float64).reshape(F.shape),
         None
         if "A" not in stored
-        else np.asarray(stored["A"], dtype=np.float64).reshape(shape + (2,) * 4),
+        else np.asarray(stored["A"], dtype=np.float64).reshape(shape + F.shape[-1:] * 4),
         np.asarray(stored["contacts"]).reshape(shape),
         load,
         {b.name: system.body_motion(z, b, load) for b in system.bodies},

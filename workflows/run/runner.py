@@ -91,7 +91,8 @@ def describe_material(rve: RVE | None, settings: RunSettings) -> str:
     if rve is None:
         return f"continuum material {settings.engine}"
     kin = "" if settings.kinematics == "affine" else f", {settings.kinematics} kinematics"
-    return (f"RVE {rve.n_particles} discs ({Path(settings.rve_path).name}), "
+    particles = "discs" if rve.dimension == 2 else "spheres"
+    return (f"RVE {rve.n_particles} {particles} ({Path(settings.rve_path).name}), "
             f"engine {settings.engine}{kin}")  # fmt: skip
 
 
@@ -140,7 +141,8 @@ def crosscheck_deviation(
     point: it relaxes from that committed minimum at the same F, so P agrees where
     both engines find the same equilibrium there.
     """
-    Fl, Pl = F.reshape(-1, 2, 2), P.reshape(-1, 2, 2)
+    d = F.shape[-1]
+    Fl, Pl = F.reshape(-1, d, d), P.reshape(-1, d, d)
     worst = int(np.argmin(smallest_singular_value(Fl)))
     rest = np.delete(np.arange(len(Fl)), worst)
     pick = np.random.default_rng(seed).choice(rest, size=min(sample - 1, len(rest)), replace=False)
@@ -153,6 +155,12 @@ def crosscheck_deviation(
     Pa = Pl[idx]
     scale = max(np.abs(Pa).max(), np.abs(Pb).max())
     return 0.0 if scale == 0.0 else float(np.abs(Pa - Pb).max() / scale)
+
+
+def gauss_list(T: np.ndarray) -> np.ndarray:
+    """Per-Gauss-point tensors (ne, nq, d, d) as the engines' batch (ne nq, d, d)."""
+    d = T.shape[-1]
+    return T.reshape(-1, d, d)
 
 
 def progress_factor(problem: MacroProblem, settings: RunSettings) -> str | None:
@@ -195,7 +203,7 @@ def progress_line(step: StepData, last: int, damped: int, describe=None, floor=N
 
     A last e_k above ``floor`` (``NewtonSettings.floor``) is a step that converged at the
     residual floor (it added almost no load, coupler/macro/newton.py): the line says so."""
-    F = step.F.reshape(-1, 2, 2)
+    F = gauss_list(step.F)
     xc = "-" if step.crosscheck_deviation is None else f"{step.crosscheck_deviation:.1e}"
     extra = "" if describe is None else f"{describe(step)}  "
     e = step.energy_norm[-1]
@@ -223,7 +231,7 @@ def micro_step(
     iterates (``followed``, docs/relaxed.md "Through rearrangements"), ``"followed": true``
     and its forced commits (``commits``: per forced commit, the Gauss points whose branch
     it changed)."""
-    flags = annotate_step(engine, step.F.reshape(-1, 2, 2))
+    flags = annotate_step(engine, gauss_list(step.F))
     step.rearranged = flags["jumped"].reshape(step.contacts.shape)
     step.micro = {
         **rearrangements.summary(flags),
@@ -446,9 +454,10 @@ def run_problem(
         if comm is not None:
             run.provenance["mpi"] = {"ranks": parallel.size(comm), "numba_threads": threads}
         ranks = "" if comm is None else f", {parallel.size(comm)} MPI ranks"
-        cells = len(problem.mesh.cells)
+        cells, per_cell = system.gg.shape
+        shape = "elements" if system.gg.dimension == 2 else "hexahedra"
         progress(
-            f"{settings.kind}: {cells} Q1 elements, {cells * 4} Gauss points, "
+            f"{settings.kind}: {cells} Q1 {shape}, {cells * per_cell} Gauss points, "
             f"{describe_material(rve, settings)}"
             f"{ranks}"
         )
