@@ -59,7 +59,10 @@ def test_engine_table_options_reach_the_engine(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["run", "moon"], "neither a shipped scene (slope, biaxial, footing) nor a file"),
+        (
+            ["run", "moon"],
+            "neither a shipped scene (slope, biaxial, footing, triaxial, footing3d) nor a file",
+        ),
         (["run", "slope", "--set", "loading.footing_steps"], "give SECTION.KEY=VALUE"),
         (["run", "slope", "--set", "engine.kernl=1", "--engine", "native"], "no option 'kernl'"),
         (["run", "slope", "--set", "engine.kinematics='plastic'"], "no 'plastic' kinematics"),

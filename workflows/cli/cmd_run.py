@@ -110,7 +110,7 @@ def run(args) -> int:
     if args.restart:
         if args.out is None:
             raise InputError("--restart needs --out: the folder of the run to resume")
-        if kind.name != "slope":
+        if not kind.checkpoints:
             raise InputError(f"--restart: the {kind.name} scene keeps no checkpoint")
     if args.out is not None:  # before any work: a folder the run must not replace
         from workflows.output.writer import check_out_folder

@@ -138,17 +138,19 @@ def solver_schema() -> dict:
 OPEN_SECTIONS = ("engine",)
 
 
-def solver_settings(data: dict, src: str, *, continuum: bool = False):
+def solver_settings(data: dict, src: str, *, continuum: bool = False, dimension: int = 2):
     """The checks every :class:`SolverScene` file shares (``solver.max_cuts``, ``[engine]``,
-    ``solver.limit_load_tolerance``, a 2D RVE read with the scene's kn) and its Newton
-    settings: returns ``(rve_path, NewtonSettings)``; one-line InputErrors.
+    ``solver.limit_load_tolerance``, an RVE of the scene's ``dimension`` read with the
+    scene's kn) and its Newton settings: returns ``(rve_path, NewtonSettings)``; one-line
+    InputErrors.  A 3D scene (``dimension`` 3) reads ``material.rve = "example"`` as the
+    shipped 3D example RVE (:func:`resolve_scene_rve`).
 
     ``continuum``: the scene type runs on a continuum material too (``solver.engine``
     "drucker-prager"): then ``material.rve`` must be ``""`` (rve_path None), there is no
     ``[contact]`` table and kinematics, and the ``[engine]`` table holds the material's
     parameters, checked now (:func:`continuum_checks`)."""
     from coupler.micro import registry
-    from coupler.rve import load_rve, resolve_rve
+    from coupler.rve import load_rve
     from coupler.rve_model import check_kn
     from workflows.run.scene_file import contact_settings, limit_load_tolerance
 
@@ -168,13 +170,33 @@ def solver_settings(data: dict, src: str, *, continuum: bool = False):
     check_kn(data["material"]["kn"], source=f"{src}: material.kn")
     contact_settings(data, src, data["material"]["kn"], data["solver"]["kinematics"])
     try:
-        rve_path = resolve_rve(data["material"]["rve"])
+        rve_path = resolve_scene_rve(data["material"]["rve"], dimension)
         rve = load_rve(rve_path, kn=data["material"]["kn"])
     except InputError as exc:
         raise InputError(f"{src}: material.rve: {exc}") from None
-    if rve.dimension != 2:
-        raise InputError(f"{src}: material.rve: a {rve.dimension}D RVE; the scene needs a 2D one")
+    if rve.dimension != dimension:
+        raise InputError(
+            f"{src}: material.rve: a {rve.dimension}D RVE; the scene needs a {dimension}D one"
+        )
     return rve_path, newton_settings(data, src)
+
+
+#: the shipped 3D example RVE: 250 spheres packed by LAMMPS at p0 = 1e5 Pa, kn = 1e5 N/m
+#: (``rve_gen.packing.generate_rve(250, seed=1, dimension=3)``, docs/3d.md)
+EXAMPLE_RVE_3D = Path(__file__).with_name("data") / "example_rve_3d.h5"
+
+
+def resolve_scene_rve(name: str, dimension: int = 2) -> Path:
+    """A scene's ``material.rve``: in 2D ``coupler.rve.resolve_rve``'s names ("default",
+    "example", a file); in 3D "example" is :data:`EXAMPLE_RVE_3D`, "default" is refused
+    (no 3D default RVE is shipped), anything else a file."""
+    from coupler.rve import resolve_rve
+
+    if dimension == 3 and name == "example":
+        return EXAMPLE_RVE_3D
+    if dimension == 3 and name == "default":
+        raise InputError('no 3D default RVE is shipped: give "example" (250 spheres) or a file')
+    return resolve_rve(name)
 
 
 def newton_settings(data: dict, src: str):

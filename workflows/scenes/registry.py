@@ -42,6 +42,8 @@ class SceneType:
     limit_load_key : str or None
         The scene key holding the tolerance of the limit-load search by bisection,
         which ``twoscale run --limit-load`` sets (None: the scene has none).
+    checkpoints : bool
+        Whether the type's run writes checkpoints (``twoscale run --restart``).
     """
 
     name: str
@@ -52,6 +54,7 @@ class SceneType:
     help: str = ""
     kinematics_key: str = "solver.kinematics"
     limit_load_key: str | None = None
+    checkpoints: bool = False
 
 
 def _attr(target: str):
@@ -68,6 +71,7 @@ SCENES = {
         "workflows.scenes.slope:cli_run",
         "the paper's slope with an eccentric strip footing (twoscale slope's scene)",
         limit_load_key="solver.limit_load_tolerance",
+        checkpoints=True,
     ),
     "biaxial": SceneType(
         "biaxial",
@@ -86,6 +90,26 @@ SCENES = {
         "workflows.scenes.footing:cli_run",
         "a rigid strip footing on level ground, settlement- or force-controlled",
         limit_load_key="solver.limit_load_tolerance",
+    ),
+    "triaxial": SceneType(
+        "triaxial",
+        "workflows.scenes.triaxial",
+        "workflows.scenes.triaxial.scene:load_scene",
+        "workflows.scenes.triaxial.scene:DEFAULT_SCENE",
+        "workflows.scenes.triaxial:cli_run",
+        "3D: a cuboid specimen of hexahedra under cell pressure, compressed by a platen",
+        limit_load_key="solver.limit_load_tolerance",
+        checkpoints=True,
+    ),
+    "footing3d": SceneType(
+        "footing3d",
+        "workflows.scenes.footing3d",
+        "workflows.scenes.footing3d.scene:load_scene",
+        "workflows.scenes.footing3d.scene:DEFAULT_SCENE",
+        "workflows.scenes.footing3d:cli_run",
+        "3D: a smooth rigid square footing on a block (a quarter), settlement-controlled",
+        limit_load_key="solver.limit_load_tolerance",
+        checkpoints=True,
     ),
 }
 """Shipped scene types by name."""
