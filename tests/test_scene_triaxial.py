@@ -83,6 +83,41 @@ def test_cubic_lattice_specimen_is_homogeneous_and_its_q_is_the_material_points(
     assert summary["F_spread_max"] < 1e-13 and summary["F_point_deviation"] < 1e-12
 
 
+def test_a_rigid_platen_on_the_lattice_stays_level_and_transmits_the_axial_force(tmp_path):
+    """``loading.platen = "rigid"``: the top face tied to a rigid body free to slide and
+    tilt (six components, u_z prescribed); on the lattice it neither slides nor tilts,
+    F stays homogeneous, and the force it transmits is (P_zz - P(I)_zz) A_0 (the confining
+    traction P(I) N acts on the top face too)."""
+    import h5py
+
+    from workflows.scenes.triaxial import load_scene
+    from workflows.scenes.triaxial.run import run_triaxial
+
+    rve = simple_cubic()
+    scene = load_scene(
+        _scene(tmp_path, save_rve(rve, tmp_path / "cubic.h5"), 1.0e3, 0.03, 2, (1, 2, 2)),
+        {"loading.platen": "rigid", "specimen.width": 0.8},
+    )
+    run, analysis = run_triaxial(scene, out_dir=tmp_path / "out", progress=lambda line: None)
+    engine = make_engine("native", rve)
+    P0 = engine.evaluate(np.eye(3), tangent=False).first_piola[0]
+    for step in run.steps:
+        F = step.F.reshape(-1, 3, 3)
+        assert np.abs(F - F[0]).max() < 1e-13
+        q = step.bodies["platen"]
+        assert len(q) == 6 and abs(q[2] + 0.03 * 2.0 * step.load_factor) < 1e-15
+        assert np.abs(np.array(q)[[0, 1, 3, 4, 5]]).max() < 1e-13  # level, not sliding
+        P = engine.evaluate(F[:1], tangent=False).first_piola[0]
+        Q = step.body_loads["platen"]
+        assert np.isclose(Q[2], (P[2, 2] - P0[2, 2]) * 0.8 * 1.0, rtol=1e-12, atol=0)
+    with h5py.File(tmp_path / "out" / "results.h5") as f:  # the six numbers with their units
+        last = f["index/group"].asstr()[-1]
+        assert f[f"steps/{last}/platen"].shape == (6,)
+        assert f[f"steps/{last}/platen"].attrs["units"] == "m,m,m,rad,rad,rad"
+    assert "platen u_x, u_y, u_z [m], ψ_x, ψ_y, ψ_z [°]" in (tmp_path / "out/report.md").read_text()
+    assert analysis.deviation < 1e-12
+
+
 def test_restart_from_the_checkpoint_equals_the_uninterrupted_run_bitwise(tmp_path, capsys):
     """The shipped 3D example RVE (250 spheres, disordered: the specimen is not homogeneous)."""
     from workflows.scenes.triaxial import load_scene
@@ -129,3 +164,28 @@ def test_bad_scene_keys_are_one_line_with_exit_2(sets, message, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
+
+
+@pytest.mark.mpi
+def test_two_ranks_equal_the_serial_run_bitwise(tmp_path):
+    """``mpiexec -n 2 twoscale run triaxial`` (the Gauss points split between the ranks,
+    docs/mpi.md) writes the serial run's results.h5 and curves.csv bit for bit."""
+    import subprocess
+    import sys
+
+    from workflows.benchsuite.mpi import mpiexec
+
+    sets = ["--set", "loading.steps=2", "--set", "loading.strain=0.004"]
+    cmd = [sys.executable, "-m", "workflows.cli", "run", "triaxial", *sets, "--out"]
+    serial = subprocess.run([*cmd, str(tmp_path / "serial")], capture_output=True, text=True)
+    assert serial.returncode == 0, serial.stderr
+    launcher = mpiexec()
+    assert launcher is not None, "no mpiexec: the mpich wheel installs one beside python"
+    two = subprocess.run([launcher, "-n", "2", *cmd, str(tmp_path / "two")], capture_output=True,
+                         text=True, timeout=600)  # fmt: skip
+    assert two.returncode == 0, two.stderr
+    assert "2 MPI ranks" in two.stdout
+    assert differences(tmp_path / "serial" / "results.h5", tmp_path / "two" / "results.h5") == []
+    assert (tmp_path / "serial" / "curves.csv").read_bytes() == (
+        tmp_path / "two" / "curves.csv"
+    ).read_bytes()

@@ -7,7 +7,10 @@ in z, the axis) between two frictionless rigid platens:
 * bottom: u_z = 0 (a roller); u_x = u_y = 0 at its corner node of least x and y, and u_y
   = 0 at its corner of largest x and least y (no rigid motion in the plane);
 * top: u_z = -strain * H prescribed, ramped by the load factor "platen" (H the specimen
-  height), u_x and u_y free (a frictionless platen);
+  height), u_x and u_y free (a frictionless platen); or, with ``rigid``, a rigid body
+  "platen" tying the top face (coupler/macro/rigid.py) with u_z prescribed so and its
+  other five components (u_x, u_y and the rotation vector psi) free: a frictionless
+  platen that may slide and tilt, its record six numbers per step;
 * the confining traction ``P(I) N`` on the whole boundary: the RVE's own initial stress,
   the pressure p0 it was packed at, so u = 0 is in equilibrium and the lateral faces
   carry the cell pressure as a dead load.  Another cell pressure is another RVE (as in
@@ -27,6 +30,7 @@ from coupler.macro.constraints import Fixed, prescribed_displacement, roller
 from coupler.macro.loads import Confining
 from coupler.macro.mesh import MacroMesh
 from coupler.macro.problem import MacroProblem
+from coupler.macro.rigid import RigidBody
 from coupler.macro.schedule import Stage
 
 PLATEN = "platen"
@@ -50,7 +54,9 @@ def anchors(mesh: MacroMesh) -> tuple[int, int]:
     return int(a), int(b)
 
 
-def triaxial_problem(mesh: MacroMesh, *, strain: float, steps: int) -> MacroProblem:
+def triaxial_problem(
+    mesh: MacroMesh, *, strain: float, steps: int, rigid: bool = False
+) -> MacroProblem:
     """The problem of the module docstring.
 
     Parameters
@@ -61,6 +67,8 @@ def triaxial_problem(mesh: MacroMesh, *, strain: float, steps: int) -> MacroProb
         Final nominal axial strain (platen displacement / H), compression positive.
     steps : int
         Load steps of the compression.
+    rigid : bool
+        The top face tied to a rigid platen (free to slide and tilt), not prescribed.
     """
     if mesh.nodes.shape[1] != 3:
         raise InputError("triaxial: the specimen needs a 3D (hexahedral) mesh")
@@ -70,7 +78,9 @@ def triaxial_problem(mesh: MacroMesh, *, strain: float, steps: int) -> MacroProb
         roller("bottom", "z"),
         Fixed(np.array([a]), (0, 1)),
         Fixed(np.array([b]), (1,)),
-        prescribed_displacement("top", (0.0, 0.0, -strain * H), PLATEN, ["z"]),
+        RigidBody(PLATEN, "top", prescribed={"u_z": -strain * H}, schedule=PLATEN)
+        if rigid
+        else prescribed_displacement("top", (0.0, 0.0, -strain * H), PLATEN, ["z"]),
     ]
     stages = [Stage("compress", steps, {PLATEN: 1.0})]
     return MacroProblem(mesh, constraints, [Confining()], stages)

@@ -9,7 +9,14 @@ from pathlib import Path
 from coupler.errors import InputError
 from coupler.macro.mesh import MacroMesh, box
 from coupler.macro.problem import MacroProblem
-from workflows.run.scene_file import INTEGER, NUMBER, check_size, lengths, positive, read_scene_file
+from workflows.run.scene_file import (
+    INTEGER,
+    NUMBER,
+    check_size,
+    lengths,
+    positive,
+    read_scene_file,
+)
 from workflows.run.state_steps import check_states
 from workflows.scenes.base import OPEN_SECTIONS, SolverScene, solver_schema, solver_settings
 from workflows.scenes.triaxial.problem import PLATEN, triaxial_problem
@@ -22,7 +29,7 @@ SCHEMA = {
     "specimen": {"width": NUMBER, "depth": NUMBER, "height": NUMBER},
     "mesh": {"nx": INTEGER, "ny": INTEGER, "nz": INTEGER},
     "material": COMMON["material"],
-    "loading": {"strain": NUMBER, "steps": INTEGER},
+    "loading": {"strain": NUMBER, "steps": INTEGER, "platen": ("prescribed", "rigid")},
     "solver": COMMON["solver"],
     "output": COMMON["output"],
     "contact": COMMON["contact"],
@@ -50,7 +57,8 @@ class TriaxialScene(SolverScene):
         return box(size, (self["mesh.nx"], self["mesh.ny"], self["mesh.nz"]))
 
     def problem(self, mesh: MacroMesh) -> MacroProblem:
-        return triaxial_problem(mesh, strain=self["loading.strain"], steps=self["loading.steps"])
+        return triaxial_problem(mesh, strain=self["loading.strain"], steps=self["loading.steps"],
+                                rigid=self["loading.platen"] == "rigid")  # fmt: skip
 
 
 def load_scene(path=None, overrides: dict | None = None) -> TriaxialScene:
