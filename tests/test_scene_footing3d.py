@@ -55,6 +55,15 @@ def test_run_writes_the_load_settlement_curve_and_restarts_bitwise(tmp_path, cap
     report = (whole / "report.md").read_text()
     assert "Three-dimensional (stresses in Pa, forces in N" in report
     assert json.loads((whole / "run.json").read_text())["footing3d"]["force"][-1] == Q[-1]
+    # the convergence figure reads the run folders back
+    from workflows.scenes.footing3d.convergence import main as convergence
+    from workflows.scenes.footing3d.convergence import read_curve
+
+    label, s_read, Q_read, B = read_curve(whole)
+    assert label == "8 hexahedra (2 x 2 x 2, a quarter)" and B == 2.0
+    assert np.array_equal(s_read, s) and np.array_equal(Q_read, Q)
+    assert convergence([str(tmp_path / "c.png"), str(whole), str(whole)]) == 0
+    assert (tmp_path / "c.png").stat().st_size > 0
 
     class Stop(Exception):
         pass

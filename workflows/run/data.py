@@ -29,22 +29,24 @@ class StepData:
     load_factor : float
         The scene's progress factor at this step (the slope: the footing load
         factor; XDMF's time).  Every factor is in ``load``.
-    displacement : ndarray (n, 2)
-        Nodal displacement u [m].
-    reactions : ndarray (n, 2)
-        Nodal support reactions [N/m]; zero at free nodes.
-    external : ndarray (n, 2)
-        Nodal external loads [N/m] (body forces, tractions, and what the rigid
+    displacement : ndarray (n, d)
+        Nodal displacement u [m] (d = 2; 3D runs, docs/3d.md: d = 3).
+    reactions : ndarray (n, d)
+        Nodal support reactions [N/m; 3D: N]; zero at free nodes.
+    external : ndarray (n, d)
+        Nodal external loads [N/m; 3D: N] (body forces, tractions, and what the rigid
         bodies transmit; docs/theory.md §5).
     energy_norm : list of float
         Relative energy norm e_k per Newton iteration, e_1 = 1 (docs/theory.md §5, Table 2).
-    bodies : dict of str -> tuple of 3 floats
+    bodies : dict of str -> tuple of 3 floats (3D: 6)
         Motion of each rigid body (u_x [m], u_y [m], rotation theta [rad],
-        counter-clockwise) by name; the slope's is "footing".
+        counter-clockwise; 3D: u_x, u_y, u_z [m], the rotation vector psi [rad]) by
+        name; the slope's is "footing".
     F : ndarray (ne, 4, 2, 2)
-        Deformation gradient ``F[e, g, i, J]`` at the 2x2 Gauss points (dimensionless).
+        Deformation gradient ``F[e, g, i, J]`` at the 2x2 Gauss points (dimensionless;
+        3D: (ne, 8, 3, 3) at the 2x2x2 Gauss points).
     P : ndarray (ne, 4, 2, 2)
-        First Piola stress ``P[e, g, i, J]`` (docs/theory.md (9)) [Pa].
+        First Piola stress ``P[e, g, i, J]`` (docs/theory.md (9)) [Pa] (3D: (ne, 8, 3, 3)).
     contacts : ndarray (ne, 4) int
         Number of RVE contacts at each Gauss point.
     crosscheck_deviation : float or None

@@ -25,7 +25,8 @@ def read_curve(folder) -> tuple[str, list, list, float]:
         rows = list(csv.DictReader(f))
     run = json.loads((folder / "run.json").read_text())
     mesh = run["scene"]["mesh"]
-    label = f"{run['parameters']['elements']} hexahedra ({mesh['columns']}² x {mesh['rows']})"
+    c, r = mesh["columns"], mesh["rows"]
+    label = f"{run['parameters']['elements']} hexahedra ({c} x {c} x {r}, a quarter)"
     s = [float(r["settlement_m"]) for r in rows]
     Q = [float(r["force_N"]) for r in rows]
     return label, s, Q, float(run["scene"]["footing"]["width"])

@@ -53,8 +53,8 @@ class Footing3DWriter(SceneWriter):
             note(write_text(out / "load_settlement.csv", curve_csv(s, Q, B)))
         if wanted("footing3d.png"):
             mesh = run.scene["mesh"]
-            label = (f"{len(run.cells)} hexahedra ({mesh['columns']}² x {mesh['rows']}, a "
-                     f"quarter), {run.engine}")  # fmt: skip
+            c, r = mesh["columns"], mesh["rows"]
+            label = f"{len(run.cells)} hexahedra ({c} x {c} x {r}, a quarter), {run.engine}"
             note(save_figure(plot_load_settlement([(label, s, Q)], width=B), out / "footing3d.png"))
         return {"footing3d": {"settlement": s.tolist(), "force": Q.tolist(), "width": B}}
 
