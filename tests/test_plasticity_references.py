@@ -331,3 +331,30 @@ def test_the_docs_examples_print_what_the_page_says():
         with contextlib.redirect_stdout(out):
             exec(code, {})
         assert out.getvalue() == expected
+
+
+def test_a_circle_bishop_does_not_converge_on_is_skipped_and_counted():
+    """The paper's slope with the example RVE's c = p0 tan phi (sin phi 0.44) under 1.5
+    times its footing: Bishop's iteration cycles on two grid circles (F 1.36 -> 1.11 ->
+    3172 -> 1.36, m_alpha <= 0 on a slice in between); the whole search used to abort
+    with a ConvergenceError (also at sin phi 0.503 above footing factor 1.009)."""
+    from coupler.errors import ConvergenceError
+    from coupler.validation.limit_analysis import search
+    from coupler.validation.limit_analysis.ground import N_SLICES
+    from workflows.scenes.slope.limit_equilibrium import scene_ground
+
+    phi = math.degrees(math.asin(0.44))
+    soil = Soil(298187.0 * math.tan(math.radians(phi)), phi, 2.5e3 * 9.81)
+    g = scene_ground(None, 1.5)
+    xc, yc, yb = search._grid(g, search.GRID)
+    s = slices(g, xc, yc, yc - yb, N_SLICES)
+    with pytest.raises(ConvergenceError):
+        bishop(s, soil)
+    f = bishop(s, soil, unconverged="nan")
+    assert np.isnan(f).sum() == 2 and np.isfinite(f).sum() > 1000
+    c = critical_circle(g, soil)
+    assert c.skipped >= 2  # the grid's two, and any refinement trial that met one
+    assert np.isfinite(c.value) and c.value < 1.0  # 1.5 x the footing fails the slope
+    assert circle_factor(g, soil, c) == pytest.approx(c.value, rel=1e-12)
+    assert c.value <= np.nanmin(f[np.isfinite(f)]) * (1 + 1e-12)  # refined below the grid
+    assert critical_circle(scene_ground(None, 0.75), soil).skipped == 0

@@ -77,12 +77,19 @@ def fellenius(s: Slices, soil: Soil, gravity_factor: float = 1.0) -> np.ndarray:
     return np.where(ok, resist / np.where(ok, drive, 1.0), np.inf)
 
 
-def bishop(s: Slices, soil: Soil, gravity_factor: float = 1.0) -> np.ndarray:
+def bishop(
+    s: Slices, soil: Soil, gravity_factor: float = 1.0, unconverged: str = "raise"
+) -> np.ndarray:
     """Bishop's simplified factor of safety of each circle [-] (inf: not admissible).
 
     Fixed-point iteration from Fellenius' F to a relative change below ``TOLERANCE``
-    (m_alpha floored at ``M_FLOOR`` on the way); ConvergenceError past ``MAX_ITERATIONS``.
+    (m_alpha floored at ``M_FLOOR`` on the way).  A circle still changing after
+    ``MAX_ITERATIONS`` (seen: a 3-cycle through F where m_alpha <= 0 on a slice, i.e.
+    no admissible F near it) raises a ConvergenceError (``unconverged="raise"``) or is
+    NaN (``"nan"``: the searches skip and count it, search.py).
     """
+    if unconverged not in ("raise", "nan"):
+        raise InputError(f"bishop: unconverged must be 'raise' or 'nan', got {unconverged!r}")
     w = _weights(s, soil, gravity_factor)
     drive = (w * s.sin).sum(axis=1)
     ok = s.ok & (drive > 0)
@@ -96,9 +103,12 @@ def bishop(s: Slices, soil: Soil, gravity_factor: float = 1.0) -> np.ndarray:
         done = np.abs(new - f) <= TOLERANCE * np.abs(new)
         f = new
         if done.all():
-            ok &= (s.cos + s.sin * soil.tan_phi / f[:, None] > M_FLOOR).all(axis=1)
-            return np.where(ok, f, np.inf)
-    raise ConvergenceError(f"Bishop: F not converged in {MAX_ITERATIONS} iterations")
+            break
+    else:
+        if unconverged == "raise":
+            raise ConvergenceError(f"Bishop: F not converged in {MAX_ITERATIONS} iterations")
+    ok &= (s.cos + s.sin * soil.tan_phi / f[:, None] > M_FLOOR).all(axis=1)
+    return np.where(done, np.where(ok, f, np.inf), np.nan)
 
 
 def gravity_factor(s: Slices, soil: Soil) -> np.ndarray:

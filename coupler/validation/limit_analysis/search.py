@@ -9,7 +9,10 @@ length of its face (toe to crest edge, oriented toe left):
 * xc in [toe - (L + H)/2, crest + (L + H)/2], yc in [toe level + H/4, crest level + 2 (L + H)];
 * yb from the base (or the toe level - H without one) up to the crest level - H/20.
 
-Everything is deterministic (no random starts).  The value searched for is Bishop's F
+Everything is deterministic (no random starts).  A circle on which Bishop's fixed-point
+iteration does not converge (seen near the footing of a steep c-phi slope: the iterates
+cycle through F where m_alpha <= 0 on a slice) is skipped and counted
+(``Circle.skipped``), not an abort of the whole search.  The value searched for is Bishop's F
 (:func:`critical_circle`) or the circle's gravity factor (:func:`limit_gravity_factor`):
 each circle's F decreases with the factor on gamma, so the smallest circle factor is the
 factor at which the critical F is 1 -- the definition, which the tests check by computing
@@ -49,6 +52,9 @@ class Circle:
         (:func:`limit_gravity_factor`).
     fellenius : float
         Fellenius' F on the same circle at the same gravity factor [-].
+    skipped : int
+        Circles the search skipped because Bishop's iteration did not converge on them
+        (:func:`critical_circle`: grid circles and refinement trials; module docstring).
     """
 
     xc: float
@@ -56,6 +62,7 @@ class Circle:
     radius: float
     value: float
     fellenius: float
+    skipped: int = 0
 
 
 def circle_factor(
@@ -78,10 +85,15 @@ def _grid(g: Ground, grid: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return xc[keep], yc[keep], yb[keep]
 
 
-def _search(g: Ground, value, grid: tuple, n: int) -> np.ndarray:
-    """(xc, yc, yb) of the lowest ``value(slices)`` found (oriented coordinates)."""
+def _search(g: Ground, value, grid: tuple, n: int, skipped=None) -> np.ndarray:
+    """(xc, yc, yb) of the lowest ``value(slices)`` found (oriented coordinates).
+
+    A NaN value (Bishop not converged on that circle) is skipped; ``skipped`` (a
+    one-element list) counts them."""
+    skipped = [0] if skipped is None else skipped
     xc, yc, yb = _grid(g, grid)
     v = value(slices(g, xc, yc, yc - yb, n))
+    skipped[0] += int(np.isnan(v).sum())
     order = np.argsort(v, kind="stable")
     starts, seen = [], set()
     for i in order:
@@ -95,6 +107,7 @@ def _search(g: Ground, value, grid: tuple, n: int) -> np.ndarray:
 
     def scalar(p):
         out = value(slices(g, p[0], p[1], p[1] - p[2], n))[0]
+        skipped[0] += int(np.isnan(out))
         return out if np.isfinite(out) else _INADMISSIBLE
 
     step = 2.0 * np.ptp(xc) / max(grid[0] - 1, 1)  # two grid columns
@@ -117,7 +130,9 @@ def _search(g: Ground, value, grid: tuple, n: int) -> np.ndarray:
     return np.asarray(best)
 
 
-def _circle(g: Ground, p: np.ndarray, soil: Soil, lam: float, value: float, n: int) -> Circle:
+def _circle(
+    g: Ground, p: np.ndarray, soil: Soil, lam: float, value: float, n: int, skipped: int = 0
+) -> Circle:
     s = slices(g, p[0], p[1], p[1] - p[2], n)
     return Circle(
         float(g.to_input_x(p[0])),
@@ -125,23 +140,28 @@ def _circle(g: Ground, p: np.ndarray, soil: Soil, lam: float, value: float, n: i
         float(p[1] - p[2]),
         float(value),
         float(fellenius(s, soil, lam)[0]),
+        int(skipped),
     )
 
 
 def critical_circle(
     g: Ground, soil: Soil, gravity: float = 1.0, grid: tuple = GRID, n: int = N_SLICES
 ) -> Circle:
-    """The circle of least Bishop factor of safety (``gravity`` multiplies gamma)."""
+    """The circle of least Bishop factor of safety (``gravity`` multiplies gamma).
+
+    Circles on which Bishop's iteration does not converge are skipped (they have no
+    admissible F near the iterates, bishop.py); ``skipped`` of the result counts them."""
 
     def value(s):
-        return bishop(s, soil, gravity)
+        return bishop(s, soil, gravity, unconverged="nan")
 
-    p = _search(g, value, grid, n)
+    skipped = [0]
+    p = _search(g, value, grid, n, skipped)
     f = value(slices(g, p[0], p[1], p[1] - p[2], n))[0] if np.isfinite(p).all() else np.inf
     return (
-        _circle(g, p, soil, gravity, f, n)
+        _circle(g, p, soil, gravity, f, n, skipped[0])
         if np.isfinite(f)
-        else Circle(*[np.nan] * 3, np.inf, np.inf)
+        else Circle(*[np.nan] * 3, np.inf, np.inf, skipped[0])
     )
 
 
