@@ -43,6 +43,7 @@ def make_engine(
     kinematics: str = "affine",
     law=None,
     substeps: int = 1,
+    fire_fallback: bool = False,
     **options,
 ) -> MicroEngine:
     """Create the engine called ``name`` (see :mod:`coupler.micro.registry`) for ``rve``.
@@ -54,7 +55,9 @@ def make_engine(
     kinematics and an engine with friction (:attr:`EngineSpec.frictional`), and a
     frictionless one is the RVE's own law (its kn must be the RVE's).  ``substeps``: the
     return mappings of one macro increment with a frictional law (docs/friction.md,
-    "Sub-steps of a macro increment"; 1: one).  ``options`` are
+    "Sub-steps of a macro increment"; 1: one).  ``fire_fallback``: with a frictional law,
+    FIRE again with diagonal masses where the relaxation's FIRE does not converge
+    (docs/friction.md; off by default).  ``options`` are
     the engine's own (:attr:`EngineSpec.options`); an unknown one is a one-line
     InputError.  LAMMPS is imported only when a LAMMPS engine is made.
 
@@ -66,7 +69,7 @@ def make_engine(
         spec = lookup(name, kinematics)  # a one-line refusal of a mixed combination
         if rve is not None:
             raise InputError(f"engine {name!r} is a continuum material: it takes no RVE")
-        if law is not None or substeps != 1:
+        if law is not None or substeps != 1 or fire_fallback:
             raise InputError(f"engine {name!r} is a continuum material: no contact law")
         check_options(spec, options)
         return spec.load()(None, **options)
@@ -87,6 +90,10 @@ def make_engine(
                 "substeps: sub-steps of a macro increment need a frictional contact law "
                 "(mu > 0): the frictionless law keeps no history"
             )
+        if fire_fallback:
+            raise InputError(
+                "fire_fallback: the FIRE fallback is the frictional relaxation's (mu > 0)"
+            )
         return spec.load()(rve, **options)
     if kinematics != "relaxed":
         raise InputError(
@@ -99,6 +106,8 @@ def make_engine(
             f"engine {name!r} ({kinematics}) has no frictional contacts; "
             f"{', '.join(frictional) or 'no engine'} has"
         )
+    if fire_fallback:  # off: left out (an engine without the option is made as before)
+        options["fire_fallback"] = True
     return spec.load(frictional=True)(rve, law, substeps=substeps, **options)
 
 

@@ -106,6 +106,8 @@ def engine_kwargs(settings: RunSettings, rve: RVE, options=None) -> dict:
         kwargs["law"] = ContactLaw.from_rve(rve, **settings.friction)
     if settings.substeps != 1:
         kwargs["substeps"] = settings.substeps
+    if settings.fire_fallback:  # off by default: left out
+        kwargs["fire_fallback"] = True
     return kwargs
 
 

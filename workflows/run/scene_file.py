@@ -62,8 +62,16 @@ def read_scene_file(
 #: the optional ``[contact]`` table of every scene type: the frictional sub-model
 #: (docs/theory.md §8, docs/friction.md); left out, or mu = 0: the frictionless law;
 #: ``substeps``: the RVE's return mappings per macro increment (default 1); ``kr``, ``mur``:
-#: rolling resistance (refused: the RVE engines have none yet)
-CONTACT_SCHEMA = {"mu": NUMBER, "kt": NUMBER, "substeps": INTEGER, "kr": NUMBER, "mur": NUMBER}
+#: rolling resistance (refused: the RVE engines have none yet); ``fire_fallback``: the
+#: frictional relaxation's FIRE fallback with diagonal masses (docs/friction.md; off)
+CONTACT_SCHEMA = {
+    "mu": NUMBER,
+    "kt": NUMBER,
+    "substeps": INTEGER,
+    "kr": NUMBER,
+    "mur": NUMBER,
+    "fire_fallback": BOOLEAN,
+}
 
 
 def contact_settings(data: dict, src: str, kn: float, kinematics: str) -> dict:
@@ -94,6 +102,11 @@ def contact_settings(data: dict, src: str, kn: float, kinematics: str) -> dict:
                 f"{src}: contact.substeps: sub-steps of a macro increment need contact.mu > 0 "
                 f"(--friction MU)"
             )
+        if table.get("fire_fallback"):
+            raise InputError(
+                f"{src}: contact.fire_fallback: the FIRE fallback of the frictional relaxation "
+                f"needs contact.mu > 0 (--friction MU)"
+            )
         return {}
     if law.rolling:
         raise InputError(
@@ -111,6 +124,13 @@ def contact_settings(data: dict, src: str, kn: float, kinematics: str) -> dict:
 def contact_substeps(data: dict) -> int:
     """``contact.substeps`` of a scene checked by :func:`contact_settings` (default 1)."""
     return int(data.get("contact", {}).get("substeps", 1))
+
+
+def contact_fire_fallback(data: dict) -> bool:
+    """``contact.fire_fallback`` of a scene checked by :func:`contact_settings` (default
+    False): FIRE again with the diagonal of the algorithmic stiffness as masses where the
+    frictional relaxation's FIRE with unit masses does not converge (docs/friction.md)."""
+    return bool(data.get("contact", {}).get("fire_fallback", False))
 
 
 def merge_tables(data: dict, raw: dict, schema: dict, where: str, open_sections=()) -> None:

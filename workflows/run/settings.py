@@ -39,6 +39,9 @@ class RunSettings:
     substeps : int
         With friction: the RVE's return mappings per macro increment (``contact.substeps``,
         docs/friction.md "Sub-steps of a macro increment"); 1: one step.
+    fire_fallback : bool
+        With friction: FIRE again with diagonal masses where the relaxation's FIRE does
+        not converge (``contact.fire_fallback``, docs/friction.md); False: off.
     newton : NewtonSettings
     crosscheck_sample, crosscheck_seed : int
         Gauss points re-evaluated by the partner engine after each step (0: none)
@@ -68,6 +71,7 @@ class RunSettings:
     kinematics: str = "affine"
     friction: dict = field(default_factory=dict)
     substeps: int = 1
+    fire_fallback: bool = False
     newton: NewtonSettings = field(default_factory=NewtonSettings)
     crosscheck_sample: int = 0
     crosscheck_seed: int = 0

@@ -45,6 +45,7 @@ class SolverScene:
         """What the generic run loop needs (:class:`workflows.run.settings.RunSettings`)."""
         from coupler.micro.registry import CONTINUUM, is_continuum
         from workflows.run.scene_file import (
+            contact_fire_fallback,
             contact_settings,
             contact_substeps,
             limit_load_tolerance,
@@ -63,6 +64,7 @@ class SolverScene:
                 self.data, self.source, float(self["material.kn"]), self["solver.kinematics"]
             ),
             substeps=contact_substeps(self.data),
+            fire_fallback=contact_fire_fallback(self.data),
             newton=self.newton,
             limit_load_tolerance=limit_load_tolerance(self.data, self.source),
             data=self.data,

@@ -31,6 +31,7 @@ from coupler.rve_model import check_kn
 from workflows.run import state_steps
 from workflows.run.scene_file import (
     check_size,
+    contact_fire_fallback,
     contact_settings,
     contact_substeps,
     limit_load_tolerance,
@@ -51,7 +52,7 @@ wide).  Far beyond it, areas and Jacobians overflow or lose every digit (a width
 1e308 m gave a page of RuntimeWarnings and a non-finite residual); a larger value
 is most likely a typo."""
 
-_NUMBER, _INT, _STR = "number", "integer", "string"
+_NUMBER, _INT, _STR, _BOOL = "number", "integer", "string", "boolean"
 SCHEMA = {
     "geometry": {
         k: _NUMBER for k in ("width", "foundation_depth", "crest_height", "crest_x", "toe_x")
@@ -77,7 +78,14 @@ SCHEMA = {
     },
     "crosscheck": {"sample": _INT, "seed": _INT},
     "engine": {"name": _STR, "kinematics": _STR},  # old names; and the engine's options
-    "contact": {"mu": _NUMBER, "kt": _NUMBER, "substeps": _INT, "kr": _NUMBER, "mur": _NUMBER},
+    "contact": {
+        "mu": _NUMBER,
+        "kt": _NUMBER,
+        "substeps": _INT,
+        "kr": _NUMBER,
+        "mur": _NUMBER,
+        "fire_fallback": _BOOL,
+    },
     "output": {"states": "steps"},
 }
 OPEN_SECTIONS = ("engine",)
@@ -148,6 +156,7 @@ class Scene:
             kinematics=self["solver.kinematics"],
             friction=self.friction,
             substeps=contact_substeps(self.data),
+            fire_fallback=contact_fire_fallback(self.data),
             newton=self.newton,
             crosscheck_sample=int(self["crosscheck.sample"]),
             crosscheck_seed=int(self["crosscheck.seed"]),
@@ -232,6 +241,7 @@ def _check_types(data: dict, src: str) -> None:
                 _NUMBER: isinstance(v, int | float) and not isinstance(v, bool) and _finite(v),
                 _INT: isinstance(v, int) and not isinstance(v, bool),
                 _STR: isinstance(v, str),
+                _BOOL: isinstance(v, bool),
                 "crest": isinstance(v, list)
                 and len(v) == 4
                 and all(isinstance(n, int) and not isinstance(n, bool) for n in v),
