@@ -1,7 +1,8 @@
 """Load-settlement curves and convergence tables of relaxed footing runs (docs/relaxed.md,
 "Through rearrangements").
 
-Reads the ``results.h5`` of finished (or FAILED) ``twoscale run footing`` folders and
+Reads the ``results.h5`` of finished (or FAILED, or STOPPED by a wall limit or a signal:
+workflows/run/stop.py) ``twoscale run footing`` or slope folders and
 writes a figure of footing force against settlement, one curve per folder, and a
 Markdown table per run: per load step the settlement, the force, the Newton iterations
 of the converged (sub-)increment, cuts, whether the step was retried following its
@@ -171,7 +172,7 @@ def main(argv=None) -> int:
         else:
             run = read_results(Path(folder) / "results.h5")
             (s, f), rows = curve(run), table(run)
-            status = "FAILED" if run.failure else "done"
+            status = "FAILED" if run.failure else "STOPPED" if run.stopped else "done"
         for ax in axes:
             ax.plot(s, f / 1e3, marker="o", ms=3, label=f"{label} ({status}, to {s[-1]:.3f} m)")
         text += [f"## {label} ({folder}, {status})", "", rows]

@@ -78,7 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``twoscale`` console script.
 
     Exit codes: 0 done, 1 failed (e.g. a load the slope could not reach),
-    2 a user error (one line on stderr), 130 interrupted (Ctrl-C; every
+    2 a user error (one line on stderr), 3 stopped on purpose (``--wall-limit`` or
+    SIGTERM: the converged steps written, resumable; workflows/run/stop.py),
+    130 interrupted (Ctrl-C; every
     output is written atomically, so nothing half-written is left; under MPI
     one Ctrl-C ends every rank, ``coupler.parallel.end_every_rank_on_interrupt``).
     """

@@ -10,6 +10,7 @@ of the scene (the value read as TOML: ``--set loading.footing_steps=4``,
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import tomllib
 
@@ -19,10 +20,16 @@ from workflows import out_lock
 from workflows.cli.common import (
     add_friction_arguments,
     add_limit_load_argument,
+    add_stop_argument,
     friction_table,
     restart_point,
     run_folder,
+    stop_rule,
 )
+
+STOPPABLE = ("slope",)
+"""Scene types that stop on purpose (``--wall-limit``, SIGTERM; workflows/run/stop.py):
+those that keep a checkpoint to continue from."""
 
 
 def register(groups) -> None:
@@ -62,6 +69,7 @@ def register(groups) -> None:
         action="store_true",
         help="resume the run of --out from its checkpoint (scenes that keep one: slope)",
     )
+    add_stop_argument(p)
     p.set_defaults(run=run, mpi=True)
 
 
@@ -100,8 +108,10 @@ def scene_overrides(args, kind) -> dict:
 
 def run(args) -> int:
     from coupler import parallel
+    from workflows.run.stop import STOPPED, RunStopped, handling_signals
     from workflows.scenes import registry as scenes
 
+    stop = stop_rule(args)  # the wall limit counts from here
     comm = parallel.world()
     root = parallel.rank(comm) == 0
     kind, path = scenes.resolve(args.scene)
@@ -112,6 +122,12 @@ def run(args) -> int:
             raise InputError("--restart needs --out: the folder of the run to resume")
         if kind.name != "slope":
             raise InputError(f"--restart: the {kind.name} scene keeps no checkpoint")
+    stops = kind.name in STOPPABLE  # the scenes that keep a checkpoint stop on purpose
+    if args.wall_limit is not None and not stops:
+        raise InputError(
+            f"--wall-limit: the {kind.name} scene keeps no checkpoint to continue from "
+            f"(scenes that do: {', '.join(STOPPABLE)})"
+        )
     if args.out is not None:  # before any work: a folder the run must not replace
         from workflows.output.writer import check_out_folder
 
@@ -119,17 +135,26 @@ def run(args) -> int:
         run_folder(args.out)
     elif root:
         print(f"{kind.name}: no --out given: nothing is saved", file=sys.stderr, flush=True)
-    with out_lock.holding(args.out, comm):  # one run at a time into --out
+    stopped, handled = None, handling_signals(stop) if stops else contextlib.nullcontext()
+    with out_lock.holding(args.out, comm), handled:  # one run at a time into --out
         checkpoint = restart_point(args, scene)
-        timings, failure = scenes.cli_run(kind)(
-            scene,
-            out_dir=args.out,
-            progress=lambda line: print(line, flush=True),
-            restart=checkpoint,
-            comm=comm,
-        )
+        try:
+            timings, failure = scenes.cli_run(kind)(
+                scene,
+                out_dir=args.out,
+                progress=lambda line: print(line, flush=True),
+                restart=checkpoint,
+                comm=comm,
+                **({"stop": stop} if stops else {}),
+            )
+        except RunStopped as exc:  # a wall limit or SIGTERM: written, resumable (exit 3)
+            stopped, timings, failure = exc, exc.run.timings, None
     if root:
         print("timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in timings.items()), flush=True)
+    if stopped is not None:
+        if root:
+            sys.stderr.write(f"twoscale: {stopped}\n")
+        return STOPPED
     if failure is not None:
         if root:
             sys.stderr.write(f"twoscale: failed: {failure}\n")

@@ -10,10 +10,12 @@ from workflows import out_lock
 from workflows.cli.common import (
     add_friction_arguments,
     add_limit_load_argument,
+    add_stop_argument,
     friction_table,
     integer,
     restart_point,
     run_folder,
+    stop_rule,
 )
 
 NOT_SAVED = (
@@ -74,6 +76,7 @@ def register(groups) -> None:
         "converged step beside --out as .OUT.checkpoint.h5, kept in --out as checkpoint.h5 "
         "once the run is written); the scene, RVE and version must be the checkpoint's",
     )
+    add_stop_argument(p)
     p.add_argument(
         "--print-sbatch",
         action="store_true",
@@ -149,9 +152,11 @@ def _overrides(args) -> dict:
 
 def run(args) -> int:
     from coupler import parallel
+    from workflows.run.stop import STOPPED, RunStopped, handling_signals
     from workflows.scenes.slope.run import run_slope
     from workflows.scenes.slope.scene import load_scene
 
+    stop = stop_rule(args)  # the wall limit counts from here
     if args.print_sbatch:
         return print_sbatch(args)
     for name in ("ranks", "venv"):
@@ -169,17 +174,26 @@ def run(args) -> int:
         run_folder(args.out)
     elif root:
         print(NOT_SAVED, file=sys.stderr, flush=True)
-    with out_lock.holding(args.out, comm):  # one run at a time into --out
-        run_ = run_slope(
-            scene,
-            out_dir=args.out,
-            progress=lambda line: print(line, flush=True),
-            restart=restart_point(args, scene),
-            comm=comm,
-        )
+    stopped = None
+    with out_lock.holding(args.out, comm), handling_signals(stop):  # one run into --out
+        try:
+            run_ = run_slope(
+                scene,
+                out_dir=args.out,
+                progress=lambda line: print(line, flush=True),
+                restart=restart_point(args, scene),
+                comm=comm,
+                stop=stop,
+            )
+        except RunStopped as exc:  # a wall limit or SIGTERM: written, resumable (exit 3)
+            stopped, run_ = exc, exc.run
     t = run_.timings
     if root:
         print("timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in t.items()), flush=True)
     if args.out is None and root:
         print(NOT_SAVED, file=sys.stderr, flush=True)
+    if stopped is not None:
+        if root:
+            sys.stderr.write(f"twoscale: {stopped}\n")
+        return STOPPED
     return 0

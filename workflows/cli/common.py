@@ -61,6 +61,39 @@ def add_limit_load_argument(p) -> None:
     )
 
 
+def wall_limit(text: str) -> float:
+    """argparse type of ``--wall-limit SECONDS``: a finite number of seconds >= 0."""
+    value = number(text)
+    if not math.isfinite(value) or value < 0.0:
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds >= 0, got {text}")
+    return value
+
+
+def add_stop_argument(p) -> None:
+    """``--wall-limit SECONDS`` (``twoscale slope``, ``twoscale run slope``;
+    workflows/run/stop.py)."""
+    p.add_argument(
+        "--wall-limit",
+        metavar="SECONDS",
+        type=wall_limit,
+        default=None,
+        help="stop cleanly once SECONDS of wall time (from the command's start) have "
+        "passed: the load step in progress is finished, no step starts after the limit; "
+        "every converged step, the figures, the report (STOPPED, not FAILED) and the "
+        "checkpoint are written, exit 3, and --restart continues bitwise. SIGTERM stops "
+        "the same way (the step in progress abandoned). --restart --wall-limit 0 rewrites "
+        "a kept run's outputs without solving",
+    )
+
+
+def stop_rule(args):
+    """The :class:`workflows.run.stop.StopRule` of ``--wall-limit`` (SIGTERM is routed to
+    it by ``workflows.run.stop.handling_signals``)."""
+    from workflows.run.stop import StopRule
+
+    return StopRule(getattr(args, "wall_limit", None))
+
+
 def integer(text: str) -> int:
     """argparse type: a plain decimal integer (``1_0`` and ``1.0`` refused)."""
     if _INT.fullmatch(text) is None:

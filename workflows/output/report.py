@@ -1,7 +1,7 @@
 """The generic ``report.md`` and ``run.json`` of a run (any scene), and the table
 pieces a scene's own report reuses (the slope: workflows/scenes/slope/report.py).
 
-The generic report: status (completed, or FAILED with where, the last converged
+The generic report: status (completed, STOPPED on purpose, or FAILED with where, the last converged
 load factors and why), a short reading (largest von Mises stress, smallest
 singular value of F, contacts, Newton iterations, cross-check, global balance of
 reactions and loads), the load steps, the schedule, the rigid bodies' motion and
@@ -101,9 +101,36 @@ def _factors(load: dict) -> str:
     return ", ".join(f"{k} {v:.6g}" for k, v in load.items()) or "none"
 
 
+def stopped_lines(run) -> list[str]:
+    """The first lines of the report of a run stopped on purpose (``run.stopped``: a wall
+    limit or a signal, workflows/run/stop.py): STOPPED with where, never FAILED."""
+    s = run.stopped
+    if s["reason"] == "signal":
+        why = f"signal {s.get('signal', '')}".strip()
+    else:
+        why = f"wall limit {s['wall_limit']:g} s"
+    why += f", after {s['elapsed']:.0f} s"
+    line = (
+        f"**Status: STOPPED** ({why}) at step {s['step']} of {s['last_step']}, load factor "
+        f"{s['load_factor']:.6g} ({_factors(s['load'])}): not a failure, the run was stopped "
+        "on purpose."
+    )
+    if s.get("abandoned"):
+        line += f" The step in progress ({s['step'] + 1}) was abandoned."
+    kept = (
+        f"Every converged step (0-{s['step']}) is below and in every file of this folder; "
+        "`--restart` with the same --out continues the run from its checkpoint "
+        "(checkpoint.h5) bitwise as if it had not stopped."
+    )
+    return [line, "", kept, ""]
+
+
 def status_lines(run) -> list[str]:
-    """The first lines of a generic report: completed, or FAILED with where and why."""
+    """The first lines of a generic report: completed, or FAILED with where and why, or
+    STOPPED (:func:`stopped_lines`)."""
     f = run.failure
+    if f is None and getattr(run, "stopped", None) is not None:
+        return stopped_lines(run)
     if f is None:
         last = run.steps[-1].index
         return [f"**Status: completed** (every load step converged: steps 0-{last}).", ""]
@@ -299,6 +326,7 @@ def run_json(run, output_time: float, extra: dict | None = None) -> str:
     obj = {
         "status": run.status,
         "failure": run.failure,
+        **({} if run.stopped is None else {"stopped": run.stopped}),
         "kind": run.kind,
         "parameters": parameters(run),
         "stages": run.stages,

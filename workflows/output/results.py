@@ -32,8 +32,9 @@ Layout::
         versions (JSON) and version_<package>, provenance (JSON: git commit, argv, date,
         host; coupler/provenance.py), timings (JSON),
         attribute_units (JSON: the unit of each numeric root attribute),
-        status ("completed" or "FAILED") and failure (JSON: null, or where and why the run
-        stopped; workflows.run.runner.failure_record)
+        status ("completed", "FAILED" or "STOPPED") and failure (JSON: null, or where and
+        why the run failed; workflows.run.runner.failure_record); stopped (JSON, only in
+        a run stopped on purpose by a wall limit or a signal: workflows.run.runner.stop_record)
 
 Relaxed RVEs add per step: rearranged (ne, 4) bool (jumped to another minimum in the
 step, coupler/micro/state/rearrangements.py) and attr micro (JSON: the step's counts); on the
@@ -122,6 +123,8 @@ def _root_attrs(f, run) -> None:
     f.attrs["timings"] = to_json(run.timings)
     f.attrs["status"] = run.status
     f.attrs["failure"] = to_json(run.failure)
+    if run.stopped is not None:  # stopped on purpose (workflows/run/stop.py)
+        f.attrs["stopped"] = to_json(run.stopped)
     for key, value in run.versions.items():
         f.attrs[f"version_{key}"] = str(value)
     f.attrs["attribute_units"] = to_json(units)
@@ -323,6 +326,7 @@ def read_results(path):
             timings=json.loads(a["timings"]),
             steps=read_steps(f),
             failure=json.loads(a["failure"]) if "failure" in a else None,
+            stopped=json.loads(a["stopped"]) if "stopped" in a else None,
             stages=json.loads(a["stages"]) if "stages" in a else [],
             outputs=json.loads(a["outputs"]) if "outputs" in a else None,
             **cls.extra_fields(a),

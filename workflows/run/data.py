@@ -144,6 +144,10 @@ class Run:
         None for a run that reached full load; else where and why it stopped
         (:func:`workflows.run.runner.failure_record`: the failed step, its target
         and the last converged load factors, the reason).
+    stopped : dict or None
+        None unless the run was stopped on purpose before full load (a wall limit or
+        SIGTERM, workflows/run/stop.py; not a failure):
+        :func:`workflows.run.runner.stop_record` (why, the last converged step, its load).
     stages : list of dict
         The schedule: ``{"name", "steps", "factors"}`` per stage.
     outputs : list of str or None
@@ -166,13 +170,17 @@ class Run:
     evaluations: dict = field(default_factory=dict)
     steps: list = field(default_factory=list)
     failure: dict | None = None
+    stopped: dict | None = None
     stages: list = field(default_factory=list)
     outputs: list | None = None
 
     @property
     def status(self) -> str:
-        """``"completed"`` or ``"FAILED"``."""
-        return "completed" if self.failure is None else "FAILED"
+        """``"completed"``, ``"FAILED"`` or ``"STOPPED"`` (on purpose: a wall limit, a
+        signal; resumable with ``--restart``)."""
+        if self.failure is not None:
+            return "FAILED"
+        return "completed" if self.stopped is None else "STOPPED"
 
     def attributes(self) -> dict:
         """Scalar parameters written as root attributes of results.h5: name -> (value, unit)."""

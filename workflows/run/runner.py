@@ -97,8 +97,8 @@ def describe_material(rve: RVE | None, settings: RunSettings) -> str:
 
 def engine_kwargs(settings: RunSettings, rve: RVE, options=None) -> dict:
     """``make_engine``'s keywords for the run: the engine's options, the kinematics where
-    not affine, the frictional contact law where the scene has one (``[contact]``) and its
-    sub-steps where more than one."""
+    not affine, the frictional contact law where the scene has one (``[contact]``), its
+    sub-steps where more than one and its FIRE fallback where on."""
     kwargs = dict(options or {})
     if settings.kinematics != "affine":  # the default: left out
         kwargs["kinematics"] = settings.kinematics
@@ -277,12 +277,16 @@ def solve_steps(
     start=None,
     after_step=None,
     describe=None,
+    stop=None,
+    comm=None,
 ) -> None:
     """Every load step of ``problem``; appends to ``run.steps`` as they converge.
 
     ``start`` = (converged state, next step index) resumes a run
     (``workflows.run.checkpoint.resume``); ``after_step(state, step)`` is called
-    after each converged step (commit, rebalance, checkpoint).
+    after each converged step (commit, rebalance, checkpoint).  ``stop`` (a
+    :class:`workflows.run.stop.StopRule`) is asked before every step whether the run
+    stops (wall limit, signal); serially a signal abandons the step in progress.
     """
     steps = problem.load_steps()
     last, factor = len(steps) - 1, progress_factor(problem, settings)
@@ -293,7 +297,11 @@ def solve_steps(
     for index, (_, load) in enumerate(steps):
         if index < first:
             continue
+        if stop is not None and stop.due(comm):  # wall limit or signal: a clean stop
+            return
         t0 = time.perf_counter()
+        if stop is not None:  # serially a signal now abandons the step (run_problem)
+            stop.arm(comm)
         # the last step's closing evaluation needs no tangent: nothing starts from it
         try:
             res = solve_increment(system, state, load, settings.newton, tangent_after=index < last)
@@ -312,11 +320,30 @@ def solve_steps(
             _crosscheck(other, step, settings, run, progress, system.engine)
         if is_stateful(system.engine):
             micro_step(system.engine, step, damped, res.branch_changes, res.commits, res.followed)
+        if stop is not None:  # committing and the checkpoint: a signal waits for them
+            stop.disarm()
         step.wall_time = time.perf_counter() - t0
         run.steps.append(step)
         progress(progress_line(step, last, damped, describe, settings.newton.floor))
         if after_step is not None:
             after_step(state, step)
+
+
+def stop_record(stop, run: Run, last_step: int) -> dict:
+    """What ``run.stopped`` holds for a run stopped on purpose (workflows/run/stop.py):
+    the rule's record (reason, signal, wall limit, elapsed [s], ``abandoned`` when a
+    signal abandoned the step in progress) with ``step`` (the last converged step, None
+    when none converged), ``last_step`` (the schedule's last) and its ``load_factor``
+    and ``load`` (every factor)."""
+    rec = dict(stop.record)
+    done = run.steps[-1] if run.steps else None
+    rec.update(
+        step=None if done is None else int(done.index),
+        last_step=int(last_step),
+        load_factor=None if done is None else float(done.load_factor),
+        load=None if done is None else dict(done.load),
+    )
+    return rec
 
 
 def new_run(problem: MacroProblem, system: MacroSystem, settings: RunSettings, rve: RVE) -> Run:
@@ -412,6 +439,7 @@ def run_problem(
     progress=print,
     restart=None,
     comm=None,
+    stop=None,
 ) -> Run:
     """Run ``problem``; write the outputs into ``out_dir`` when given.
 
@@ -429,6 +457,12 @@ def run_problem(
     checked by ``check_restart``) resumes after its last step.  ``comm`` (an
     mpi4py communicator, ``coupler.parallel.world()``) shares the Gauss points of
     every engine call among its ranks (docs/mpi.md); rank 0 alone prints and writes.
+
+    ``stop`` (a :class:`workflows.run.stop.StopRule`: a wall limit, SIGTERM) ends the
+    run on purpose between load steps: ``run.stopped`` records why and where
+    (:func:`stop_record`), the converged steps and their checkpoint are written as for a
+    finished run (the reports say STOPPED), then a
+    :class:`~workflows.run.stop.RunStopped` propagates with the run.
     """
     hooks = hooks or SceneHooks()
     t0 = time.perf_counter()
@@ -468,9 +502,13 @@ def run_problem(
             _drop_stale_checkpoint(out_dir, progress)
         after = _checkpointing(eng, system, settings, run, out_dir, comm, last, named)
         try:
-            solve_steps(
-                system, problem, settings, other, progress, run, start, after, hooks.describe
-            )
+            _solve_or_stop(
+                system, problem, settings, other, progress, run, start, after, hooks.describe,
+                stop=stop, comm=comm,
+            )  # fmt: skip
+            if stop is not None and stop.stopped:
+                run.stopped = stop_record(stop, run, last)
+                progress(_stopped_line(run.stopped))
         except (ConvergenceError, LammpsError) as exc:  # keep what converged: exit 1
             failure = exc
             stage = problem.load_steps()[min(len(run.steps), last)][0].name
@@ -489,7 +527,33 @@ def run_problem(
     if failure is not None:
         failure.run = run  # the converged steps, for callers that report them (sweeps)
         raise failure
+    if run.stopped is not None:
+        from workflows.run.stop import RunStopped, stop_message
+
+        raise RunStopped(stop_message(run.stopped), run)
     return run
+
+
+def _solve_or_stop(*args, stop=None, comm=None) -> None:
+    """:func:`solve_steps`, and a step a signal abandoned (``stop``) is the run's stop;
+    the step in progress's commit, checkpoint and the outputs are never abandoned."""
+    if stop is None:
+        return solve_steps(*args)
+    try:
+        solve_steps(*args, stop=stop, comm=comm)
+    except BaseException as exc:
+        if not stop.abandoned(exc):
+            raise
+    finally:
+        stop.disarm()
+    return None
+
+
+def _stopped_line(stopped: dict) -> str:
+    from workflows.run.stop import stop_message
+
+    resume = "; --restart continues it" if stopped["step"] is not None else ""
+    return f"{stop_message(stopped)} (not a failure){resume}"
 
 
 def _checkpointing(eng, system, settings, run, out_dir, comm, last: int, named=frozenset()):

@@ -24,14 +24,17 @@ def run(scene, **kwargs):
     return run_slope(scene, **kwargs)
 
 
-def cli_run(scene, *, out_dir=None, progress=print, restart=None, comm=None):
+def cli_run(scene, *, out_dir=None, progress=print, restart=None, comm=None, stop=None):
     """``twoscale run slope`` (the same run as ``twoscale slope``): timings and the
-    failure (None, or why the run stopped: exit 1)."""
+    failure (None, or why the run failed: exit 1); ``stop`` (a wall limit, SIGTERM:
+    workflows/run/stop.py) ends it on purpose with a RunStopped (exit 3)."""
     from coupler.errors import ConvergenceError, LammpsError
     from workflows.scenes.slope.run import run_slope
 
     try:
-        run_ = run_slope(scene, out_dir=out_dir, progress=progress, restart=restart, comm=comm)
+        run_ = run_slope(
+            scene, out_dir=out_dir, progress=progress, restart=restart, comm=comm, stop=stop
+        )
     except (ConvergenceError, LammpsError) as exc:
         return exc.run.timings, str(exc)
     return run_.timings, None

@@ -1,5 +1,6 @@
-"""``mechanism.png`` of a FAILED relaxed slope run: the last converged state and the
-incremental displacement that led into it (the mechanism the failing step ran into).
+"""``mechanism.png`` of a FAILED (or STOPPED, workflows/run/stop.py) relaxed slope run: the
+last converged state and the incremental displacement that led into it (the mechanism the
+failing step ran into, or the one forming when the run was stopped).
 
 Left: the deformed mesh of the last converged step (magnified as in the other
 figures), Gauss points that jumped to another minimum in that step marked.
@@ -25,6 +26,15 @@ def _load_text(step) -> str:
     if gravity_factor(step) < 1.0:
         return f"gravity factor {gravity_factor(step):.4g}"
     return f"footing factor {step.load_factor:.4g}"
+
+
+def _status_text(run) -> str:
+    """ "FAILED run", or for a run stopped on purpose "run STOPPED (wall limit)"."""
+    stopped = getattr(run, "stopped", None)
+    if run.failure is None and stopped is not None:
+        why = stopped.get("signal") if stopped["reason"] == "signal" else "wall limit"
+        return f"run STOPPED ({why}; not a failure)"
+    return "FAILED run"
 
 
 def plot_mechanism(run):
@@ -68,8 +78,8 @@ def plot_mechanism(run):
         a.autoscale_view()
         a.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    fig.suptitle(f"FAILED run ({kinematics(run)} RVEs): the mechanism of the last converged "
-                 "increment", fontsize=11)  # fmt: skip
+    fig.suptitle(f"{_status_text(run)} ({kinematics(run)} RVEs): the mechanism of the last "
+                 "converged increment", fontsize=11)  # fmt: skip
     return fig
 
 

@@ -86,7 +86,8 @@ class SlopeWriter(SceneWriter):
         if wanted("newton.png"):
             fig = figures_slope.plot_newton(run, slope_tables.table2_steps(run))
             note(save_figure(fig, out / "newton.png"))
-        if run.failure is not None and any(st.micro is not None for st in run.steps):
+        ended_early = run.failure is not None or run.stopped is not None
+        if ended_early and any(st.micro is not None for st in run.steps):
             from workflows.scenes.slope.mechanism import plot_mechanism
 
             note(save_figure(plot_mechanism(run), out / "mechanism.png", dpi=150))

@@ -21,6 +21,7 @@ from workflows.output.report import (
     limit_search_lines,
     note_lines,
     provenance_rows,
+    stopped_lines,
 )
 from workflows.output.results import to_json
 from workflows.scenes.slope import tables as slope_tables
@@ -243,11 +244,12 @@ def _micro_section(run) -> list[str]:
     total = sum(st.micro["jumped"] for st in steps)
     n = int(np.prod(np.shape(steps[-1].contacts)))
     lines += ["", f"{total} jumps in all over {len(steps)} steps and {n} Gauss points.", ""]
-    if run.failure is not None:
+    if run.failure is not None or run.stopped is not None:
+        into = "the failing step was running into" if run.failure else "forming at the stop"
         lines += [
             "![mechanism](mechanism.png)", "",
             "The last converged state and its incremental displacement (from the step "
-            "before it): the mechanism the failing step was running into.", "",
+            f"before it): the mechanism {into}.", "",
         ]  # fmt: skip
     return lines
 
@@ -347,6 +349,8 @@ def status_lines(run) -> list[str]:
     """The first lines of ``report.md``: whether the run reached full load, and if not
     at which load it stopped, the last converged load factor and why."""
     f = run.failure
+    if f is None and run.stopped is not None:  # on purpose: a wall limit, a signal
+        return stopped_lines(run)
     if f is None:
         n = len(run.steps) - 1
         return [
@@ -435,6 +439,7 @@ def run_json(run, points, output_time: float) -> str:
     obj = {
         "status": run.status,
         "failure": run.failure,
+        **({} if run.stopped is None else {"stopped": run.stopped}),
         "parameters": _parameters(run),
         "scene": run.scene,
         "versions": run.versions,

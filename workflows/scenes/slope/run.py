@@ -81,11 +81,12 @@ def run_slope(
     progress=print,
     restart=None,
     comm=None,
+    stop=None,
 ) -> SlopeRun:
     """Run the slope scene; write the outputs into ``out_dir`` when given.
 
     ``engine`` replaces the scene's engine name; everything else (failure,
-    checkpoints, ``restart``, ``comm``) is :func:`workflows.run.runner.run_problem`'s.
+    checkpoints, ``restart``, ``comm``, ``stop``) is :func:`workflows.run.runner.run_problem`'s.
     """
     sm, problem = scene_problem(scene)
     settings = scene.settings
@@ -99,6 +100,7 @@ def run_slope(
         progress=progress,
         restart=restart,
         comm=comm,
+        stop=stop,
     )
 
 
