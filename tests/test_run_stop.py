@@ -65,9 +65,7 @@ class Ticks:
             self.now += 1.0
 
 
-def test_a_wall_limit_stops_after_the_step_that_crosses_it_and_restart_is_bitwise(
-    scene_file, whole, tmp_path
-):
+def test_a_wall_limit_stops_after_the_step_that_crosses_it_written_as_stopped(scene_file, tmp_path):
     out = tmp_path / "out"
     ticks = Ticks()
     rule = StopRule(2.5, clock=ticks)
@@ -85,14 +83,8 @@ def test_a_wall_limit_stops_after_the_step_that_crosses_it_and_restart_is_bitwis
     with h5py.File(out / "results.h5") as f:
         assert f.attrs["status"] == "STOPPED" and len(f["steps"]) == 3
     assert (out / "von_mises.png").is_file() and (out / "newton.png").is_file()
-    # --restart continues it: bitwise the uninterrupted run
-    scene = _scene(scene_file)
-    ckpt = read_checkpoint(restart_checkpoint_path(out))
-    check_restart(ckpt, scene)
-    assert ckpt.step == 2
-    run_slope(scene, out_dir=out, progress=lambda line: None, restart=ckpt)
-    assert differences(whole / "results.h5", out / "results.h5") == []
-    assert "**Status: completed**" in (out / "report.md").read_text()
+    assert read_checkpoint(restart_checkpoint_path(out)).step == 2  # for --restart: the
+    # restarts of a stopped run are bitwise the uninterrupted one in the two tests below
 
 
 def test_sigterm_inside_a_step_abandons_it_keeps_the_steps_before_and_restart_is_bitwise(
@@ -161,15 +153,13 @@ def test_sigterm_is_routed_to_the_rule_and_the_handler_put_back():
     assert signal.getsignal(signal.SIGTERM) is before
 
 
-def test_sigterm_stops_the_cli_run_written_exit_3_and_restart_is_bitwise(scene_file, tmp_path):
+def test_sigterm_stops_the_cli_run_written_exit_3_and_restart_is_bitwise(
+    scene_file, whole, tmp_path
+):
     """A real SIGTERM (as a scheduler sends) to ``twoscale run slope``: exit 3, the folder
     written with a STOPPED report, ``--restart --wall-limit 0`` rewrites it without a
     step, ``--restart`` finishes it bitwise as an uninterrupted run."""
-    steps = "16"
-    args = ["run", str(scene_file), "--set", f"loading.footing_steps={steps}"]
-    full = tmp_path / "full"
-    res = subprocess.run(_cli(*args, "--out", str(full)), capture_output=True, text=True)
-    assert res.returncode == 0, res.stderr
+    args = ["run", str(scene_file), "--set", f"loading.footing_steps={STEPS}"]
     out = tmp_path / "out"
     proc = subprocess.Popen(
         _cli(*args, "--out", str(out)), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
@@ -193,7 +183,7 @@ def test_sigterm_stops_the_cli_run_written_exit_3_and_restart_is_bitwise(scene_f
     meta = json.loads((out / "run.json").read_text())
     assert meta["status"] == "STOPPED" and meta["stopped"]["signal"] == "SIGTERM"
     done = meta["stopped"]["step"]
-    assert 1 <= done < 16
+    assert 1 <= done < STEPS
     assert "**Status: STOPPED** (signal SIGTERM" in (out / "report.md").read_text()
     # a kept record's outputs again, no step solved
     again = subprocess.run(
@@ -203,14 +193,14 @@ def test_sigterm_stops_the_cli_run_written_exit_3_and_restart_is_bitwise(scene_f
     )
     assert again.returncode == STOPPED, again.stderr
     assert "step  " not in again.stdout.replace(f"steps 0..{done}", "")
-    assert f"stopped (wall limit 0 s) at step {done} of 16" in again.stderr
+    assert f"stopped (wall limit 0 s) at step {done} of {STEPS}" in again.stderr
     # and on to the end
     res = subprocess.run(
         _cli(*args, "--out", str(out), "--restart"), capture_output=True, text=True
     )
     assert res.returncode == 0, res.stderr
     assert f"resuming at step {done + 1}" in res.stdout
-    assert differences(full / "results.h5", out / "results.h5") == []
+    assert differences(whole / "results.h5", out / "results.h5") == []
 
 
 @pytest.mark.parametrize(
