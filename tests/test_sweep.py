@@ -546,6 +546,9 @@ def test_slope_print_sbatch_checks_the_scene_and_fills_in_the_options(tmp_path, 
     assert main([*args, "--kinematics", "relaxed", "--engine", "native", "--venv", "none"]) == 0
     text = capsys.readouterr().out
     assert 'args=(slope --out "$OUT" --engine native --kinematics relaxed --steps 5)' in text
+    # a wall limit goes into the job too (a clean stop before the job's --time)
+    assert main([*args, "--wall-limit", "13000", "--venv", "none"]) == 0
+    assert 'args=(slope --out "$OUT" --steps 5 --wall-limit 13000.0)' in capsys.readouterr().out
 
 
 @pytest.mark.slow

@@ -4,7 +4,9 @@
 # Each rank evaluates a block of the Gauss points (LAMMPS on one core per rank,
 # or the native kernel with --cpus-per-task numba threads); rank 0 writes OUT.
 # After every converged load step a checkpoint is written beside OUT, so the
-# job resumes with --restart when it is requeued or resubmitted.
+# job resumes with --restart when it is requeued or resubmitted. With --wall-limit
+# SECONDS (below --time by more than one load step) or at SIGTERM the run stops
+# cleanly, writes OUT with a STOPPED report and exits 3 (docs/slope.md).
 #
 #   sbatch slope_mpi.sbatch
 #

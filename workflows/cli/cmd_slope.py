@@ -125,6 +125,8 @@ def print_sbatch(args) -> int:
         options += ["--kt", repr(args.kt)]
     if args.substeps is not None:
         options += ["--substeps", str(args.substeps)]
+    if args.wall_limit is not None:  # each (re)queued job stops cleanly before its --time
+        options += ["--wall-limit", repr(args.wall_limit)]
     if args.rve is not None:
         rve = args.rve if args.rve in ("default", "example") else str(Path(args.rve).absolute())
         options += ["--rve", rve]
