@@ -148,6 +148,46 @@ def test_restart_from_the_checkpoint_equals_the_uninterrupted_run_bitwise(tmp_pa
         assert np.abs(F - F.mean(axis=0)).max() > 1e-6
 
 
+def test_a_wall_limit_stops_the_triaxial_as_stopped_and_restart_ends_bitwise(tmp_path):
+    """``--wall-limit`` and SIGTERM (workflows/run/stop.py) stop the 3D scenes as the slope:
+    written as STOPPED, and ``--restart`` ends where the uninterrupted run ends."""
+    from workflows.run.stop import RunStopped, StopRule
+    from workflows.scenes.triaxial import load_scene
+    from workflows.scenes.triaxial.run import run_triaxial
+
+    sets = {"loading.steps": 3, "loading.strain": 0.006}
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    run_triaxial(load_scene(None, sets), out_dir=whole, progress=lambda line: None)
+
+    class Ticks:  # one second per converged step
+        now = 0.0
+
+        def __call__(self):
+            return self.now
+
+        def progress(self, line):
+            self.now += line.startswith("step ")
+
+    ticks = Ticks()
+    with pytest.raises(RunStopped) as info:
+        run_triaxial(load_scene(None, sets), out_dir=part, progress=ticks.progress,
+                     stop=StopRule(1.5, clock=ticks))  # fmt: skip
+    assert [s.index for s in info.value.run.steps] == [0, 1]
+    report = (part / "report.md").read_text()
+    assert "**Status: STOPPED**" in report and "FAILED" not in report
+    overrides = ["--set", "loading.steps=3", "--set", "loading.strain=0.006"]
+    assert main(["run", "triaxial", *overrides, "--out", str(part), "--restart"]) == 0
+    assert differences(whole / "results.h5", part / "results.h5") == []
+    assert (whole / "curves.csv").read_bytes() == (part / "curves.csv").read_bytes()
+
+
+def test_wall_limit_is_refused_by_scenes_without_a_checkpoint(capsys):
+    assert main(["run", "footing", "--wall-limit", "10"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "footing scene keeps no checkpoint" in err
+    assert "slope" in err and "triaxial" in err and "footing3d" in err
+
+
 @pytest.mark.parametrize(
     ("sets", "message"),
     [

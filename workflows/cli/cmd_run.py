@@ -27,11 +27,6 @@ from workflows.cli.common import (
     stop_rule,
 )
 
-STOPPABLE = ("slope",)
-"""Scene types that stop on purpose (``--wall-limit``, SIGTERM; workflows/run/stop.py):
-those that keep a checkpoint to continue from."""
-
-
 def register(groups) -> None:
     from workflows.scenes.registry import SCENES
 
@@ -67,7 +62,7 @@ def register(groups) -> None:
     p.add_argument(
         "--restart",
         action="store_true",
-        help="resume the run of --out from its checkpoint (scenes that keep one: slope)",
+        help="resume the run of --out from its checkpoint (scenes that keep one: slope, triaxial, footing3d)",
     )
     add_stop_argument(p)
     p.set_defaults(run=run, mpi=True)
@@ -122,11 +117,12 @@ def run(args) -> int:
             raise InputError("--restart needs --out: the folder of the run to resume")
         if not kind.checkpoints:
             raise InputError(f"--restart: the {kind.name} scene keeps no checkpoint")
-    stops = kind.name in STOPPABLE  # the scenes that keep a checkpoint stop on purpose
+    stops = kind.checkpoints  # the scenes that keep a checkpoint stop on purpose
     if args.wall_limit is not None and not stops:
+        stoppable = ", ".join(k for k, v in scenes.SCENES.items() if v.checkpoints)
         raise InputError(
             f"--wall-limit: the {kind.name} scene keeps no checkpoint to continue from "
-            f"(scenes that do: {', '.join(STOPPABLE)})"
+            f"(scenes that do: {stoppable})"
         )
     if args.out is not None:  # before any work: a folder the run must not replace
         from workflows.output.writer import check_out_folder

@@ -70,7 +70,7 @@ def wall_limit(text: str) -> float:
 
 
 def add_stop_argument(p) -> None:
-    """``--wall-limit SECONDS`` (``twoscale slope``, ``twoscale run slope``;
+    """``--wall-limit SECONDS`` (``twoscale slope``, ``twoscale run slope|triaxial|footing3d``;
     workflows/run/stop.py)."""
     p.add_argument(
         "--wall-limit",

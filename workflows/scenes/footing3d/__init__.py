@@ -16,15 +16,16 @@ def load_scene(path=None, overrides=None):
     return load(path, overrides)
 
 
-def cli_run(scene, *, out_dir=None, progress=print, restart=None, comm=None):
+def cli_run(scene, *, out_dir=None, progress=print, restart=None, comm=None, stop=None):
     """``twoscale run footing3d``: timings and the failure (None, or why the run stopped:
-    exit 1); checkpoints, ``--restart`` and ``mpiexec`` as the slope's."""
+    exit 1); checkpoints, ``--restart``, ``mpiexec`` and ``stop`` (``--wall-limit``,
+    SIGTERM: :class:`~workflows.run.stop.RunStopped` propagates) as the slope's."""
     from coupler.errors import ConvergenceError, LammpsError
     from workflows.scenes.footing3d.run import run_footing3d
 
     try:
         run = run_footing3d(scene, out_dir=out_dir, progress=progress, restart=restart,
-                            comm=comm)  # fmt: skip
+                            comm=comm, stop=stop)  # fmt: skip
     except (ConvergenceError, LammpsError) as exc:
         return exc.run.timings, str(exc)
     return run.timings, None

@@ -10,9 +10,9 @@ from workflows.run.runner import SceneHooks, run_problem
 from workflows.scenes.footing3d.output import Footing3DWriter
 
 
-def run_footing3d(scene, *, out_dir=None, progress=print, restart=None, comm=None):
+def run_footing3d(scene, *, out_dir=None, progress=print, restart=None, comm=None, stop=None):
     """Run the scene; write the outputs into ``out_dir`` when given.  Returns the
-    :class:`~workflows.run.data.Run`; failure, checkpoints, ``restart`` and ``comm`` are
+    :class:`~workflows.run.data.Run`; failure, checkpoints, ``restart``, ``comm`` and ``stop`` are
     :func:`workflows.run.runner.run_problem`'s."""
     return run_problem(
         scene.problem(scene.mesh()),
@@ -22,6 +22,7 @@ def run_footing3d(scene, *, out_dir=None, progress=print, restart=None, comm=Non
         progress=progress,
         restart=restart,
         comm=comm,
+        stop=stop,
     )
 
 

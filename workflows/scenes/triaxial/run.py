@@ -13,12 +13,12 @@ from workflows.run.runner import SceneHooks, run_problem
 from workflows.scenes.triaxial.output import TriaxialWriter
 
 
-def run_triaxial(scene, *, out_dir=None, progress=print, restart=None, comm=None):
+def run_triaxial(scene, *, out_dir=None, progress=print, restart=None, comm=None, stop=None):
     """Run the specimen; write the outputs into ``out_dir`` when given.
 
     Returns ``(run, analysis)`` (the analysis None without ``out_dir``: make it with
     :func:`workflows.scenes.triaxial.analysis.analyse`).  Failure, checkpoints,
-    ``restart`` and ``comm`` are :func:`workflows.run.runner.run_problem`'s.
+    ``restart``, ``comm`` and ``stop`` are :func:`workflows.run.runner.run_problem`'s.
     """
     writer = TriaxialWriter()
     run = run_problem(
@@ -29,6 +29,7 @@ def run_triaxial(scene, *, out_dir=None, progress=print, restart=None, comm=None
         progress=progress,
         restart=restart,
         comm=comm,
+        stop=stop,
     )
     return run, writer.analysis
 
