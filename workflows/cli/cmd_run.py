@@ -27,6 +27,7 @@ from workflows.cli.common import (
     stop_rule,
 )
 
+
 def register(groups) -> None:
     from workflows.scenes.registry import SCENES
 
@@ -62,7 +63,8 @@ def register(groups) -> None:
     p.add_argument(
         "--restart",
         action="store_true",
-        help="resume the run of --out from its checkpoint (scenes that keep one: slope, triaxial, footing3d)",
+        help="resume the run of --out from its checkpoint (scenes that keep one: slope, "
+        "triaxial, footing3d)",
     )
     add_stop_argument(p)
     p.set_defaults(run=run, mpi=True)
