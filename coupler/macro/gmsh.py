@@ -1,7 +1,11 @@
-"""gmsh ``.msh`` files (MSH 2.2 and 4.1, ASCII) as a macro mesh source.
+"""gmsh ``.msh`` files (MSH 2.2 and 4.1, ASCII) as a macro mesh source, 2D or 3D.
 
-Only what the macro solver uses is read: the nodes, the 4-node
-quadrilaterals (gmsh element type 3) and the physical groups.
+Only what the macro solver uses is read: the nodes, the cells and the
+physical groups.  The dimension comes from the cells: a file with 8-node
+hexahedra (gmsh type 5) is a **3D** mesh (scikit-fem ``MeshHex``), one with
+4-node quadrilaterals (type 3) and no hexahedra a **2D** mesh (``MeshQuad``).
+
+2D (quadrilateral cells):
 
 * Physical groups of **dimension 0 and 1** (points, 2-node lines) become
   named **boundary sets**: the node indices they touch, and for lines their
@@ -10,48 +14,86 @@ quadrilaterals (gmsh element type 3) and the physical groups.
   of their quadrilaterals.  Every quadrilateral in the file is meshed,
   in a physical surface or not.
 
+3D (hexahedral cells):
+
+* Physical groups of **dimension 0, 1 and 2** (points, 2-node lines, 4-node
+  quadrangles) become named **boundary sets** (node indices); the quadrangles of
+  a physical surface are its **faces** (node quadruples) and its skfem facets
+  (for tractions and the confining pressure), each of them a boundary face of
+  a hexahedron.
+* Physical groups of **dimension 3** become named **regions** (hexahedra);
+  every hexahedron in the file is meshed.
+
 A group without a ``$PhysicalNames`` entry is named by its tag (``"7"``).
 
 Checks, each a one-line :class:`~coupler.errors.InputError` naming the file:
-an element type other than a 2-node line, a 1-node point or a 4-node quad
-(second-order, triangles, 3D); a binary file or another version; a node
-referenced but not defined, or defined twice; non-finite or out-of-plane
-coordinates; a degenerate quad (repeated node, or a corner where the
-Jacobian is not positive after orientation: non-convex or collapsed).
-Clockwise quads are reversed to counter-clockwise (gmsh writes clockwise
-quads for surfaces whose normal points in -z).  Nodes no quad uses
-(geometry points, a stray node) are dropped and the rest renumbered in
-file order; a boundary set that reaches a dropped node is refused.
+an element type other than a 1-node point, a 2-node line, a 4-node quad or an
+8-node hexahedron (second-order, triangles, tetrahedra, prisms, pyramids); a
+binary file or another version; a node referenced but not defined, or defined
+twice; non-finite coordinates; 2D: out-of-plane coordinates, a degenerate quad
+(repeated node, or a corner where the Jacobian is not positive after
+orientation: non-convex or collapsed); 3D: a degenerate hexahedron (repeated
+node, or Jacobians of both signs or near zero at its corners), a quadrangle
+that is not a boundary face of a hexahedron (a surface mesh mixed into a volume
+mesh, or an interior face).  Clockwise quads are reversed to
+counter-clockwise (gmsh writes clockwise quads for surfaces whose normal
+points in -z); left-handed hexahedra (negative Jacobian at every corner) are
+mirrored.  Nodes no cell uses (geometry points, a stray node) are dropped and
+the rest renumbered in file order; a boundary set that reaches a dropped node
+is refused.
+
+Corner order: gmsh numbers a hexahedron's corners 0-3 around the face ζ = -1
+and 4-7 above them (reference coordinates ``GMSH_HEX_CORNERS``); scikit-fem's
+``ElementHex1`` takes them in the order of ``SKFEM_HEX_CORNERS``; the reader
+permutes by matching the reference coordinates (``GMSH_TO_SKFEM``).
 """
 
 from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from skfem import MeshQuad
+from skfem import MeshHex, MeshQuad
 
 from coupler.errors import InputError
 from coupler.macro.mesh import MacroMesh, quad_mesh
 
 #: gmsh element types read here: number of nodes, and the names of some others
-NODES_PER_TYPE = {15: 1, 1: 2, 3: 4}
+NODES_PER_TYPE = {15: 1, 1: 2, 3: 4, 5: 8}
 OTHER_TYPES = {
     2: "3-node triangle",
     4: "4-node tetrahedron",
-    5: "8-node hexahedron",
     6: "6-node prism",
     7: "5-node pyramid",
     8: "3-node line",
     9: "6-node triangle",
     10: "9-node quadrangle",
+    11: "10-node tetrahedron",
+    12: "27-node hexahedron",
+    13: "18-node prism",
+    14: "14-node pyramid",
     16: "8-node quadrangle",
+    17: "20-node hexahedron",
+    18: "15-node prism",
+    19: "13-node pyramid",
 }
-TYPE_NAMES = {15: "point", 1: "2-node line", 3: "4-node quadrangle"}
-DIMENSION_OF_TYPE = {15: 0, 1: 1, 3: 2}
+TYPE_NAMES = {15: "point", 1: "2-node line", 3: "4-node quadrangle", 5: "8-node hexahedron"}
+DIMENSION_OF_TYPE = {15: 0, 1: 1, 3: 2, 5: 3}
+#: reference coordinates of the corners of gmsh's 8-node hexahedron, in its order
+GMSH_HEX_CORNERS = np.array(
+    [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]
+)
+#: the same corners in scikit-fem's ElementHex1 order (``MeshHex()``'s reference cell)
+SKFEM_HEX_CORNERS = np.array(
+    [[0, 0, 0], [0, 0, 1], [0, 1, 0], [1, 0, 0], [0, 1, 1], [1, 0, 1], [1, 1, 0], [1, 1, 1]]
+)
+#: skfem corner k is gmsh corner GMSH_TO_SKFEM[k]
+GMSH_TO_SKFEM = np.array(
+    [int(np.flatnonzero((GMSH_HEX_CORNERS == c).all(axis=1))[0]) for c in SKFEM_HEX_CORNERS]
+)
 #: a coordinate is "in the plane" if |z| <= PLANE_TOL * (the mesh size)
 PLANE_TOL = 1e-9
 #: node and element tags beyond this are refused (they would not fit an int64)
@@ -60,29 +102,36 @@ MAX_INT = 2**62
 
 @dataclass(frozen=True)
 class GmshMesh:
-    """A Q1 mesh read from a gmsh file.
+    """A Q1 mesh read from a gmsh file (2D quadrilaterals or 3D hexahedra).
 
     Attributes
     ----------
-    mesh : skfem.MeshQuad
-        Nodes [m] and counter-clockwise quadrilaterals.
+    mesh : skfem.MeshQuad or skfem.MeshHex
+        Nodes [m] and cells: counter-clockwise quadrilaterals, or hexahedra in
+        scikit-fem's corner order with positive Jacobians.
     boundary : dict[str, ndarray]
-        Node indices (sorted, unique) of each 0D/1D physical group.
+        Node indices (sorted, unique) of each boundary physical group (2D: 0D/1D;
+        3D: 0D/1D/2D).
     edges : dict[str, ndarray (k, 2)]
         The 2-node lines of each 1D physical group, as node index pairs.
     regions : dict[str, ndarray]
-        Element indices of each 2D physical group.
+        Element indices of each physical group of the cells' dimension.
     facets : dict[str, ndarray]
-        The skfem facet index (column of ``mesh.facets``) of each edge in ``edges``.
+        The skfem facet indices (columns of ``mesh.facets``) of each group's boundary
+        facets: 2D the edges in ``edges``, 3D the quadrangles in ``faces``.
     source : str
         The file it was read from.
     reversed : int
-        Quads given clockwise and reversed.
+        Cells given with the wrong orientation and reversed (2D: clockwise quads; 3D:
+        left-handed hexahedra).
     dropped_nodes : int
-        Nodes in the file that no quad uses.
+        Nodes in the file that no cell uses.
+    faces : dict[str, ndarray (k, 4)]
+        3D: the 4-node quadrangles of each 2D physical group, as node index
+        quadruples (empty in 2D).
     """
 
-    mesh: MeshQuad
+    mesh: MeshQuad | MeshHex
     boundary: dict
     edges: dict
     regions: dict
@@ -90,15 +139,21 @@ class GmshMesh:
     source: str
     reversed: int = 0
     dropped_nodes: int = 0
+    faces: dict = field(default_factory=dict)
+
+    @property
+    def dimension(self) -> int:
+        """2 (quadrilaterals) or 3 (hexahedra)."""
+        return self.mesh.p.shape[0]
 
     @property
     def nodes(self) -> np.ndarray:
-        """Reference coordinates (n, 2) [m]."""
+        """Reference coordinates (n, d) [m]."""
         return self.mesh.p.T.copy()
 
     @property
     def cells(self) -> np.ndarray:
-        """Connectivity (ne, 4), counter-clockwise."""
+        """Connectivity (ne, 4) counter-clockwise, or (ne, 8) in scikit-fem's order."""
         return self.mesh.t.T.copy()
 
     def macro_mesh(self) -> MacroMesh:
@@ -225,8 +280,9 @@ def _element_nodes(s: _Section, etype: int, nodes: list, tag: int) -> tuple:
     if etype not in NODES_PER_TYPE:
         what = OTHER_TYPES.get(etype, f"type {etype}")
         raise InputError(
-            f"{s.source}: element {tag} is a {what} (gmsh type {etype}); only 4-node "
-            "quadrangles (type 3), 2-node lines (1) and points (15) are supported"
+            f"{s.source}: element {tag} is a {what} (gmsh type {etype}); only 8-node "
+            "hexahedra (type 5), 4-node quadrangles (3), 2-node lines (1) and points (15) "
+            "are supported"
         )
     need = NODES_PER_TYPE[etype]
     if len(nodes) != need:
@@ -404,7 +460,9 @@ def read_gmsh(path: str | os.PathLike) -> GmshMesh:
     return _build(raw, source)
 
 
-def _build(raw: _Raw, source: str) -> GmshMesh:
+def _node_lookup(raw: _Raw, source: str):
+    """``lookup(node tags, element tag)`` -> node indices; InputError on a twice-defined
+    node or an undefined one."""
     if len(np.unique(raw.tags)) != len(raw.tags):
         dup = raw.tags[np.flatnonzero(np.diff(np.sort(raw.tags)) == 0)[0]]
         raise InputError(f"{source}: node {dup} is defined twice")
@@ -417,6 +475,14 @@ def _build(raw: _Raw, source: str) -> GmshMesh:
             raise InputError(
                 f"{source}: element {tag} uses node {exc.args[0]}, not defined"
             ) from None
+
+    return lookup
+
+
+def _build(raw: _Raw, source: str) -> GmshMesh:
+    if any(etype == 5 for etype, *_ in raw.elements):
+        return _build_3d(raw, source)
+    lookup = _node_lookup(raw, source)
 
     # MSH 2.2 writes an element once per physical group it is in: merge repeats
     seen: dict = {}
@@ -483,35 +549,177 @@ def _build(raw: _Raw, source: str) -> GmshMesh:
     )
 
 
+def _corner_jacobians(x: np.ndarray) -> np.ndarray:
+    """det(dx/dξ) at the 8 corners of hexahedra ``x`` (ne, 8, 3) in skfem's order, from the
+    three edges leaving each corner (ne, 8) [m³]."""
+    ref = SKFEM_HEX_CORNERS
+    out = np.empty(x.shape[:2])
+    for c in range(8):
+        cols = []
+        for k in range(3):
+            other = ref[c].copy()
+            other[k] = 1 - other[k]
+            nb = int(np.flatnonzero((ref == other).all(axis=1))[0])
+            sign = 1.0 if ref[c, k] == 0 else -1.0
+            cols.append(sign * (x[:, nb] - x[:, c]))
+        out[:, c] = np.linalg.det(np.stack(cols, axis=-1))
+    return out
+
+
+def _orient_hex(source: str, p: np.ndarray, hexes: np.ndarray, htags: list, ntags) -> tuple:
+    """Hexahedra (skfem order) with positive corner Jacobians; InputError on a degenerate
+    one.  Returns (hexes, mirrored)."""
+    det = _corner_jacobians(p[hexes])
+    size = float(np.max(np.ptp(p, axis=0))) if len(p) else 1.0
+    tiny = 1e-12 * size**3
+    left = np.all(det < -tiny, axis=1)
+    ok = np.all(det > tiny, axis=1) | left
+    repeated = np.array([len(set(h)) < 8 for h in hexes.tolist()], dtype=bool)
+    bad = np.flatnonzero(repeated | ~ok)
+    if len(bad):
+        k = bad[0]
+        why = "repeats a node" if repeated[k] else "is degenerate, inverted or badly distorted"
+        raise InputError(
+            f"{source}: hexahedron {htags[k]} (nodes {' '.join(map(str, ntags[hexes[k]]))}) {why}"
+        )
+    hexes = hexes.copy()
+    # mirror the reference x axis: swap the corners that differ only in it
+    hexes[left] = hexes[left][:, [3, 5, 6, 0, 7, 1, 2, 4]]
+    return hexes, int(left.sum())
+
+
+def _face_indices(mesh: MeshHex, faces: np.ndarray, source: str, name: str, ntags) -> np.ndarray:
+    """Columns of ``mesh.facets`` matching the quadrangles ``faces`` (k, 4) as node sets;
+    InputError where one is no boundary face of a hexahedron."""
+    boundary = mesh.boundary_facets()
+    nodes = mesh.facets[:, boundary].T.tolist()
+    key = {tuple(sorted(f)): k for k, f in zip(boundary.tolist(), nodes, strict=True)}
+    out = []
+    for f in faces.tolist():
+        k = key.get(tuple(sorted(f)))
+        if k is None:
+            raise InputError(
+                f"{source}: a quadrangle of physical group {name} (nodes "
+                f"{' '.join(str(v) for v in ntags[f])}) is not a boundary face of any "
+                "hexahedron"
+            )
+        out.append(k)
+    return np.unique(np.array(out, dtype=np.int64))
+
+
+def _build_3d(raw: _Raw, source: str) -> GmshMesh:
+    """The hexahedral mesh of a file with 8-node hexahedra (module docstring, 3D)."""
+    lookup = _node_lookup(raw, source)
+    seen: dict = {}
+    hexes, htags, hphys, others = [], [], [], []
+    for etype, phys, tag, nodes in raw.elements:
+        ids = lookup(nodes, tag)
+        if etype != 5:
+            others.append((DIMENSION_OF_TYPE[etype], phys, tag, ids))
+            continue
+        key = tuple(sorted(ids))
+        if key in seen:  # MSH 2.2 repeats an element per physical group
+            hphys[seen[key]] += phys
+            continue
+        seen[key] = len(hexes)
+        hexes.append([ids[g] for g in GMSH_TO_SKFEM])
+        htags.append(tag)
+        hphys.append(phys)
+    hexes = np.array(hexes, dtype=np.int64)
+    used = np.unique(hexes)
+    size = np.ptp(raw.xyz[used], axis=0)
+    if np.min(size) <= 0.0:
+        raise InputError(f"{source}: the hexahedra's nodes do not span a volume")
+    renumber = np.full(len(raw.tags), -1, dtype=np.int64)
+    renumber[used] = np.arange(len(used))
+    p = raw.xyz[used]
+    hexes, n_mirrored = _orient_hex(source, p, renumber[hexes], htags, raw.tags[used])
+    boundary: dict = {}
+    edges: dict = {}
+    faces: dict = {}
+    loose: list = []  # quadrangles in no physical group: checked, then not used
+    for dim, phys, tag, ids in others:
+        new = renumber[ids]
+        if np.any(new < 0):
+            raise InputError(
+                f"{source}: element {tag} of a boundary group uses node "
+                f"{raw.tags[ids[int(np.argmin(new))]]}, which no hexahedron uses"
+            )
+        if dim == 2 and not phys:
+            loose.append(new.tolist())
+        for ph in phys:
+            name = raw.names.get((dim, ph), str(ph))
+            boundary.setdefault(name, []).extend(new.tolist())
+            if dim == 1:
+                edges.setdefault(name, []).append(new.tolist())
+            if dim == 2:
+                faces.setdefault(name, []).append(new.tolist())
+    regions: dict = {}
+    for e, phys in enumerate(hphys):
+        for ph in sorted(set(phys)):
+            regions.setdefault(raw.names.get((3, ph), str(ph)), []).append(e)
+    mesh = MeshHex(np.ascontiguousarray(p.T), np.ascontiguousarray(hexes.T))
+    faces = {k: np.array(v, dtype=np.int64).reshape(-1, 4) for k, v in faces.items()}
+    ntags = raw.tags[used]
+    facets = {k: _face_indices(mesh, v, source, repr(k), ntags) for k, v in faces.items()}
+    if loose:
+        _face_indices(mesh, np.array(loose, dtype=np.int64), source, "(none)", ntags)
+    clash = set(boundary) & set(regions)
+    if clash:
+        raise InputError(
+            f"{source}: physical name {sorted(clash)[0]!r} is both a boundary and a region"
+        )
+    return GmshMesh(
+        mesh=mesh,
+        boundary={k: np.unique(np.array(v, dtype=np.int64)) for k, v in boundary.items()},
+        edges={k: np.array(v, dtype=np.int64).reshape(-1, 2) for k, v in edges.items()},
+        regions={k: np.array(v, dtype=np.int64) for k, v in regions.items()},
+        facets=facets,
+        source=source,
+        reversed=n_mirrored,
+        dropped_nodes=len(raw.tags) - len(used),
+        faces=faces,
+    )
+
+
 def write_gmsh(mesh: MacroMesh, path) -> None:
     """Write ``mesh`` as a gmsh MSH 2.2 ASCII file (atomically), readable by :func:`read_gmsh`.
 
-    Each node set becomes a physical line of the boundary facets between its
-    nodes, or, where it has no such facet (a single node), a physical point per
-    node; the quadrangles form the physical surface "domain".  Tags count from 1.
+    Each node set becomes a physical group of the boundary facets between its
+    nodes (2D: lines; 3D: quadrangles), or, where it has no such facet (a single
+    node, an edge), a physical point per node; the cells (quadrangles, 3D:
+    hexahedra in gmsh's corner order) form the physical group "domain" of the
+    mesh's dimension.  Tags count from 1.
     """
     from coupler.atomic_files import write_text
 
+    d = mesh.dimension
+    facet_type, cell_type = (1, 3) if d == 2 else (3, 5)
     X = mesh.nodes
     lines = ["$MeshFormat", "2.2 0 8", "$EndMeshFormat"]
     groups, elements = [], []
     for tag, name in enumerate(mesh.set_names, start=1):
         facets = mesh.facet_set(name)
         if len(facets):
-            groups.append((1, tag, name))
+            groups.append((d - 1, tag, name))
             elements += [
-                f"1 2 {tag} {tag} {a + 1} {b + 1}" for a, b in mesh.mesh.facets[:, facets].T
+                f"{facet_type} 2 {tag} {tag} " + " ".join(str(n + 1) for n in f)
+                for f in mesh.mesh.facets[:, facets].T
             ]
         else:
             groups.append((0, tag, name))
             elements += [f"15 2 {tag} {tag} {n + 1}" for n in mesh.node_set(name)]
-    surface = len(groups) + 1
-    groups.append((2, surface, "domain"))
-    elements += [f"3 2 {surface} 1 " + " ".join(str(n + 1) for n in q) for q in mesh.cells]
+    volume = len(groups) + 1
+    groups.append((d, volume, "domain"))
+    cells = mesh.cells if d == 2 else mesh.cells[:, np.argsort(GMSH_TO_SKFEM)]
+    elements += [f"{cell_type} 2 {volume} 1 " + " ".join(str(n + 1) for n in q) for q in cells]
     lines += ["$PhysicalNames", str(len(groups))]
-    lines += [f'{d} {t} "{n}"' for d, t, n in groups] + ["$EndPhysicalNames"]
+    lines += [f'{dim} {t} "{n}"' for dim, t, n in groups] + ["$EndPhysicalNames"]
     lines += ["$Nodes", str(len(X))]
-    lines += [f"{k + 1} {x!r} {y!r} 0" for k, (x, y) in enumerate(X.tolist())] + ["$EndNodes"]
-    lines += ["$Elements", str(len(elements))]
+    if d == 2:
+        lines += [f"{k + 1} {x!r} {y!r} 0" for k, (x, y) in enumerate(X.tolist())]
+    else:
+        lines += [f"{k + 1} {x!r} {y!r} {z!r}" for k, (x, y, z) in enumerate(X.tolist())]
+    lines += ["$EndNodes", "$Elements", str(len(elements))]
     lines += [f"{k + 1} {e}" for k, e in enumerate(elements)] + ["$EndElements"]
     write_text(path, "\n".join(lines) + "\n")
