@@ -68,7 +68,15 @@ PRESSURE_TOL = 1e-3  #: relative tolerance |p - p0| / p0 of the final state
 RESIDUAL_TOL = 1e-8  #: force-balance residual max_i |Σ f| / mean |f_c| (analyse_packing)
 PRESSURE_MATCH_TOL = 1e-9  #: relative agreement of LAMMPS and docs/theory.md (9) pressures
 UNJAMMED_GROWTH = 1.02  #: packing-fraction ratio per compression step below jamming
+#: a bracket [φ below p0, φ above p0] narrower than this times φ with p still outside
+#: PRESSURE_TOL is a jump of p(φ), not a root (p changes by ~1e-5 of itself across it on
+#: a continuous branch near p0): the bracket's upper end is dropped (compress_to_pressure)
+BRACKET_JUMP = 1e-8
 MAX_STEPS = 200  #: compression steps before giving up
+#: tight relaxations added where the first leaves the force-balance residual above
+#: RESIDUAL_TOL (its FIRE iterations ran out: 3D packings of 500 spheres and more,
+#: docs/3d.md); the 2D packings need none, so they are unchanged bit for bit
+FINAL_RELAXATIONS = 3
 INSERT_BATCH = 64  #: candidate centres drawn per particle and attempt
 
 
@@ -153,11 +161,17 @@ def generate_rve(
     say(f"inserted {n_particles} particles in a {side * 1e3:.4g} mm cell")
     with _Packer(radii, positions, side, kn) as packer:
         steps = compress_to_pressure(packer, p0, say)
-        rve_positions, cell = packer.wrapped_state()
+        for extra in range(FINAL_RELAXATIONS + 1):
+            rve_positions, cell = packer.wrapped_state()
+            rve = RVE(rve_positions, radii, cell, kn)
+            info = analyse_packing(rve)
+            if info["residual"] <= RESIDUAL_TOL or extra == FINAL_RELAXATIONS:
+                break
+            say(f"force-balance residual {info['residual']:.3g}: one more final relaxation")
+            packer.relax(tight=True)
+            steps += 1
         p_lammps = packer.pressure()
         version = packer.version
-    rve = RVE(rve_positions, radii, cell, kn)
-    info = analyse_packing(rve)
     _check_result(info, p_lammps, p0)
     meta = {
         "generator": "rve_gen.packing",
@@ -344,6 +358,11 @@ def compress_to_pressure(packer: _Packer, p0: float, say: Callable[[str], None])
             tight = True
             continue
         below, above = _update_bracket(phi, p, p0, below, above)
+        if below is not None and above is not None and above - below < BRACKET_JUMP * phi:
+            # p(φ) jumps across p0 inside the bracket: the state above it was another
+            # configuration (the packing rearranged since); grow again from here
+            say(f"pressure jumps across p0 within a bracket of {above - below:.3g}: reopened")
+            above = None
         if p > 1e-2 * p0:
             jammed.append((phi, p))
         else:

@@ -217,3 +217,65 @@ def plot_rve_sets(
         fontsize=7,
     )
     return save_figure(fig, path, dpi=dpi)
+
+
+def draw_sphere_density(ax, normals: np.ndarray, angle_deg: float, *, spread: float):
+    """The contact normal density on the sphere, 4π ρ_α (1 = isotropic), in the Lambert
+    azimuthal equal-area projection of the upper hemisphere seen from +z (``ax`` polar):
+    the radius ``r = sqrt(1 - n_z)`` (equal areas on the sphere are equal areas on the
+    disc; the rim r = 1 is the equator), the angle the azimuth of n.  Colours from
+    ``1 - spread`` to ``1 + spread``; returns the mesh for a colour bar."""
+    from rve_gen.fabric import sphere_density
+
+    r = np.linspace(0.0, 1.0, 46)
+    phi = np.linspace(0.0, 2.0 * np.pi, 145)
+    rc, pc = 0.5 * (r[1:] + r[:-1]), 0.5 * (phi[1:] + phi[:-1])
+    R, P = np.meshgrid(rc, pc, indexing="ij")
+    z = 1.0 - R**2
+    s = np.sqrt(1.0 - z**2)
+    m = np.stack([s * np.cos(P), s * np.sin(P), z], axis=-1).reshape(-1, 3)
+    rho = 4.0 * np.pi * sphere_density(normals, angle_deg, m).reshape(R.shape)
+    mesh = ax.pcolormesh(
+        phi, r, rho, cmap="RdBu_r", vmin=1.0 - spread, vmax=1.0 + spread, shading="flat"
+    )
+    ax.set_ylim(0.0, 1.0)
+    # rings at the polar angles 30° and 60° from +z
+    ax.set_yticks([np.sqrt(1.0 - np.cos(np.radians(a))) for a in (30.0, 60.0)])
+    ax.set_yticklabels(["30°", "60°"], fontsize=7, color="0.3")
+    ax.set_xticks(np.radians([0.0, 90.0, 180.0, 270.0]))
+    ax.set_xticklabels(["+x", "+y", "−x", "−y"], fontsize=8)
+    ax.grid(True, color="0.5", lw=0.4, alpha=0.6)
+    return mesh
+
+
+def plot_sphere_densities(panels, path, *, angle_deg: float = 20.0, dpi: int = 200) -> Path:
+    """A row of contact normal densities on the sphere (:func:`draw_sphere_density`) with
+    one colour scale, set by the roughest panel.
+
+    Parameters
+    ----------
+    panels : list of (title, normals (C, 3))
+    """
+    from rve_gen.fabric import fibonacci_directions, sphere_density
+
+    plt = _pyplot()
+    grid = fibonacci_directions(4000)
+    spread = max(
+        float(np.abs(4.0 * np.pi * sphere_density(n, angle_deg, grid) - 1.0).max())
+        for _, n in panels
+    )
+    spread = float(np.ceil(spread * 10.0) / 10.0)
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(4.6 * len(panels), 4.8), subplot_kw={"projection": "polar"}
+    )
+    axes = np.atleast_1d(axes)
+    for ax, (title, n) in zip(axes, panels, strict=True):
+        mesh = draw_sphere_density(ax, n, angle_deg, spread=spread)
+        ax.set_title(title, fontsize=9, pad=14)
+    bar = fig.colorbar(mesh, ax=list(axes), orientation="horizontal", fraction=0.05, pad=0.08)
+    bar.set_label(
+        f"contact normal density 4π ρ_α, α = {angle_deg:g}° (1 = isotropic); Lambert "
+        "equal-area view of the upper hemisphere from +z, rim = equator",
+        fontsize=8,
+    )
+    return save_figure(fig, path, dpi=dpi)

@@ -1,0 +1,89 @@
+"""3D sphere packings from a sieve curve (rve_gen/packing.py, dimension 3): the same seed
+gives the same file bit for bit, the confining pressure is reached, the CLI's
+``--dimension 3``, and the shipped 3D default RVE (coupler/data/default_rve_3d.h5)."""
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+from coupler.rve import load_rve
+from rve_gen import packing
+from rve_gen.packing import PRESSURE_TOL, RESIDUAL_TOL, analyse_packing, generate_rve
+from rve_gen.psd import SieveCurve
+from workflows.cli import main
+
+NARROW = SieveCurve("narrow", [0.3, 0.425], [0.0, 100.0])  # a small cell holds 40 grains
+
+
+def _sha(path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.lammps
+def test_same_seed_same_file_bit_for_bit_and_other_seeds_differ(tmp_path):
+    files = []
+    for k, seed in enumerate((21, 21, 22)):
+        rve = generate_rve(40, seed=seed, dimension=3, psd=NARROW)
+        files.append(packing.save_generated(rve, tmp_path / f"r{k}.h5"))
+    a, b, c = (_sha(f) for f in files)
+    assert a == b and a != c
+    one, two = load_rve(files[0]), load_rve(files[1])
+    assert np.array_equal(one.positions, two.positions) and np.array_equal(one.radii, two.radii)
+
+
+@pytest.mark.lammps
+@pytest.mark.parametrize("p0, kn", [(2.5e5, None), (4e4, 2e5)])
+def test_the_confining_pressure_is_reached_with_other_p0_and_kn(p0, kn):
+    rve = generate_rve(40, seed=3, dimension=3, psd=NARROW, p0=p0, kn=kn)
+    info = analyse_packing(rve)
+    assert rve.kn == (kn or packing.DEFAULT_KN_3D) and rve.metadata["p0"] == p0
+    assert abs(info["pressure"] - p0) <= PRESSURE_TOL * p0  # docs/theory.md (9), native
+    assert abs(rve.metadata["pressure_lammps"] - p0) <= PRESSURE_TOL * p0
+    assert info["residual"] <= RESIDUAL_TOL and info["coordination_number"] >= 4.0
+
+
+@pytest.mark.lammps
+def test_generate_cli_dimension_3_writes_a_sphere_rve(tmp_path, capsys):
+    out = tmp_path / "s.h5"
+    argv = ["rve", "generate", "--particles", "30", "--seed", "4", "--dimension", "3",
+            "--psd", str(_curve(tmp_path)), "-o", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    rve = load_rve(out)
+    assert rve.dimension == 3 and rve.n_particles == 30 and report["p0"] == 1e5
+    assert report["sha256"] == _sha(out)
+
+
+def _curve(tmp_path):
+    p = tmp_path / "narrow.csv"
+    p.write_text("0.3,0\n0.425,100\n")
+    return p
+
+
+def test_the_shipped_3d_default_rve_is_jammed_at_100_kpa():
+    from coupler import data
+
+    rve = load_rve(data.path("default_rve_3d.h5"))
+    meta = rve.metadata
+    assert rve.dimension == 3 and rve.n_particles == 500  # docs/3d.md: why not 1000
+    assert meta["p0"] == packing.DEFAULT_P0_3D and rve.kn == packing.DEFAULT_KN_3D
+    info = analyse_packing(rve)
+    assert abs(info["pressure"] - meta["p0"]) <= PRESSURE_TOL * meta["p0"]
+    assert info["residual"] <= RESIDUAL_TOL and info["coordination_number"] >= 4.0
+    assert info["rattlers"] == meta["rattlers"] and info["contacts"] == meta["contacts"]
+    frac = np.linalg.solve(rve.cell, rve.positions.T).T
+    assert np.all((frac >= 0.0) & (frac < 1.0))
+
+
+@pytest.mark.slow
+@pytest.mark.lammps
+def test_the_shipped_3d_default_rve_regenerates_bitwise_from_its_seed():
+    from coupler import data
+
+    shipped = load_rve(data.path("default_rve_3d.h5"))
+    again = generate_rve(shipped.n_particles, seed=int(shipped.metadata["seed"]), dimension=3)
+    assert np.array_equal(again.positions, shipped.positions)
+    assert np.array_equal(again.radii, shipped.radii)
+    assert np.array_equal(again.cell, shipped.cell)
