@@ -181,6 +181,15 @@ def test_a_wall_limit_stops_the_triaxial_as_stopped_and_restart_ends_bitwise(tmp
     assert (whole / "curves.csv").read_bytes() == (part / "curves.csv").read_bytes()
 
 
+def test_the_3d_names_example_and_default_are_the_shipped_sphere_packings():
+    from coupler.rve import load_rve
+    from workflows.scenes.base import resolve_scene_rve
+
+    sizes = [load_rve(resolve_scene_rve(n, 3)).n_particles for n in ("example", "default")]
+    assert sizes == [250, 500]
+    assert load_rve(resolve_scene_rve("example", 2)).dimension == 2
+
+
 def test_wall_limit_is_refused_by_scenes_without_a_checkpoint(capsys):
     assert main(["run", "footing", "--wall-limit", "10"]) == 2
     err = capsys.readouterr().err.strip()
@@ -194,7 +203,7 @@ def test_wall_limit_is_refused_by_scenes_without_a_checkpoint(capsys):
         (["mesh.nw=2"], "mesh.nw"),
         (["loading.strain=1.5"], "loading.strain: must be in (0, 1)"),
         (["mesh.nz=0"], "mesh.nz: must be positive"),
-        (["material.rve='default'"], "no 3D default RVE is shipped"),
+        (["material.rve='/nonexistent/rve.h5'"], "no such file /nonexistent/rve.h5"),
         ([f"material.rve='{example_rve_path()}'"], "a 2D RVE; the scene needs a 3D one"),
         (["specimen.depth=-1.0"], "specimen.depth: must be positive"),
     ],

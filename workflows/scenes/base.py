@@ -183,21 +183,17 @@ def solver_settings(data: dict, src: str, *, continuum: bool = False, dimension:
     return rve_path, newton_settings(data, src)
 
 
-#: the shipped 3D example RVE: 250 spheres packed by LAMMPS at p0 = 1e5 Pa, kn = 1e5 N/m
-#: (``rve_gen.packing.generate_rve(250, seed=1, dimension=3)``, docs/3d.md)
-EXAMPLE_RVE_3D = Path(__file__).with_name("data") / "example_rve_3d.h5"
-
-
 def resolve_scene_rve(name: str, dimension: int = 2) -> Path:
     """A scene's ``material.rve``: in 2D ``coupler.rve.resolve_rve``'s names ("default",
-    "example", a file); in 3D "example" is :data:`EXAMPLE_RVE_3D`, "default" is refused
-    (no 3D default RVE is shipped), anything else a file."""
+    "example", a file); in 3D "example" is the shipped 250-sphere packing
+    (``coupler/data/example_rve_3d.h5``, ``generate_rve(250, seed=1, dimension=3)``),
+    "default" the shipped 500-sphere one (``coupler/data/default_rve_3d.h5``; docs/3d.md),
+    anything else a file."""
+    from coupler import data
     from coupler.rve import resolve_rve
 
-    if dimension == 3 and name == "example":
-        return EXAMPLE_RVE_3D
-    if dimension == 3 and name == "default":
-        raise InputError('no 3D default RVE is shipped: give "example" (250 spheres) or a file')
+    if dimension == 3 and name in ("example", "default"):
+        return data.path(f"{name}_rve_3d.h5")
     return resolve_rve(name)
 
 
