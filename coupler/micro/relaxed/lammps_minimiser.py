@@ -109,6 +109,10 @@ STALL_WINDOW = 10
 #: below that floor, a Newton step that lowers the residual by less than this factor is in
 #: the noise of LAMMPS's forces: converged
 STALL_RATIO = 0.1
+#: FIRE runs at a stalled contact onset after the first one (where it used to be refused):
+#: the 128-sphere 3D packing of tests/test_micro_3d_relaxed.py sheared from its LAMMPS start
+#: stalled at 3x the floor after a Newton step from the first FIRE's iterate
+ONSET_RETRIES = 2
 
 
 class _RoundOff(Exception):
@@ -161,6 +165,7 @@ class _Minimiser(Minimiser):
         self.mu = 0.0
         self.factor = None
         self.onset_fire = False
+        self.onset_retries = 0
         self.flat_fire = False
         self.warm_its, self.warm_start, self.warm_failure = 0, False, ""
         self.history: list[float] = []
@@ -320,10 +325,13 @@ class _Minimiser(Minimiser):
             if m.res <= self.floor:
                 self.target = max(self.target, self.floor)  # as far as LAMMPS resolves
                 return
-            if not self.onset_fire:
+            if not self.onset_fire or self.onset_retries < ONSET_RETRIES:
                 # contact onset: the contact set switches along every Newton step and E no
                 # longer resolves the decrease; FIRE (first order, no model of the set) takes
-                # the residual to the round-off floor of LAMMPS's forces
+                # the residual to the round-off floor of LAMMPS's forces.  Again (at most
+                # ``ONSET_RETRIES`` times) where a Newton step from FIRE's iterate, just
+                # below the floor and centred just above it, switched the set again
+                self.onset_retries += self.onset_fire
                 self.onset_fire = True
                 self._fire(self.floor)
                 self.target = max(self.target, self.floor)
