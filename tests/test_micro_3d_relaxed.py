@@ -132,3 +132,29 @@ def test_a_2d_state_on_a_3d_rve_is_refused_in_one_line(rve, lmp):
         with pytest.raises(InputError, match=r"must be a finite \(128, 3\) array") as err:
             relax()
         assert "\n" not in str(err.value)
+
+
+def test_frictional_contacts_on_a_3d_rve_are_refused_in_one_line_at_construction(rve):
+    from coupler.micro.contact.law import ContactLaw
+
+    law = ContactLaw.from_rve(rve, mu=0.5)
+    with pytest.raises(InputError, match="two-dimensional for now .* got a 3D RVE") as err:
+        make_engine("native", rve, kinematics="relaxed", law=law)
+    assert "\n" not in str(err.value)
+
+
+def test_the_3d_rve_example_of_docs_3d_runs(rve, monkeypatch):
+    """docs/3d.md's "3D RVEs" example (its ``py`` block), with this module's packing."""
+    import re
+    from pathlib import Path
+
+    import rve_gen.packing
+
+    text = (Path(__file__).parents[1] / "docs" / "3d.md").read_text()
+    (block,) = re.findall(r"```py\n(.*?)```", text, re.S)
+    monkeypatch.setattr(rve_gen.packing, "generate_rve", lambda *a, **k: rve)
+    scope = {}
+    exec(compile(block, "docs/3d.md", "exec"), scope)
+    res = scope["res"]
+    assert res.first_piola.shape == (3, 3) and res.tangent.shape == (3, 3, 3, 3)
+    assert res.relaxation.residual <= 1e-12

@@ -127,6 +127,16 @@ def committed_of(rve: RVE, state: MicroState) -> Committed:
     return Committed(F, w, th, key, xi)
 
 
+def check_dimension(rve: RVE) -> None:
+    """A one-line InputError for an RVE that is not 2D (docs/3d.md, "Not there yet")."""
+    if rve.dimension != 2:
+        raise InputError(
+            f"frictional contacts are two-dimensional for now (discs), got a {rve.dimension}D "
+            "RVE (3D frictional contacts need two tangential history components per contact "
+            "and three rotations per sphere: docs/3d.md)"
+        )
+
+
 def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
              neighbours: R.NeighbourCache | None = None,
              substeps: int = 1, fire_fallback: bool = False) -> FrictionalResult:  # fmt: skip
@@ -143,8 +153,7 @@ def evaluate(rve: RVE, law, F, state: MicroState, *, tangent: bool = True,
     ``dissipation`` summed over the sub-steps per contact of the last set, and the result's
     ``dissipation`` the work of all sub-steps (contacts that opened on the way included).
     """
-    if rve.dimension != 2:
-        raise InputError("frictional contacts are two-dimensional for now (discs)")
+    check_dimension(rve)
     check_law(law)
     S = check_substeps(substeps)
     F = deformation_batch(F, rve)[0]  # the engines' limits of F, before any work
@@ -295,6 +304,7 @@ class RelaxedFrictionalEngine(RelaxedStateEngine):
         self.substeps = check_substeps(substeps)
         self.fire_fallback = bool(fire_fallback)
         check_law(law)
+        check_dimension(rve)
         self.rve, self.law = rve, law
         self.threads = R.default_threads() if threads is None else int(threads)
         self._frictionless = R.RelaxedNativeEngine(rve, threads=1)

@@ -113,6 +113,9 @@ STALL_RATIO = 0.1
 #: the 128-sphere 3D packing of tests/test_micro_3d_relaxed.py sheared from its LAMMPS start
 #: stalled at 3x the floor after a Newton step from the first FIRE's iterate
 ONSET_RETRIES = 2
+#: ... each to this fraction of the round-off floor (LAMMPS's force residual at the native
+#: minimum of that packing: 0.1 of the floor, as in 2D)
+ONSET_RETRY_TARGET = 0.25
 
 
 class _RoundOff(Exception):
@@ -330,10 +333,12 @@ class _Minimiser(Minimiser):
                 # longer resolves the decrease; FIRE (first order, no model of the set) takes
                 # the residual to the round-off floor of LAMMPS's forces.  Again (at most
                 # ``ONSET_RETRIES`` times) where a Newton step from FIRE's iterate, just
-                # below the floor and centred just above it, switched the set again
-                self.onset_retries += self.onset_fire
+                # below the floor and centred just above it, switched the set again: then
+                # to ``ONSET_RETRY_TARGET`` of the floor, clear of it
+                retry = self.onset_fire
+                self.onset_retries += retry
                 self.onset_fire = True
-                self._fire(self.floor)
+                self._fire(ONSET_RETRY_TARGET * self.floor if retry else self.floor)
                 self.target = max(self.target, self.floor)
                 return
             raise InadmissibleState(

@@ -554,29 +554,43 @@ def _ldl(Ap, Ai, Ax):
 
 @njit(cache=True, nogil=True)
 def _ldl_solve(Lp, Li, Lx, Lk, piv, X):
-    """X <- (L D L^T)^-1 X in place, X (n d, m), the factor of :func:`_ldl`."""
+    """X <- (L D L^T)^-1 X in place, X (n d, m), the factor of :func:`_ldl`.
+
+    The columns in the innermost loop, entry by entry: the same operations in the same
+    order per column as row slices (``X[i] -= l * X[k]``), which numba made into a
+    temporary array per update (10 ms per solve of 200 spheres, 6x the factorisation)."""
     n = len(Lp) - 1
     d = Lk.shape[1]
+    m = X.shape[1]
     for j in range(n):
         for a in range(1, d):
             for e in range(a):
-                X[j * d + a] -= Lk[j, a, e] * X[j * d + e]
+                v = Lk[j, a, e]
+                for k in range(m):
+                    X[j * d + a, k] -= v * X[j * d + e, k]
         for p in range(Lp[j], Lp[j + 1]):
             r = Li[p]
             for a in range(d):
                 for b in range(d):
-                    X[r * d + a] -= Lx[p, a, b] * X[j * d + b]
+                    v = Lx[p, a, b]
+                    for k in range(m):
+                        X[r * d + a, k] -= v * X[j * d + b, k]
     for q in range(n * d):
-        X[q] /= piv[q]
+        for k in range(m):
+            X[q, k] /= piv[q]
     for j in range(n - 1, -1, -1):
         for p in range(Lp[j], Lp[j + 1]):
             r = Li[p]
             for a in range(d):
                 for b in range(d):
-                    X[j * d + a] -= Lx[p, b, a] * X[r * d + b]
+                    v = Lx[p, b, a]
+                    for k in range(m):
+                        X[j * d + a, k] -= v * X[r * d + b, k]
         for a in range(d - 2, -1, -1):
             for e in range(a + 1, d):
-                X[j * d + a] -= Lk[j, e, a] * X[j * d + e]
+                v = Lk[j, e, a]
+                for k in range(m):
+                    X[j * d + a, k] -= v * X[j * d + e, k]
 
 
 @intrinsic
