@@ -21,8 +21,10 @@ from workflows.cli.common import (
 )
 from workflows.studies.triaxial import CELLS
 
-#: kinematics the triaxial path takes now: the relaxed 3D engines are not checked yet
-#: (issue 26, item 2), so ``relaxed`` is refused in one line
+#: kinematics the triaxial path takes now: the relaxed 3D engines are checked at one F
+#: (docs/3d.md), but this path does not carry their states from step to step (tried: the
+#: 250-sphere example fails at step 0, |r|/scale 3e-3 after 30 iterations), so
+#: ``relaxed`` is refused in one line
 KINEMATICS_3D = ("affine",)
 
 
@@ -38,7 +40,7 @@ def register(groups) -> None:
         "--kinematics",
         choices=("affine", "relaxed"),
         default="affine",
-        help="affine (default); relaxed is refused in 3D until its checks land",
+        help="affine (default); relaxed is refused until the path carries its states",
     )
     p.add_argument(
         "--strain", type=number, default=0.05, help="final axial strain 1 - F_zz (default 0.05)"
@@ -80,8 +82,8 @@ def run(args) -> int:
         raise InputError(f"--confining: must be a positive pressure [Pa], got {args.confining:g}")
     if args.kinematics not in KINEMATICS_3D:
         raise InputError(
-            f"--kinematics {args.kinematics}: the relaxed 3D engines are not checked yet "
-            "(issue 26); use --kinematics affine"
+            f"--kinematics {args.kinematics}: the triaxial path does not carry relaxed 3D "
+            "states yet (issue 26); use --kinematics affine"
         )
     out = writable_dir(args.out) if args.out is not None else None
     rve = read_rve_argument(args)
