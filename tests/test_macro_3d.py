@@ -7,11 +7,17 @@ import json
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from central_differences import jacobian
 from skfem import MeshHex
 
 from coupler.errors import InputError
-from coupler.macro.assembly import internal_force, stiffness
+from coupler.macro.assembly import (
+    element_dofs,
+    hexahedral_element_stiffness,
+    internal_force,
+    stiffness,
+)
 from coupler.macro.constraints import Fixed, prescribed_displacement, roller
 from coupler.macro.kinematics import deformation_gradient, gauss_gradients
 from coupler.macro.loads import BodyForce, Confining, confining_load
@@ -60,6 +66,34 @@ def test_hexahedral_gauss_data_is_2x2x2_and_integrates_the_volume():
     X = mesh.nodes
     F = deformation_gradient(gg, X @ (F0 - I3).T)
     assert np.abs(F - F0).max() < 1e-14
+
+
+def test_two_step_3d_tangent_equals_the_one_einsum_of_21_to_round_off():
+    """The 3D element tangents (two batched products) against the 2D path's one einsum of
+    (21) on the distorted box with a random (unsymmetric) A: entry by entry within the
+    reordered-summation bound 2 gamma_n sum |dN_a A dN_b w|, n = 8 Gauss points x 3 x 3
+    terms + 4 products + 8 elements at a node (gamma_n = n eps / (1 - n eps))."""
+    gg = gauss_gradients(_distorted_box().mesh)
+    A = np.random.default_rng(11).standard_normal(gg.shape + (3,) * 4)
+    ne = len(gg.cells)
+    Ke_ref = np.einsum("eqaJ,eqiJkL,eqbL,eq->eaibk", gg.grad, A, gg.grad, gg.weight)
+    Ke = hexahedral_element_stiffness(gg.grad, A, gg.weight)
+    assert Ke.shape == Ke_ref.shape == (ne, 8, 3, 8, 3)
+    g = np.abs(gg.grad)
+    Ke_abs = np.einsum("eqaJ,eqiJkL,eqbL,eq->eaibk", g, np.abs(A), g, gg.weight)
+    n = 8 * 3 * 3 + 4 + 8
+    gamma = n * np.finfo(float).eps / (1 - n * np.finfo(float).eps)
+    assert np.all(np.abs(Ke - Ke_ref) <= 2 * gamma * Ke_abs)
+    # the global matrix: stiffness() on the 3D path against the einsum's, assembled alike
+    dofs = element_dofs(gg)
+    rows = np.broadcast_to(dofs[:, :, None], (ne, 24, 24)).ravel()
+    cols = np.broadcast_to(dofs[:, None, :], (ne, 24, 24)).ravel()
+
+    def assembled(Ke):
+        return sp.csr_matrix((Ke.ravel(), (rows, cols)), shape=(108, 108)).toarray()
+
+    K = stiffness(gg, A).toarray()
+    assert np.all(np.abs(K - assembled(Ke_ref)) <= 2 * gamma * assembled(Ke_abs))
 
 
 @pytest.mark.lammps  # the fixture packs the RVE with LAMMPS
