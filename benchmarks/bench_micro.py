@@ -163,6 +163,8 @@ def bench(engine_name, rve, batch, repeats, F=None):
 
 
 RELAXED_SHEAR = np.array([[-0.2, 1.0], [0.0, -0.2]])
+#: the 3D analogue: the same shear in the x-y plane, the same compression on all three axes
+RELAXED_SHEAR_3D = np.array([[-0.2, 1.0, 0.0], [0.0, -0.2, 0.0], [0.0, 0.0, -0.2]])
 
 
 def bench_relaxed(engine_name, rve, batch, repeats, increment=1e-4, threads=None):
@@ -170,7 +172,7 @@ def bench_relaxed(engine_name, rve, batch, repeats, increment=1e-4, threads=None
     d = rve.dimension
     options = {} if threads is None or engine_name != "native" else {"threads": threads}
     with make_engine(engine_name, rve, kinematics="relaxed", **options) as engine:
-        Fn = np.eye(d) + 1e-3 * RELAXED_SHEAR
+        Fn = np.eye(d) + 1e-3 * (RELAXED_SHEAR if d == 2 else RELAXED_SHEAR_3D)
         engine.evaluate(np.repeat(Fn[None], batch, axis=0), tangent=False)
         engine.commit()
         rng = np.random.default_rng(12)
