@@ -26,8 +26,8 @@ timed on the recorded ``/steps/<kkk>/F`` of the dead-load, middle and last step
 processes.
 
 3D rows (``--dimension 3``, docs/3d.md "What it costs"): periodic sphere packings of
-``rve_gen.packing.generate_rve(n, seed=1, dimension=3)``; with ``--rve-dir`` each is
-generated once into ``DIR/spheres<n>.h5`` with its generation time in
+``rve_gen.packing.generate_rve(n, seed=--seed, dimension=3)`` (default 1); with
+``--rve-dir`` each is generated once into ``DIR/spheres<n>.h5`` with its generation time in
 ``DIR/spheres<n>.json`` (a ``generation`` row), and read from there on later runs.  The 3D
 batch is the 2D one's analogue: F = R (I + G), G ~ N(0, 0.02^2) per entry, R a rotation
 about a random axis by up to 5 degrees, one Gauss point in twenty R diag(1, 1, 0.8).  The
@@ -209,6 +209,7 @@ def main(argv=None):
     p.add_argument("--threads", type=int, default=None, help="relaxed native engine threads")
     p.add_argument("--dimension", type=int, default=2, choices=(2, 3))
     p.add_argument("--rve-dir", default=None, help="3D: generate the sphere RVEs once here")
+    p.add_argument("--seed", type=int, default=1, help="3D: the packing seed of a new RVE")
     p.add_argument("--json", default=None, help="also write every row to this JSON file")
     a = p.parse_args(argv)
     kinematics = a.kinematics.split(",")
@@ -221,7 +222,7 @@ def main(argv=None):
 
     for n in (int(s) for s in a.sizes.split(",")):
         if a.dimension == 3:
-            rve, generation = sphere_rve(n, rve_dir=a.rve_dir)
+            rve, generation = sphere_rve(n, a.seed, rve_dir=a.rve_dir)
             emit(generation)
         else:
             rve = make_rve(n)
