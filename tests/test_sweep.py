@@ -576,6 +576,9 @@ def test_a_tiny_real_sweep_of_the_footing_scene(tmp_path):
         assert float(r["force_N_per_m"]) == float(curve[-1]["force"])
         assert float(r["settlement_m"]) == pytest.approx(float(curve[-1]["settlement"]))
         assert r["status"] == "completed"
+        # the plateau force: the mean over the second half of the settlement (0.3 m of 0.6)
+        forces = [float(c["force"]) for c in curve if float(c["settlement"]) >= 0.3 - 1e-12]
+        assert float(r["plateau_N_per_m"]) == pytest.approx(np.mean(forces), rel=1e-12)
     # refined: 4x the elements, another answer; the default recommendation is on the force
     assert runs["refine1"]["force_N_per_m"] != runs["refine2"]["force_N_per_m"]
     report = json.loads((out / "run.json").read_text())
@@ -603,3 +606,34 @@ def test_an_axis_without_an_order_takes_the_named_reference(tmp_path):
         "kinematicsaffine__refine2",
     ]
     assert sweep.recommend == {"force": [0.01]}  # the footing's default
+
+
+def test_plateau_force_is_the_mean_over_the_second_half_of_the_settlement():
+    # the reference state (0, 0) never counts; 0.1 m is half of 0.2 m: it does
+    s = [0.0, 0.05, 0.1, 0.15, 0.2]
+    f = [0.0, 1.0, 2.0, 4.0, 3.0]
+    assert scenes.plateau_force(s, f) == pytest.approx(3.0)
+    assert scenes.plateau_force([0.0, 0.2], [0.0, 5.0]) == 5.0
+    assert math.isnan(scenes.plateau_force([0.0], [0.0]))
+
+
+def test_the_frictional_footing_sweep_keys_are_accepted(tmp_path):
+    # the shipped sweep of docs/validation.md: friction, kinematics, B-bar and the
+    # rearrangement strategy are scene keys a sweep sets; every grid point loads
+    sweep = load_sweep("footing_friction")
+    assert sweep.config_axes == ["rve.size", "loading.steps"]
+    assert sweep.reference == {"rve.size": 70, "loading.steps": 6}
+    assert len(sweep.tasks()) == 10
+    assert "plateau" in [o.name for o in scenes.adapter("footing").outputs]
+    adapter = scenes.adapter("footing")
+    for task in sweep.tasks()[:2]:
+        values = {**task.params["values"], "material.rve": str(example_rve_path())}
+        values = {k: v for k, v in values.items() if not k.startswith("rve.")}
+        scene = adapter.load(sweep.base, values)
+        assert scene["contact.mu"] == 0.5 and scene["mesh.bbar"] is True
+        assert scene["solver.rearrangements"] == "commit"
+        assert scene["solver.kinematics"] == "relaxed"
+    # friction without relaxed kinematics is refused at the grid point, one line
+    bad = {"contact.mu": 0.5, "solver.kinematics": "affine"}
+    with pytest.raises(InputError, match="contact.mu: friction needs"):
+        adapter.check(sweep.base, bad)

@@ -18,7 +18,11 @@ Outputs (final converged step; SI, plane strain per unit thickness):
 * footing: ``force`` [N/m] (the footing's vertical force, positive downwards),
   ``settlement`` [m], ``tilt``, ``horizontal``, ``peak_von_mises`` as for the slope, and
   ``limit_load`` [N/m]: the largest force of the load-settlement curve where it peaks
-  before the last step (or the run stopped), else NaN.
+  before the last step (or the run stopped), else NaN; ``plateau`` [N/m]: the mean
+  footing force over the converged points of the second half of the prescribed
+  settlement (settlement >= footing.settlement / 2; the plateau of a relaxed footing's
+  saw-tooth, docs/limit_loads.md), NaN for a run that did not reach the prescribed
+  settlement or runs under force control.
 """
 
 from __future__ import annotations
@@ -232,6 +236,7 @@ FOOTING_OUTPUTS = (
     Output("horizontal", "horizontal motion", METRE, 1e-3, "mm"),
     Output("peak_von_mises", "peak von Mises", PA, 1e3, "kPa"),
     Output("limit_load", "limit load", NEWTON_PER_METRE, 1e6, "MN/m"),
+    Output("plateau", "plateau force", NEWTON_PER_METRE, 1e6, "MN/m"),
 )
 
 
@@ -255,21 +260,43 @@ class FootingAdapter(SceneAdapter):
 
         # outputs "results": results.h5 (with report.md, run.json) and the curve only
         wanted = None if outputs == "all" else ("load_settlement.csv",)
+        scene = self.load(base, values)
         try:
-            run, curve = run_footing(self.load(base, values), out_dir=run_dir,
-                                     progress=_quiet, outputs=wanted)  # fmt: skip
+            run, curve = run_footing(scene, out_dir=run_dir, progress=_quiet, outputs=wanted)
         except ConvergenceError as exc:  # an outcome: FAILED, its converged steps written
             run, curve = exc.run, exc.curve
-        return footing_outcome(run, curve)
+        displacement = scene["footing.control"] == "displacement"
+        return footing_outcome(run, curve, displacement=displacement)
 
 
 def _quiet(line: str) -> None:
     """Progress lines of a sweep's runs (the sweep prints its own)."""
 
 
-def footing_outcome(run, curve) -> SceneOutcome:
+def plateau_force(settlement, force) -> float:
+    """The plateau force [N/m] of a load-settlement curve that reached its prescribed
+    settlement: the mean force over the points with settlement >= half the last one
+    (the reference state at 0 included in the curve, never in the mean).
+
+    Parameters
+    ----------
+    settlement, force : array_like (n + 1,)
+        The curve from the reference state [m], [N/m].
+    """
+    import numpy as np
+
+    s, f = np.asarray(settlement, float), np.asarray(force, float)
+    if len(s) < 2:
+        return math.nan
+    tail = (s >= 0.5 * s[-1]) & (np.arange(len(s)) > 0)
+    return float(f[tail].mean())
+
+
+def footing_outcome(run, curve, *, displacement: bool = True) -> SceneOutcome:
     """The sweep's outputs of a footing run (a workflows Run and its load-settlement
-    curve, workflows/scenes/footing/run.py), from its last converged step."""
+    curve, workflows/scenes/footing/run.py), from its last converged step;
+    ``displacement``: the run was under displacement control (its plateau force is
+    defined only then, and only where it reached the prescribed settlement)."""
     import numpy as np
 
     from coupler.tensors import cauchy_from_first_piola, von_mises
@@ -297,6 +324,11 @@ def footing_outcome(run, curve) -> SceneOutcome:
         "horizontal": ux,
         "peak_von_mises": float(vm.max()),
         "limit_load": limit,
+        "plateau": (
+            plateau_force(curve.settlement, force)
+            if displacement and run.failure is None
+            else math.nan
+        ),
     }
     status = "completed" if run.failure is None else "FAILED"
     return SceneOutcome(status, values, wall, len(F), message)
