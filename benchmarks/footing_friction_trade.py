@@ -14,12 +14,13 @@ each configuration's mean +- standard error over its RVEs against its median cos
 two measures: the force at the last settlement (squares) and the plateau force, the mean
 over the second half of the settlement (triangles).  ``OUT.md``: per configuration and
 measure n, mean +- se, spread, error of the mean against the reference configuration
-(``--reference``, default the last), median cost.
+(``--reference``, default the last), median cost.  ``--at S``: a third measure, the
+force at the settlement S (circles), over every run that reached it, FAILED ones too.
 
 Usage::
 
     python benchmarks/footing_friction_trade.py SWEEP_DIR OUT.png [--prandtl LABEL=P ...]
-        [--extra LABEL=RUN_DIR ...] [--settlement S] [--reference CONFIG]
+        [--extra LABEL=RUN_DIR ...] [--settlement S] [--reference CONFIG] [--at S]
 """
 
 from __future__ import annotations
@@ -71,7 +72,15 @@ def extra_run(label: str, folder: Path, settlement: float) -> dict:
             "plateau": plateau, "final": final, "reached": reached, "cost": cost}  # fmt: skip
 
 
-MEASURES = (("final", "force at the last settlement"), ("plateau", "mean over the second half"))
+MEASURES = [("final", "force at the last settlement"), ("plateau", "mean over the second half")]
+
+
+def add_force_at(runs: list[dict], at: float) -> None:
+    """``run["at"]``: the force [N/m] at the settlement ``at`` [m] (linear between the
+    converged points), for every run whose curve reached it, FAILED ones included."""
+    for r in runs:
+        s, f = r["settlement"], r["force"]
+        r["at"] = float(np.interp(at, s, f)) if s.max() >= at * (1 - 1e-9) else math.nan
 
 
 def _stats(x) -> tuple[int, float, float, float]:
@@ -94,14 +103,14 @@ def summary(runs: list[dict], reference: str | None) -> tuple[list[dict], str]:
         row = {"config": c, "runs": len(members),
                "cost": float(np.median([r["cost"] for r in members]))}  # fmt: skip
         for m, _ in MEASURES:
-            row[m] = _stats(r[m] for r in members if r["reached"])
+            row[m] = _stats(r[m] for r in members if r["reached"] or m == "at")
         rows.append(row)
     ref = reference or configs[-1]
     r0 = next(r for r in rows if r["config"] == ref)
     lines = [
         f"Reference: {ref}. Force [MN/m]: mean +- se over the RVEs that reached the last "
-        "settlement (n); spread: std / |mean|; error: (mean - reference mean) / "
-        "|reference mean|.",
+        "settlement (n; the force at S: over those that reached S); spread: std / |mean|; "
+        "error: (mean - reference mean) / |reference mean|.",
         "",
         "| configuration | runs (reached) | "
         + " | ".join(f"{label}: mean +- se | spread | error" for _, label in MEASURES)
@@ -115,7 +124,7 @@ def summary(runs: list[dict], reference: str | None) -> tuple[list[dict], str]:
             err = (mean - r0[m][1]) / abs(r0[m][1])
             cells.append(f"{mean / 1e6:.3f} +- {se / 1e6:.3f} | {100 * spread:.1f} % | "
                          f"{100 * err:+.1f} %")  # fmt: skip
-        n = r[MEASURES[0][0]][0]
+        n = r["final"][0]
         lines.append(f"| {r['config']} | {r['runs']} ({n}) | " + " | ".join(cells)
                      + f" | {r['cost']:.0f} |")  # fmt: skip
     return rows, "\n".join(lines) + "\n"
@@ -143,7 +152,7 @@ def plot(path: Path, runs: list[dict], rows: list[dict], prandtl: list[tuple[str
     left.set_ylabel("footing force [MN/m]")
     left.set_title("load-settlement, one line per run (RVE)")
     left.legend(fontsize=7, loc="upper left")
-    markers = {"final": "s", "plateau": "^"}
+    markers = {"final": "s", "plateau": "^", "at": "o"}
     for r in runs:
         for m, _ in MEASURES:
             right.plot(r["cost"], r[m] / 1e6, markers[m], ms=4, mfc="none",
@@ -173,11 +182,16 @@ def main(argv=None) -> int:
     p.add_argument("--extra", action="append", default=[], metavar="LABEL=RUN_DIR")
     p.add_argument("--settlement", type=float, default=0.15, help="m, of the extra runs")
     p.add_argument("--reference", default=None, help="the reference configuration's label")
+    p.add_argument("--at", type=float, default=None,
+                   help="m: also the force at this settlement (FAILED runs too)")  # fmt: skip
     a = p.parse_args(argv)
     runs = sweep_runs(a.sweep)
     for item in a.extra:
         label, folder = item.rsplit("=", 1)
         runs.append(extra_run(label, Path(folder), a.settlement))
+    if a.at is not None:
+        add_force_at(runs, a.at)
+        MEASURES.insert(0, ("at", f"force at {a.at:g} m"))
     prandtl = [(lab, float(v)) for lab, v in (x.rsplit("=", 1) for x in a.prandtl)]
     rows, md = summary(runs, a.reference)
     plot(a.png, runs, rows, prandtl)
