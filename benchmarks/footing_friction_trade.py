@@ -44,6 +44,15 @@ def read_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
             np.array([float(r["force"]) for r in rows]))  # fmt: skip
 
 
+def _axis_label(axis: str, value: str) -> str:
+    """``rve.size`` 70 -> "70 discs", ``loading.steps`` 3 -> "3 steps", else "key value"."""
+    if axis == "rve.size":
+        return f"{value} discs"
+    if axis == "loading.steps":
+        return f"{value} steps"
+    return f"{axis.split('.')[-1]} {value}"
+
+
 def sweep_runs(folder: Path) -> list[dict]:
     """The runs of a merged sweep folder: config label, key, curve, plateau, cost."""
     runs = []
@@ -51,7 +60,7 @@ def sweep_runs(folder: Path) -> list[dict]:
     axes = [c for c in rows[0] if c not in ("key", "status", "solve_s", "task_s")]
     axes = [a for a in axes if "_" not in a or "." in a]
     for r in rows:
-        config = ", ".join(f"{a.split('.')[-1]} {r[a]}" for a in axes if a != "rve.seed")
+        config = ", ".join(_axis_label(a, r[a]) for a in axes if a != "rve.seed")
         s, f = read_curve(folder / "runs" / r["key"] / "load_settlement.csv")
         runs.append({"config": config, "key": r["key"], "settlement": s, "force": f,
                      "plateau": float(r["plateau_N_per_m"]), "final": float(r["force_N_per_m"]),
@@ -151,19 +160,28 @@ def plot(path: Path, runs: list[dict], rows: list[dict], prandtl: list[tuple[str
     left.set_xlabel("settlement [m]")
     left.set_ylabel("footing force [MN/m]")
     left.set_title("load-settlement, one line per run (RVE)")
-    left.legend(fontsize=7, loc="upper left")
     markers = {"final": "s", "plateau": "^", "at": "o"}
     for r in runs:
+        if not r["reached"]:
+            left.plot(r["settlement"][-1], r["force"][-1] / 1e6, "x", ms=9, mew=2,
+                      color=colour[r["config"]])  # fmt: skip
+    if any(not r["reached"] for r in runs):
+        left.plot([], [], "x", color="k", label="FAILED: its last converged step")
+    left.legend(fontsize=7, loc="upper left")
+    for r in runs:
         for m, _ in MEASURES:
+            if not (r["reached"] or m == "at"):
+                continue
             right.plot(r["cost"], r[m] / 1e6, markers[m], ms=4, mfc="none",
                        mec=colour[r["config"]], alpha=0.7)  # fmt: skip
     for r in rows:
         for m, label in MEASURES:
             n, mean, se, _ = r[m]
             if n:
+                rves = f"{n} RVE" + ("s" if n > 1 else "")
                 right.errorbar(r["cost"], mean / 1e6, yerr=se / 1e6 if n > 1 else 0,
                                fmt=markers[m], ms=9, color=colour[r["config"]], capsize=4,
-                               mec="k", label=f"{r['config']}, {label} ({n} RVEs)")  # fmt: skip
+                               mec="k", label=f"{r['config']}, {label} ({rves})")  # fmt: skip
     right.set_xscale("log")
     right.set_xlabel("cost per run [s] (wall, shared 2-core machine)")
     right.set_ylabel("footing force [MN/m]")
