@@ -78,9 +78,13 @@ def main(argv=None) -> int:
     result = {k: summary(n) for k, n in normals.items()}
     panels = [
         (
-            f"{rve.n_particles} spheres, {name}: F = diag(1 + e/2, 1 + e/2, 1 − e), "
-            f"e = {1 - F[2, 2]:.3g}\n"
-            f"C = {r['contacts']}, δ = {r['nonuniformity']:.3f}, Bingham p = {r['bingham_p']:.2g}",
+            (
+                f"{rve.n_particles} spheres at F = I"
+                if name == "reference"
+                else f"{rve.n_particles} spheres, F = diag(1 + e/2, 1 + e/2, 1 − e), e = {e:.3g}"
+            )
+            + f"\nC = {r['contacts']}, δ = {r['nonuniformity']:.3f}, "
+            f"Bingham p = {r['bingham_p']:.2g}",
             normals[name],
         )
         for (name, F), r in zip(states.items(), result.values(), strict=True)
