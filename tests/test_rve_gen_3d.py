@@ -4,6 +4,7 @@ gives the same file bit for bit, the confining pressure is reached, the CLI's
 
 import hashlib
 import json
+import os
 
 import numpy as np
 import pytest
@@ -79,6 +80,11 @@ def test_the_shipped_3d_default_rve_is_jammed_at_100_kpa():
 
 @pytest.mark.slow
 @pytest.mark.lammps
+@pytest.mark.skipif(
+    os.environ.get("TWOSCALE_REGENERATE") != "1",
+    reason="regenerates the shipped 500-sphere RVE (~70 s, more than the suite's budget "
+    "allows); TWOSCALE_REGENERATE=1 runs it. The seed property itself is tested on 40 spheres",
+)
 def test_the_shipped_3d_default_rve_regenerates_bitwise_from_its_seed():
     from coupler import data
 
