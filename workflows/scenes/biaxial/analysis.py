@@ -1,5 +1,5 @@
 """The biaxial scene's analysis of a run: the specimen's volume averages over the Gauss
-points (:func:`~workflows.scenes.biaxial.problem.specimen_average`) and the material
+points (:func:`~workflows.scenes.specimen.specimen_average`) and the material
 point along the specimen's mean axial stretch, with the lateral P_11 and the shear
 P_12 held at P(I) (first Piola: the confining traction is a dead load), from a fresh
 engine of the run's law.  Where the deformation is homogeneous (a mirror-symmetric
@@ -22,7 +22,7 @@ from coupler.macro.material_point import (
 from coupler.macro.mesh import quad_mesh
 from coupler.micro import make_engine
 from workflows.run.runner import settings_rve
-from workflows.scenes.biaxial.problem import specimen_average
+from workflows.scenes.specimen import specimen_means
 
 
 @dataclass
@@ -86,13 +86,7 @@ def analyse(run, engine_factory) -> BiaxialAnalysis:
     steps = [s for s in run.steps if not s.limit_state]
     with engine_factory() as engine:
         P0 = engine.evaluate(np.eye(2), tangent=False).first_piola[0]
-    fields = [(np.broadcast_to(np.eye(2), w.shape + (2, 2)), np.broadcast_to(P0, w.shape + (2, 2)))]
-    fields += [(s.F, s.P) for s in steps]
-    means = [specimen_average(w, F, P) for F, P in fields]
-    F_mean, P_mean, sigma_mean = (np.array([m[k] for m in means]) for k in range(3))
-    spread = np.array(
-        [np.abs(F.reshape(-1, 2, 2) - F_mean[k]).max() for k, (F, _) in enumerate(fields)]
-    )
+    F_mean, P_mean, sigma_mean, spread = specimen_means(w, steps, P0)
     path = np.tile(np.eye(2), (len(F_mean), 1, 1))
     path[:, 1, 1] = F_mean[:, 1, 1]
     with engine_factory() as engine:  # P_11, P_12 held at the confining traction's P(I)

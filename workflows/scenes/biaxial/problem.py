@@ -29,6 +29,7 @@ from coupler.macro.loads import Confining
 from coupler.macro.mesh import MacroMesh
 from coupler.macro.problem import MacroProblem
 from coupler.macro.schedule import Stage
+from workflows.scenes.specimen import specimen_average  # its home; re-exported here
 
 PLATEN = "platen"
 
@@ -59,20 +60,6 @@ def biaxial_problem(mesh: MacroMesh, *, strain: float, steps: int) -> MacroProbl
     ]
     stages = [Stage("compress", steps, {PLATEN: 1.0})]
     return MacroProblem(mesh, constraints, [Confining()], stages)
-
-
-def specimen_average(gauss_weight: np.ndarray, F: np.ndarray, P: np.ndarray):
-    """Volume averages (2, 2) of F and P over the Gauss points, and the Cauchy stress
-    of the averages: ``(F_bar, P_bar, sigma_bar = P_bar F_bar^T / det F_bar)``.
-
-    F_bar is exactly the specimen's mean deformation (a boundary integral), P_bar
-    the nominal stress that the boundary forces carry; for a homogeneous
-    deformation all three equal the Gauss points' own.
-    """
-    w = np.asarray(gauss_weight, dtype=float).reshape(-1)
-    Fb = np.einsum("g,gij->ij", w, F.reshape(-1, 2, 2)) / w.sum()
-    Pb = np.einsum("g,gij->ij", w, P.reshape(-1, 2, 2)) / w.sum()
-    return Fb, Pb, Pb @ Fb.T / np.linalg.det(Fb)
 
 
 __all__ = ["biaxial_problem", "specimen_average", "specimen_height"]

@@ -1,5 +1,5 @@
 """The triaxial scene's analysis of a run: the specimen's volume averages over the Gauss
-points (:func:`~workflows.scenes.triaxial.problem.specimen_average`), the triaxial
+points (:func:`~workflows.scenes.specimen.specimen_average`), the triaxial
 measures (p, q, q/p, axial and volumetric strain), and the material point along the
 specimen's mean axial stretch F_zz with the other stress components of the confining
 traction held: P_xx, P_yy, P_xy, P_xz, P_yz at P(I) (first Piola: the cell pressure is a
@@ -16,7 +16,8 @@ import numpy as np
 
 from coupler.macro.kinematics import gauss_gradients
 from coupler.macro.material_point import MaterialPointPath, mixed_path
-from workflows.scenes.triaxial.problem import AXIS, specimen_average
+from workflows.scenes.specimen import specimen_means
+from workflows.scenes.triaxial.problem import AXIS
 
 #: the components of F the material point solves for, with P held at P(I) there
 HELD = [(0, 0), (1, 1), (0, 1), (0, 2), (1, 2)]
@@ -147,13 +148,7 @@ def analyse(run, engine_factory) -> TriaxialAnalysis:
     I3 = np.eye(3)
     with engine_factory() as engine:
         P0 = engine.evaluate(I3, tangent=False).first_piola[0]
-    fields = [(np.broadcast_to(I3, w.shape + (3, 3)), np.broadcast_to(P0, w.shape + (3, 3)))]
-    fields += [(s.F, s.P) for s in steps]
-    means = [specimen_average(w, F, P) for F, P in fields]
-    F_mean, P_mean, sigma_mean = (np.array([m[k] for m in means]) for k in range(3))
-    spread = np.array(
-        [np.abs(F.reshape(-1, 3, 3) - F_mean[k]).max() for k, (F, _) in enumerate(fields)]
-    )
+    F_mean, P_mean, sigma_mean, spread = specimen_means(w, steps, P0)
     path = np.tile(I3, (len(F_mean), 1, 1))
     path[:, AXIS, AXIS] = F_mean[:, AXIS, AXIS]
     with engine_factory() as engine:

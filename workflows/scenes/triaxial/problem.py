@@ -86,13 +86,4 @@ def triaxial_problem(
     return MacroProblem(mesh, constraints, [Confining()], stages)
 
 
-def specimen_average(gauss_weight: np.ndarray, F: np.ndarray, P: np.ndarray):
-    """Volume averages (3, 3) of F and P over the Gauss points, and the Cauchy stress of
-    the averages: ``(F_bar, P_bar, sigma_bar = P_bar F_bar^T / det F_bar)`` [-, Pa, Pa]."""
-    w = np.asarray(gauss_weight, dtype=float).reshape(-1)
-    Fb = np.einsum("g,gij->ij", w, F.reshape(-1, 3, 3)) / w.sum()
-    Pb = np.einsum("g,gij->ij", w, P.reshape(-1, 3, 3)) / w.sum()
-    return Fb, Pb, Pb @ Fb.T / np.linalg.det(Fb)
-
-
-__all__ = ["PLATEN", "anchors", "specimen_average", "specimen_height", "triaxial_problem"]
+__all__ = ["PLATEN", "anchors", "specimen_height", "triaxial_problem"]
